@@ -1,0 +1,168 @@
+"""Who listens to whom, who may lead, and which relabellings keep the shape (paper Section IV).
+
+* ``power_centric_edges``: the paper's Theorem 3 topology, every leader to every follower.
+* ``viable_leader_sets``: Theorem 1, subsets whose slots affinely span R^d.
+* ``viable_role_permutations``: Theorem 2, the affine symmetry group of the nominal shape.
+* ``reexpress``: the maneuver rewritten for a new role assignment so that nobody jumps.
+* ``best_leader_set``: a fast scored choice of a viable leader set (for reorganization).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import _validate
+from .affine import affine_rank, fit_affine
+from .errors import FormationError
+
+#: Relative distance under which two transformed slots count as the same slot.
+SYMMETRY_RTOL = 1e-7
+
+
+def power_centric_edges(n: int, leaders) -> list[tuple[int, int]]:
+    """Directed edges ``(tail j, head i)`` from every leader j to every follower i.
+
+    Ordered by follower, then by leader, both ascending. Followers never listen to followers,
+    so ``Omega_FF = I`` for the directed stress (the paper's Theorem 3).
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise FormationError(f"n = {n!r} must be a positive integer number of agents")
+    lead = sorted(_validate.indices(leaders, int(n), "leaders"))
+    lead_set = set(lead)
+    return [(j, i) for i in range(int(n)) if i not in lead_set for j in lead]
+
+
+def _check_n_leaders(r: np.ndarray, n_leaders) -> int:
+    n, d = r.shape
+    if isinstance(n_leaders, bool) or not isinstance(n_leaders, (int, np.integer)):
+        raise FormationError(f"n_leaders = {n_leaders!r} must be an integer")
+    if not d + 1 <= n_leaders <= n:
+        raise FormationError(
+            f"n_leaders = {n_leaders}: a leader set in R^{d} needs between d+1 = {d + 1} and "
+            f"n = {n} agents"
+        )
+    return int(n_leaders)
+
+
+def viable_leader_sets(nominal, n_leaders: int) -> list[tuple[int, ...]]:
+    """Every subset of ``n_leaders`` slots that affinely spans R^d (Theorem 1), lexicographic."""
+    r = _validate.points(nominal, "nominal")
+    k = _check_n_leaders(r, n_leaders)
+    d = r.shape[1]
+    return [c for c in itertools.combinations(range(len(r)), k) if affine_rank(r[list(c)]) == d + 1]
+
+
+def best_leader_set(nominal, n_leaders: int, score) -> tuple[int, ...]:
+    """The viable leader set chosen greedily by ``score`` (n,), highest first.
+
+    Agents are taken in decreasing score; one that does not raise the affine rank is skipped
+    while rank d+1 is still to be reached with the slots left. This is the matroid greedy
+    algorithm on affine independence, so the first d+1 picks are a maximum-score affine basis;
+    the rest are the best-scoring remaining agents. O(n d^2) work, no enumeration. The result
+    is sorted ascending. Typical scores: position along the direction of travel (leaders at the
+    front), or ``-distance`` to a point.
+    """
+    r = _validate.points(nominal, "nominal")
+    k = _check_n_leaders(r, n_leaders)
+    s = np.asarray(score, dtype=np.float64)
+    if s.shape != (len(r),) or not np.all(np.isfinite(s)):
+        raise FormationError(f"score: expected {len(r)} finite numbers, got {np.asarray(score)!r}")
+    return greedy_leaders(r, k, s)
+
+
+def greedy_leaders(r: np.ndarray, k: int, score: np.ndarray) -> tuple[int, ...]:
+    """:func:`best_leader_set` on validated input (r (n, d), d+1 <= k <= n, finite score (n,))."""
+    n, d = r.shape
+    order = [int(i) for i in np.argsort(-score, kind="stable")]
+    chosen = [order[0]]
+    basis = np.zeros((0, d))  # orthonormal basis of span{r_j - r_first}
+    tol = 1e-9 * max(float(np.ptp(r, axis=0).max()), 1e-300)
+    for i in order[1:]:
+        v = r[i] - r[chosen[0]]
+        v = v - basis.T @ (basis @ v)
+        norm = float(np.sqrt(v @ v))
+        if norm > tol:
+            basis = np.vstack([basis, v / norm])
+            chosen.append(i)
+            if len(basis) == d:
+                break
+    if len(basis) < d:
+        raise FormationError(f"nominal: the {n} slots do not affinely span R^{d}; no viable leader set")
+    taken = set(chosen)
+    rest = [i for i in order if i not in taken]
+    return tuple(sorted(chosen + rest[: k - len(chosen)]))
+
+
+def _affine_basis(r: np.ndarray) -> list[int]:
+    """d+1 affinely independent, well-spread slots: farthest-point greedy."""
+    n, d = r.shape
+    idx = [int(np.argmax(np.linalg.norm(r - r.mean(axis=0), axis=1)))]
+    for _ in range(d):
+        base = r[idx[0]]
+        diffs = r[idx[1:]] - base if len(idx) > 1 else np.zeros((0, d))
+        q = np.linalg.qr(diffs.T)[0] if len(diffs) else np.zeros((d, 0))
+        v = r - base
+        resid = np.linalg.norm(v - (v @ q) @ q.T, axis=1)
+        idx.append(int(np.argmax(resid)))
+    return idx
+
+
+def viable_role_permutations(nominal) -> list[tuple[int, ...]]:
+    """Every permutation ``pi`` with ``nominal[list(pi)]`` in the affine image of ``nominal``.
+
+    The affine symmetry group of the shape (Theorem 2), identity first, then lexicographic.
+    An affine map is fixed by the images of d+1 affinely independent slots, so only the
+    n!/(n-d-1)! ordered choices of those images are tried, all at once with NumPy; a candidate
+    map is kept if it sends the slot set onto itself. Agent i holding slot ``pi[i]`` means
+    ``r[pi[i]] = T r[i] + c`` for one affine map (T, c).
+    """
+    r = _validate.points(nominal, "nominal")
+    n, d = r.shape
+    if n < d + 1 or affine_rank(r) < d + 1:
+        raise FormationError(f"nominal: the slots do not affinely span R^{d}; symmetries are undefined")
+    base = _affine_basis(r)
+    pbar = np.hstack([r, np.ones((n, 1))])
+    inv_base = np.linalg.inv(pbar[base])  # (d+1, d+1)
+    tuples = np.array(list(itertools.permutations(range(n), d + 1)))  # (m, d+1)
+    # Affine map sending r[base] -> r[tuple]: X = inv(Pbar_base) @ r[tuple], images = Pbar @ X.
+    x = np.einsum("ab,mbk->mak", inv_base, r[tuples])
+    images = np.einsum("na,mak->mnk", pbar, x)  # (m, n, d)
+    scale = float(np.max(np.linalg.norm(r - r.mean(axis=0), axis=1)))
+    dist, slot = cKDTree(r).query(images.reshape(-1, d))
+    dist, slot = dist.reshape(len(tuples), n), slot.reshape(len(tuples), n)
+    ok = np.all(dist < SYMMETRY_RTOL * scale, axis=1)
+    perms = {tuple(int(v) for v in slot[k]) for k in np.flatnonzero(ok)}
+    perms = {p for p in perms if len(set(p)) == n}
+    identity = tuple(range(n))
+    return [identity] + sorted(perms - {identity})
+
+
+def reexpress(A, b, nominal, perm_old, perm_new) -> tuple[np.ndarray, np.ndarray]:
+    """Re-express the maneuver ``(A, b)`` for a new role assignment without position jumps.
+
+    With the old roles agent i is at ``A r[perm_old[i]] + b``. If ``r[perm_old] = r[perm_new] T^T
+    + c`` (the two assignments differ by a symmetry), the same positions are
+    ``A2 r[perm_new[i]] + b2`` with ``A2 = A T`` and ``b2 = A c + b`` (MODEL.md section 3,
+    written with T the map from the new labelling to the old). ``A`` may be singular.
+    """
+    r = _validate.points(nominal, "nominal")
+    n, d = r.shape
+    a = np.asarray(A, dtype=np.float64)
+    bb = np.asarray(b, dtype=np.float64)
+    if a.shape != (d, d) or not np.all(np.isfinite(a)):
+        raise FormationError(f"A: expected a finite ({d}, {d}) matrix, got {np.asarray(A)!r}")
+    if bb.shape != (d,) or not np.all(np.isfinite(bb)):
+        raise FormationError(f"b: expected {d} finite numbers, got {np.asarray(b)!r}")
+    p_old = _validate.permutation(perm_old, n, "perm_old")
+    p_new = _validate.permutation(perm_new, n, "perm_new")
+    t, c, residual = fit_affine(r[list(p_new)], r[list(p_old)])
+    scale = float(np.max(np.linalg.norm(r - r.mean(axis=0), axis=1)))
+    if residual > 1e-6 * scale:
+        raise FormationError(
+            f"perm_new = {list(p_new)} is not an affine relabelling of perm_old = {list(p_old)} "
+            f"(misfit {residual:.3g}): the formation would have to jump"
+        )
+    return a @ t, a @ c + bb
