@@ -1,0 +1,409 @@
+"""Missions: the nominal shape, vehicles, route, environment, objective weights and time grid.
+
+A mission is loaded from a TOML file by :func:`load_mission` and validated there; every error is
+a :class:`MissionError` naming the file, the key and the value. The schema is documented in the
+README ("Mission files").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+import numpy as np
+
+from .affine import affine_rank
+from .environment import Environment, random_forest, signed_distance
+from .errors import FormationError, MissionError
+from .shapes import named_shape
+
+#: Objective terms and their default weights (see objectives.py for each term's definition).
+DEFAULT_WEIGHTS: Mapping[str, float] = MappingProxyType(
+    {
+        "mission_time": 0.0,
+        "path_length_spread": 1.0,
+        "path_length_std": 0.0,
+        "speed_spread": 0.0,
+        "waypoints": 10.0,
+        "clearance": 100.0,
+        "separation": 100.0,
+        "front": 0.0,
+        "communication": 0.0,
+        "distortion": 1.0,
+        "effort": 0.001,
+        "limits": 10.0,
+        "formation_error": 10.0,
+    }
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Vehicle:
+    max_speed: float = 1.9  # m/s, the paper's drones
+    max_accel: float = 4.0  # m/s^2
+    radius: float = 0.12  # m, half the 23 cm frame
+
+
+@dataclasses.dataclass(frozen=True)
+class Gains:
+    """Leader tracking PD gains and the follower law's (Zhao 2018 eq. 25) kp, kv."""
+
+    kp_leader: float = 4.0
+    kv_leader: float = 4.0
+    kp_follower: float = 4.0
+    kv_follower: float = 4.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Keyframe:
+    time: float
+    matrix: np.ndarray  # (d, d): shape part S (heading maneuver) or the whole A (free)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Mission:
+    """A validated mission. Build it with :func:`load_mission` or :func:`mission_from_dict`."""
+
+    name: str
+    description: str
+    nominal: np.ndarray  # (n, d) slots
+    n_leaders: int
+    vehicle: Vehicle
+    gains: Gains
+    waypoints: np.ndarray  # (W, d); the first is the start of the formation's centre
+    cruise_speed: float
+    dt: float
+    horizon: float
+    maneuver: str  # "heading" or "free"
+    transition: float  # seconds over which a role change is blended (re-expression)
+    environment: Environment
+    weights: Mapping[str, float]
+    max_reorganizations: int
+    comm_range: float
+    keyframes: tuple[Keyframe, ...] = ()  # fixed shape schedule, if the mission prescribes one
+    switch_times: tuple[float, ...] = ()  # fixed switch times, if prescribed
+    leader_schedule: tuple[tuple[int, ...], ...] = ()  # fixed leader sets per segment
+    initial_leaders: tuple[int, ...] = ()
+    formation_error_threshold: float = 0.3
+    heartbeat_timeout: float = 0.2
+    source: str = "<dict>"
+
+    @property
+    def n(self) -> int:
+        return self.nominal.shape[0]
+
+    @property
+    def d(self) -> int:
+        return self.nominal.shape[1]
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.horizon / self.dt))
+
+
+# ----------------------------------------------------------------------------------------------
+# Validation helpers: each names the file and the dotted key.
+
+
+class _Reader:
+    def __init__(self, data: Mapping, source: str, prefix: str = ""):
+        self.data, self.source, self.prefix = data, source, prefix
+        self.used: set[str] = set()
+
+    def key(self, k: str) -> str:
+        return f"{self.prefix}{k}"
+
+    def fail(self, k: str, msg: str) -> MissionError:
+        return MissionError(f"{self.source}: {self.key(k)}: {msg}")
+
+    def get(self, k: str, default: Any = None) -> Any:
+        self.used.add(k)
+        return self.data.get(k, default)
+
+    def number(self, k: str, default=None, *, positive=False, nonneg=False, integer=False) -> Any:
+        v = self.get(k, default)
+        if v is None:
+            raise self.fail(k, "is required")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(k, f"expected a number, got {v!r}")
+        if not math.isfinite(v):
+            raise self.fail(k, f"= {v!r} is not finite")
+        if integer and float(v) != int(v):
+            raise self.fail(k, f"= {v!r} must be an integer")
+        if positive and v <= 0:
+            raise self.fail(k, f"= {v!r} must be positive")
+        if nonneg and v < 0:
+            raise self.fail(k, f"= {v!r} must not be negative")
+        return int(v) if integer else float(v)
+
+    def array(self, k: str, shape_hint: str, default=None, ndim: int = 2) -> np.ndarray | None:
+        v = self.get(k, default)
+        if v is None:
+            return None
+        try:
+            a = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise self.fail(k, f"expected {shape_hint}, got {v!r}") from None
+        if a.ndim != ndim:
+            raise self.fail(k, f"expected {shape_hint}, got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            idx = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+            raise self.fail(k, f"entry {list(idx)} = {a[idx]} is not finite")
+        return a
+
+    def table(self, k: str) -> "_Reader":
+        v = self.get(k, {})
+        if not isinstance(v, Mapping):
+            raise self.fail(k, f"expected a table, got {v!r}")
+        return _Reader(v, self.source, f"{self.key(k)}.")
+
+    def check_unknown(self, allowed: set[str] | None = None) -> None:
+        allowed = self.used if allowed is None else allowed
+        for k in self.data:
+            if k not in allowed:
+                hint = difflib.get_close_matches(k, sorted(allowed), n=1)
+                raise self.fail(
+                    k, "unknown key" + (f"; did you mean {hint[0]!r}?" if hint else f" (known: {', '.join(sorted(allowed))})")
+                )
+
+
+def _formation(rd: _Reader) -> tuple[np.ndarray, int, tuple[int, ...]]:
+    f = rd.table("formation")
+    shape, nominal = f.get("shape"), f.array("nominal", "an (n, d) list of slot coordinates")
+    if (shape is None) == (nominal is None):
+        raise f.fail("shape", "give exactly one of formation.shape (a bundled name) or formation.nominal")
+    if shape is not None:
+        size = None if f.data.get("size") is None else f.number("size", positive=True)
+        try:
+            nominal = named_shape(str(shape), size)
+        except FormationError as exc:
+            raise f.fail("shape", str(exc)) from None
+    n, d = nominal.shape
+    if d not in (2, 3):
+        raise f.fail("nominal", f"slots must have 2 or 3 coordinates, got {d}")
+    if n < d + 1 or affine_rank(nominal) < d + 1:
+        raise f.fail("nominal", f"the {n} slots do not affinely span R^{d}")
+    sep = min(np.linalg.norm(nominal[i] - nominal[j]) for i in range(n) for j in range(i))
+    if sep < 1e-9:
+        raise f.fail("nominal", "two slots coincide")
+    n_l = f.number("leaders", d + 1, integer=True)
+    if not d + 1 <= n_l <= n:
+        raise f.fail("leaders", f"= {n_l}: needs between d+1 = {d + 1} and n = {n}")
+    init = f.get("initial_leaders", ())
+    if init:
+        if not isinstance(init, list) or len(init) != n_l or not all(isinstance(i, int) and 0 <= i < n for i in init):
+            raise f.fail("initial_leaders", f"= {init!r}: expected {n_l} distinct agent indices in 0..{n - 1}")
+        if len(set(init)) != n_l or affine_rank(nominal[init]) < d + 1:
+            raise f.fail("initial_leaders", f"= {init!r}: the leaders' slots must be distinct and affinely span R^{d}")
+    f.check_unknown({"shape", "size", "nominal", "leaders", "initial_leaders"})
+    return nominal, n_l, tuple(init)
+
+
+def _obstacles(rd: _Reader, d: int, waypoints: np.ndarray) -> Environment:
+    env = Environment.empty(d)
+    spheres, cylinders, boxes, hoops = [], [], [], []
+    items = rd.get("obstacles", [])
+    if not isinstance(items, list):
+        raise rd.fail("obstacles", f"expected an array of tables ([[obstacles]]), got {items!r}")
+    for k, item in enumerate(items):
+        if not isinstance(item, Mapping):
+            raise rd.fail(f"obstacles[{k}]", f"expected a table, got {item!r}")
+        o = _Reader(item, rd.source, f"obstacles[{k}].")
+        kind = o.get("type")
+        if kind == "sphere":
+            c = o.array("center", f"{d} numbers", ndim=1)
+            if c is None or c.shape != (d,):
+                raise o.fail("center", f"expected {d} numbers")
+            spheres.append([*c, o.number("radius", positive=True)])
+        elif kind == "cylinder":
+            c = o.array("center", "2 numbers (x, y)", ndim=1)
+            if c is None or c.shape[0] < 2:
+                raise o.fail("center", "expected at least the (x, y) of the axis")
+            cylinders.append([c[0], c[1], o.number("radius", positive=True), o.number("z_min", -1e9), o.number("z_max", 1e9)])
+        elif kind == "box":
+            c = o.array("center", f"{d} numbers", ndim=1)
+            s = o.array("size", f"{d} full side lengths", ndim=1)
+            if c is None or c.shape != (d,) or s is None or s.shape != (d,) or np.any(s <= 0):
+                raise o.fail("size", f"center and size must be {d} numbers each, sizes positive")
+            boxes.append([*c, *(s / 2), math.radians(o.number("yaw_deg", 0.0))])
+        elif kind == "hoop":
+            c = o.array("center", f"{d} numbers", ndim=1)
+            if c is None or c.shape != (d,):
+                raise o.fail("center", f"expected {d} numbers")
+            ring, tube = o.number("radius", positive=True), o.number("thickness", 0.05, positive=True)
+            if tube >= ring:
+                raise o.fail("thickness", f"= {tube} must be smaller than the radius {ring}")
+            hoops.append([*c, math.radians(o.number("yaw_deg", 0.0)), ring, tube])
+        else:
+            raise o.fail("type", f"= {kind!r}: expected one of sphere, cylinder, box, hoop")
+        known = {"type", "center", "radius", "z_min", "z_max", "size", "yaw_deg", "thickness"}
+        o.check_unknown(known)
+    forest = rd.get("forest")
+    if forest is not None:
+        fo = rd.table("forest")
+        region = fo.array("region", "[[xmin, ymin], [xmax, ymax]]")
+        if region is None or region.shape != (2, 2) or np.any(region[1] <= region[0]):
+            raise fo.fail("region", "expected [[xmin, ymin], [xmax, ymax]] with max > min")
+        rad = fo.array("radius", "[rmin, rmax]", default=[0.2, 0.4], ndim=1)
+        trees = random_forest(
+            fo.number("seed", 0, integer=True, nonneg=True),
+            fo.number("count", integer=True, positive=True),
+            region,
+            tuple(rad),
+            fo.number("min_gap", 1.0, nonneg=True),
+            waypoints,
+            fo.number("clear_radius", 2.0, nonneg=True),
+        )
+        fo.check_unknown({"seed", "count", "region", "radius", "min_gap", "clear_radius"})
+        cylinders.extend(trees.tolist())
+    b = rd.table("bounds")
+    floor = -np.inf if b.data.get("floor") is None else b.number("floor")
+    ceiling = np.inf if b.data.get("ceiling") is None else b.number("ceiling")
+    b.check_unknown({"floor", "ceiling"})
+    if floor >= ceiling:
+        raise b.fail("ceiling", f"= {ceiling} must be above the floor {floor}")
+
+    def arr(rows, width):
+        return np.asarray(rows, dtype=np.float64).reshape(-1, width)
+
+    return dataclasses.replace(
+        env,
+        spheres=arr(spheres, d + 1),
+        cylinders=arr(cylinders, 5),
+        boxes=arr(boxes, 2 * d + 1),
+        hoops=arr(hoops, d + 3),
+        bounds=np.array([floor, ceiling]),
+    )
+
+
+def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
+    """Validate a parsed mission (the TOML document as a dict) and build a :class:`Mission`."""
+    rd = _Reader(data, source)
+    name = rd.get("name", Path(source).stem)
+    description = rd.get("description", "")
+    if not isinstance(name, str) or not isinstance(description, str):
+        raise rd.fail("name", "name and description must be strings")
+    nominal, n_l, init = _formation(rd)
+    n, d = nominal.shape
+
+    v = rd.table("vehicle")
+    vehicle = Vehicle(
+        v.number("max_speed", Vehicle.max_speed, positive=True),
+        v.number("max_accel", Vehicle.max_accel, positive=True),
+        v.number("radius", Vehicle.radius, positive=True),
+    )
+    v.check_unknown({"max_speed", "max_accel", "radius"})
+
+    c = rd.table("control")
+    gains = Gains(*(c.number(f.name, f.default, positive=True) for f in dataclasses.fields(Gains)))
+    c.check_unknown({f.name for f in dataclasses.fields(Gains)})
+
+    t = rd.table("time")
+    dt, horizon = t.number("dt", 0.02, positive=True), t.number("horizon", positive=True)
+    if horizon / dt < 10:
+        raise t.fail("horizon", f"= {horizon} s is fewer than 10 steps of dt = {dt} s")
+    if horizon / dt > 200_000:
+        raise t.fail("dt", f"= {dt} s gives {horizon / dt:.0f} steps over {horizon} s; keep it under 200000")
+    t.check_unknown({"dt", "horizon"})
+
+    route = rd.table("route")
+    wps = route.array("waypoints", f"a list of {d}-coordinate points")
+    if wps is None:
+        raise route.fail("waypoints", "is required (the first one is the start)")
+    if wps.shape[1] != d or len(wps) < 2:
+        raise route.fail("waypoints", f"expected at least 2 points of {d} coordinates (the formation's dimension), got shape {wps.shape}")
+    legs = np.linalg.norm(np.diff(wps, axis=0), axis=1)
+    if np.any(legs < 1e-6):
+        k = int(np.argmax(legs < 1e-6))
+        raise route.fail("waypoints", f"waypoints {k} and {k + 1} coincide at {wps[k].tolist()}")
+    cruise = route.number("speed", 0.8 * vehicle.max_speed, positive=True)
+    if cruise > vehicle.max_speed:
+        raise route.fail("speed", f"= {cruise} m/s exceeds vehicle.max_speed = {vehicle.max_speed} m/s")
+    if legs.sum() / cruise > horizon:
+        raise route.fail(
+            "speed",
+            f"the route is {legs.sum():.1f} m long: at {cruise} m/s it takes {legs.sum() / cruise:.1f} s, "
+            f"more than time.horizon = {horizon} s",
+        )
+    route.check_unknown({"waypoints", "speed"})
+
+    m = rd.table("maneuver")
+    kind = m.get("kind", "heading")
+    if kind not in ("heading", "free"):
+        raise m.fail("kind", f"= {kind!r}: expected 'heading' (A = R(psi) S) or 'free'")
+    transition = m.number("transition", 1.0, positive=True)
+    keyframes = []
+    for k, kf in enumerate(m.get("keyframes", [])):
+        kr = _Reader(kf, source, f"maneuver.keyframes[{k}].")
+        mat = kr.array("A", f"a {d}x{d} matrix")
+        if mat is None or mat.shape != (d, d):
+            raise kr.fail("A", f"expected a {d}x{d} matrix")
+        time = kr.number("t", nonneg=True)
+        if keyframes and time <= keyframes[-1].time:
+            raise kr.fail("t", f"= {time} must be after the previous keyframe's {keyframes[-1].time}")
+        kr.check_unknown({"A", "t"})
+        keyframes.append(Keyframe(time, mat))
+    m.check_unknown({"kind", "transition", "keyframes"})
+
+    ro = rd.table("reorganization")
+    max_reorg = ro.number("max", 5, integer=True, nonneg=True)
+    switch = ro.get("switch_times", [])
+    if not isinstance(switch, list) or not all(isinstance(s, (int, float)) and not isinstance(s, bool) for s in switch):
+        raise ro.fail("switch_times", f"expected a list of times, got {switch!r}")
+    if any(not 0 < s < horizon for s in switch) or any(b <= a for a, b in zip(switch, switch[1:])):
+        raise ro.fail("switch_times", f"= {switch}: must increase strictly within (0, {horizon})")
+    if len(switch) > max_reorg:
+        raise ro.fail("switch_times", f"has {len(switch)} switches, more than reorganization.max = {max_reorg}")
+    schedule = ro.get("leaders", [])
+    if schedule:
+        if len(schedule) != len(switch) + 1:
+            raise ro.fail("leaders", f"expected {len(switch) + 1} leader sets (one per segment), got {len(schedule)}")
+        for k, s in enumerate(schedule):
+            if not isinstance(s, list) or len(s) != n_l or len(set(s)) != n_l or not all(isinstance(i, int) and 0 <= i < n for i in s):
+                raise ro.fail(f"leaders[{k}]", f"= {s!r}: expected {n_l} distinct agent indices in 0..{n - 1}")
+            if affine_rank(nominal[s]) < d + 1:
+                raise ro.fail(f"leaders[{k}]", f"= {s}: the slots do not affinely span R^{d}")
+    comm = ro.number("comm_range", 1e9, positive=True)
+    threshold = ro.number("formation_error_threshold", 0.3, positive=True)
+    heartbeat = ro.number("heartbeat_timeout", 0.2, positive=True)
+    ro.check_unknown({"max", "switch_times", "leaders", "comm_range", "formation_error_threshold", "heartbeat_timeout"})
+
+    ob = rd.table("objective")
+    weights = dict(DEFAULT_WEIGHTS)
+    for k in ob.data:
+        if k not in DEFAULT_WEIGHTS:
+            continue
+        weights[k] = ob.number(k, nonneg=True)
+    ob.check_unknown(set(DEFAULT_WEIGHTS))
+
+    env = _obstacles(rd, d, wps)
+    inside = np.asarray(signed_distance(env, wps)) < vehicle.radius
+    if np.any(inside):
+        k = int(np.argmax(inside))
+        raise rd.fail("route.waypoints", f"waypoint {k} at {wps[k].tolist()} is inside an obstacle or out of bounds")
+    rd.check_unknown({"name", "description", "formation", "vehicle", "control", "time", "route", "maneuver",
+                      "reorganization", "objective", "obstacles", "forest", "bounds"})
+    return Mission(
+        name, description, nominal, n_l, vehicle, gains, wps, cruise, dt, horizon, kind, transition, env,
+        MappingProxyType(weights), max_reorg, comm, tuple(keyframes), tuple(float(s) for s in switch),
+        tuple(tuple(s) for s in schedule), init, threshold, heartbeat, source,
+    )
+
+
+def load_mission(path) -> Mission:
+    """Load and validate a mission TOML file (see the README's "Mission files")."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise MissionError(f"{p}: cannot read the mission file ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise MissionError(f"{p}: not valid TOML ({exc})") from None
+    return mission_from_dict(data, str(p))

@@ -1,0 +1,162 @@
+"""Plans: the reorganization schedule and the maneuver's decision variables, as a pytree.
+
+A plan has K segments. Segment k has a leader set ``leaders[k]`` (agents) and a role assignment
+``perms[k]`` (agent i holds slot ``perms[k][i]``); it starts at ``switch_times[k-1]`` (segment 0
+at t = 0). The maneuver is the route timing ``waypoint_times`` (arrival at each waypoint, the
+first is 0) and the shape keyframes ``shape_keys`` at ``shape_times``. Every leaf is an array,
+the discrete ones integer arrays, so plans can be stacked and ``vmap``-ed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+
+from .errors import MissionError
+from .formation import Formation
+from .mission import Mission
+from .topology import greedy_leaders, viable_role_permutations
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    waypoint_times: np.ndarray  # (W,), increasing, [0] = 0
+    shape_times: np.ndarray  # (Q,), increasing
+    shape_keys: np.ndarray  # (Q, d, d): S (heading maneuver) or A (free maneuver)
+    switch_times: np.ndarray  # (K-1,), increasing
+    leaders: np.ndarray  # (K, n_l) int, each row ascending
+    perms: np.ndarray  # (K, n) int
+
+    @property
+    def n_segments(self) -> int:
+        return self.leaders.shape[-2]
+
+    def to_dict(self) -> dict:
+        """JSON-ready description: segments with leaders, permutations and start times."""
+        starts = [0.0, *np.asarray(self.switch_times).tolist()]
+        return {
+            "waypoint_times": np.asarray(self.waypoint_times).tolist(),
+            "keyframes": [
+                {"t": float(t), "A": np.asarray(a).tolist()} for t, a in zip(self.shape_times, self.shape_keys)
+            ],
+            "segments": [
+                {"start_time": float(s), "leaders": [int(i) for i in l], "permutation": [int(i) for i in p]}
+                for s, l, p in zip(starts, np.asarray(self.leaders), np.asarray(self.perms))
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Plan":
+        try:
+            segs = data["segments"]
+            return cls(
+                np.asarray(data["waypoint_times"], dtype=np.float64),
+                np.asarray([k["t"] for k in data["keyframes"]], dtype=np.float64),
+                np.asarray([k["A"] for k in data["keyframes"]], dtype=np.float64),
+                np.asarray([s["start_time"] for s in segs[1:]], dtype=np.float64),
+                np.asarray([s["leaders"] for s in segs], dtype=np.int32),
+                np.asarray([s["permutation"] for s in segs], dtype=np.int32),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MissionError(f"plan: malformed plan data ({exc!r}); expected the layout written by plan.json") from None
+
+
+jax.tree_util.register_dataclass(
+    Plan,
+    data_fields=["waypoint_times", "shape_times", "shape_keys", "switch_times", "leaders", "perms"],
+    meta_fields=[],
+)
+
+
+def cruise_times(mission: Mission, speed: float | None = None) -> np.ndarray:
+    """Waypoint arrival times at a cruising speed; the first and last legs allow for starting and
+    stopping at rest (the Hermite route's peak speed on a lone leg is 1.5x its mean)."""
+    legs = np.linalg.norm(np.diff(mission.waypoints, axis=0), axis=1)
+    dur = legs / (speed or mission.cruise_speed)
+    dur[0] *= 1.5
+    dur[-1] *= 1.5 if len(dur) > 1 else 1.0
+    return np.concatenate([[0.0], np.cumsum(dur)])
+
+
+def front_leaders(mission: Mission, perm, direction) -> tuple[int, ...]:
+    """The viable leader set furthest ahead along ``direction`` (nominal frame) for roles ``perm``."""
+    r = mission.nominal[list(perm)]
+    score = r[:, : len(direction)] @ np.asarray(direction, dtype=np.float64)
+    return greedy_leaders(r, mission.n_leaders, score - 1e-9 * np.arange(len(r)))
+
+
+def initial_plan(mission: Mission, *, leaders=None, perms=None, switch_times=None) -> Plan:
+    """A feasible starting plan: cruise timing, the mission's keyframes (or identity shape at every
+    waypoint), its prescribed schedule if any, else one segment led by the front of the shape."""
+    d, n = mission.d, mission.n
+    wt = cruise_times(mission)
+    if mission.keyframes:
+        st = np.array([k.time for k in mission.keyframes])
+        keys = np.stack([k.matrix for k in mission.keyframes])
+    else:
+        st, keys = wt.copy(), np.broadcast_to(np.eye(d), (len(wt), d, d)).copy()
+    switch = np.asarray(mission.switch_times if switch_times is None else switch_times, dtype=np.float64)
+    k_count = len(switch) + 1
+    if perms is None:
+        perms = np.tile(np.arange(n), (k_count, 1))
+    perms = np.asarray(perms, dtype=np.int32).reshape(k_count, n)
+    if leaders is None:
+        if mission.leader_schedule:
+            leaders = mission.leader_schedule
+        elif mission.initial_leaders:
+            leaders = [mission.initial_leaders] * k_count
+        else:
+            leaders = [front_leaders(mission, p, np.eye(d)[0]) for p in perms]
+    leaders = np.sort(np.asarray(leaders, dtype=np.int32).reshape(k_count, mission.n_leaders), axis=1)
+    return Plan(wt, st, keys, switch, leaders, perms)
+
+
+def validate_plan(mission: Mission, plan: Plan) -> Plan:
+    """Check a plan against its mission; returns it as NumPy arrays or raises :class:`MissionError`."""
+    n, d, n_l = mission.n, mission.d, mission.n_leaders
+    p = Plan(*(np.asarray(getattr(plan, f.name)) for f in dataclasses.fields(Plan)))
+    w = len(mission.waypoints)
+    checks = [
+        ("waypoint_times", (w,)),
+        ("shape_keys", (len(p.shape_times), d, d)),
+        ("leaders", (p.leaders.shape[0] if p.leaders.ndim == 2 else -1, n_l)),
+        ("perms", (p.leaders.shape[0] if p.leaders.ndim == 2 else -1, n)),
+        ("switch_times", (p.leaders.shape[0] - 1 if p.leaders.ndim == 2 else -1,)),
+    ]
+    for name, shape in checks:
+        if getattr(p, name).shape != shape:
+            raise MissionError(f"plan.{name}: expected shape {shape}, got {getattr(p, name).shape}")
+    for name in ("waypoint_times", "shape_times", "shape_keys", "switch_times"):
+        arr = getattr(p, name)
+        if not np.all(np.isfinite(arr)):
+            raise MissionError(f"plan.{name}: contains a non-finite value ({arr.tolist()})")
+    for name in ("waypoint_times", "shape_times", "switch_times"):
+        arr = getattr(p, name)
+        if np.any(np.diff(arr) <= 0):
+            k = int(np.argmax(np.diff(arr) <= 0))
+            raise MissionError(f"plan.{name}: must increase strictly, but entry {k + 1} = {arr[k + 1]} follows {arr[k]}")
+    if p.waypoint_times[0] != 0:
+        raise MissionError(f"plan.waypoint_times[0] = {p.waypoint_times[0]}: the route starts at t = 0")
+    if len(p.switch_times) and not (0 < p.switch_times[0] and p.switch_times[-1] < mission.horizon):
+        raise MissionError(f"plan.switch_times = {p.switch_times.tolist()}: must lie within (0, {mission.horizon})")
+    symmetries = set(viable_role_permutations(mission.nominal))
+    for k in range(p.leaders.shape[0]):
+        perm = tuple(int(i) for i in p.perms[k])
+        if perm not in symmetries:
+            raise MissionError(
+                f"plan segment {k}: permutation {list(perm)} is not an affine symmetry of the shape "
+                "(agents would jump); see viable_role_permutations()"
+            )
+        try:
+            Formation.create(mission.nominal, p.leaders[k].tolist(), perm)
+        except ValueError as exc:
+            raise MissionError(f"plan segment {k}: {exc}") from None
+    return p
+
+
+def segment_formations(mission: Mission, plan: Plan) -> list[Formation]:
+    """The formation (stress, follower map) of each segment, for reporting det(Omega_FF)."""
+    return [Formation.create(mission.nominal, np.asarray(l).tolist(), np.asarray(q).tolist())
+            for l, q in zip(plan.leaders, plan.perms)]
