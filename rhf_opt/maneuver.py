@@ -32,7 +32,7 @@ def route(t, knots, points):
     inner = (points[2:] - points[:-2]) / gap[:, None]
     tangents = jnp.concatenate([jnp.zeros_like(points[:1]), inner, jnp.zeros_like(points[:1])])
     tc = jnp.clip(t, knots[0], knots[-1])
-    j = jnp.clip(jnp.searchsorted(knots, tc, side="right") - 1, 0, w - 2)
+    j = jnp.clip(jnp.searchsorted(knots, tc, side="right", method="compare_all") - 1, 0, w - 2)
     h = knots[j + 1] - knots[j]
     s = ((tc - knots[j]) / h)[:, None]
     p0, p1, m0, m1 = points[j], points[j + 1], tangents[j] * h[:, None], tangents[j + 1] * h[:, None]
@@ -67,7 +67,7 @@ def shape_part(t, times, keys):
     q = keys.shape[0]
     if q == 1:
         return jnp.broadcast_to(keys[0], (t.shape[0],) + keys.shape[1:])
-    j = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, q - 2)
+    j = jnp.clip(jnp.searchsorted(times, t, side="right", method="compare_all") - 1, 0, q - 2)
     s = smoothstep((t - times[j]) / (times[j + 1] - times[j]))[:, None, None]
     return keys[j] + s * (keys[j + 1] - keys[j])
 

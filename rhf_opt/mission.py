@@ -184,6 +184,11 @@ def _formation(rd: _Reader) -> tuple[np.ndarray, int, tuple[int, ...]]:
         except FormationError as exc:
             raise f.fail("shape", str(exc)) from None
     n, d = nominal.shape
+    if f.data.get("rotate_deg") is not None:
+        # turn the shape about the vertical axis (e.g. a pentagon with a vertex to the side)
+        from .affine import rotation
+
+        nominal = nominal @ rotation(math.radians(f.number("rotate_deg")), d).T if d in (2, 3) else nominal
     if d not in (2, 3):
         raise f.fail("nominal", f"slots must have 2 or 3 coordinates, got {d}")
     if n < d + 1 or affine_rank(nominal) < d + 1:
@@ -200,7 +205,7 @@ def _formation(rd: _Reader) -> tuple[np.ndarray, int, tuple[int, ...]]:
             raise f.fail("initial_leaders", f"= {init!r}: expected {n_l} distinct agent indices in 0..{n - 1}")
         if len(set(init)) != n_l or affine_rank(nominal[init]) < d + 1:
             raise f.fail("initial_leaders", f"= {init!r}: the leaders' slots must be distinct and affinely span R^{d}")
-    f.check_unknown({"shape", "size", "nominal", "leaders", "initial_leaders"})
+    f.check_unknown({"shape", "size", "nominal", "rotate_deg", "leaders", "initial_leaders"})
     return nominal, n_l, tuple(init)
 
 

@@ -29,10 +29,6 @@ from .errors import MissionError
 from .mission import Mission
 from .plan import Plan, validate_plan
 
-#: Exponent of the smooth saturation x / (1 + (|x|/max)^p)^(1/p): 0.03% off at half the limit.
-SATURATION_POWER = 8
-
-
 class Config(NamedTuple):
     """The static (hashable) part of a mission that shapes the compiled rollout."""
 
@@ -48,7 +44,7 @@ class Config(NamedTuple):
     max_accel: float
     maneuver: str
     transition: float
-    unroll: int = 8
+    unroll: int = 4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,7 +82,7 @@ jax.tree_util.register_dataclass(
 )
 
 
-def config(mission: Mission, unroll: int = 8) -> Config:
+def config(mission: Mission, unroll: int = 4) -> Config:
     g, v = mission.gains, mission.vehicle
     return Config(
         mission.n, mission.d, mission.steps, mission.dt, g.kp_leader, g.kv_leader, g.kp_follower,
@@ -104,10 +100,13 @@ def _safe_norm(x):
     return jnp.sqrt(jnp.sum(x * x, -1, keepdims=True) + 1e-12)
 
 
-def saturate(x, limit):
-    """Smooth norm limit: identity well below ``limit``, tends to ``limit`` above it."""
-    ratio = _safe_norm(x) / limit
-    return x / (1.0 + ratio**SATURATION_POWER) ** (1.0 / SATURATION_POWER)
+def saturate(x, limit, axis: int = -1):
+    """Smooth norm limit x / (1 + (|x|/limit)^8)^(1/8) of the vectors along ``axis``: identity
+    well below ``limit``, tends to ``limit`` above it. Written with squares and square roots (no
+    fractional power: this runs in the scan body)."""
+    q = jnp.sum(x * x, axis, keepdims=True) / (limit * limit)
+    q = q * q
+    return x * jax.lax.rsqrt(jnp.sqrt(jnp.sqrt(1.0 + q * q)))
 
 
 def role_maps(nominal, leaders, perms):
@@ -139,7 +138,7 @@ def references(cfg: Config, sc: Scene, plan: Plan):
     shape = maneuver.shape_part(t, plan.shape_times, plan.shape_keys)
     a = maneuver.rotation(u, cfg.d) @ shape if cfg.maneuver == "heading" else shape
     mk, vk = maneuver.relabel_transforms(t, plan.switch_times, sc.nominal, plan.perms, cfg.transition)
-    seg = jnp.searchsorted(plan.switch_times, t, side="right")
+    seg = jnp.searchsorted(plan.switch_times, t, side="right", method="compare_all")
     idx = jnp.arange(t.shape[0])
     slots = sc.nominal[plan.perms][seg]  # (T, n, d)
     inner = jnp.einsum("tij,tnj->tni", mk[seg, idx], slots) + vk[seg, idx][:, None, :]
@@ -153,16 +152,143 @@ def _derivative(x, dt):
     return jnp.concatenate([(x[1:2] - x[:1]) / dt, inner, (x[-1:] - x[-2:-1]) / dt])
 
 
-def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, lead, mask):
-    """Commanded accelerations (n, d) of all agents under one segment's roles."""
-    a_lead = saturate(ar + cfg.kp_leader * (pr - p) + cfg.kv_leader * (vr - v), cfg.max_accel)
-    pl, vl, al = p[lead], v[lead], a_lead[lead]
-    a_fol = cfg.kp_follower * (wn @ pl - p) + cfg.kv_follower * (wn @ vl - v) + wn @ al
-    return jnp.where(mask[:, None] > 0, a_lead, saturate(a_fol, cfg.max_accel))
+def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, select_t, mask):
+    """Commanded accelerations (n, d, B) of all agents under one segment's roles.
+
+    Batch-last layout: states are (n, d, B) and every role array carries a trailing batch axis
+    (size 1 broadcasts). ``select_t`` (n, n_l, B) is the transposed one-hot selection of the
+    leaders, ``wn`` (n, n_l, B) the follower weights (see :func:`role_maps`), ``mask`` (n, B) the
+    leader mask. The weighted sums are fused broadcast-and-sums, O(n n_l d B): on CPU that is
+    several times cheaper inside the loop than dots or gathers, and the batch axis is contiguous.
+    """
+    a_lead = saturate(ar + cfg.kp_leader * (pr - p) + cfg.kv_leader * (vr - v), cfg.max_accel, axis=1)
+
+    def through_leaders(x):  # sum_l wn[i, l] x[leader l]
+        lead = jnp.sum(select_t[:, :, None, :] * x[:, None, :, :], axis=0)  # (n_l, d, B)
+        return jnp.sum(wn[:, :, None, :] * lead[None], axis=1)
+
+    a_fol = (
+        cfg.kp_follower * (through_leaders(p) - p)
+        + cfg.kv_follower * (through_leaders(v) - v)
+        + through_leaders(a_lead)
+    )
+    return jnp.where(mask[:, None, :] > 0, a_lead, saturate(a_fol, cfg.max_accel, axis=1))
+
+
+class Prepared(NamedTuple):
+    """Everything about one plan that does not depend on the simulated states."""
+
+    t: jax.Array  # (T,)
+    p_ref: jax.Array  # (T, n, d)
+    v_ref: jax.Array  # (T, n, d)
+    a_ref: jax.Array  # (T, n, d)
+    seg: jax.Array  # (T,) int
+    heading: jax.Array  # (T, 2)
+    shape: jax.Array  # (T, d, d)
+    wn: jax.Array  # (K, n, n_l)
+    masks: jax.Array  # (K, n)
+    select_t: jax.Array  # (K, n, n_l)
+    weights: jax.Array  # (T, K): weight of each segment's roles (one-hot for hard switches)
+
+
+def segment_weights(t, switch_times, k_count: int, smoothing=None):
+    """(T, K) role weights: the active segment (hard) or logistic blends of width ``smoothing``."""
+    if smoothing is None:
+        seg = jnp.searchsorted(switch_times, t, side="right", method="compare_all")
+        return jax.nn.one_hot(seg, k_count, dtype=t.dtype)
+    inf = jnp.full((1,), jnp.inf, t.dtype)
+    edges = jnp.concatenate([-inf, switch_times, inf])
+    sig = jax.nn.sigmoid((t[:, None] - edges[None, :]) / smoothing)
+    return sig[:, :-1] - sig[:, 1:]
+
+
+def prepare(cfg: Config, sc: Scene, plan: Plan, smoothing=None) -> Prepared:
+    """References and role maps of a plan (vectorized over time; ``vmap`` it over plans)."""
+    t, p_ref, seg, u, shape = references(cfg, sc, plan)
+    v_ref = _derivative(p_ref, cfg.dt)
+    wn, masks = role_maps(sc.nominal, plan.leaders, plan.perms)
+    select_t = jnp.swapaxes(jax.nn.one_hot(plan.leaders, cfg.n, dtype=p_ref.dtype), -1, -2)
+    weights = segment_weights(t, plan.switch_times, plan.leaders.shape[-2], smoothing)
+    return Prepared(t, p_ref, v_ref, _derivative(v_ref, cfg.dt), seg, u, shape, wn, masks, select_t, weights)
+
+
+def _last(x, batched: bool):
+    """Move a leading batch axis to the end, or add a trailing axis of size 1."""
+    return jnp.moveaxis(x, 0, -1) if batched else x[..., None]
+
+
+def integrate(cfg: Config, prep: Prepared, p0, smoothing: bool = False, disturbance=None,
+              plan_batched: bool = False):
+    """The closed loop of leaders and followers over the grid, batch-last.
+
+    Args:
+        prep: :func:`prepare` output, with a leading batch axis on every leaf if ``plan_batched``.
+        p0: (n, d, B) initial positions (agents start at rest).
+        smoothing: blend all segments' roles by ``prep.weights`` (smoothed switches) instead of
+            streaming the active segment's roles (hard switches).
+        disturbance: (steps, n, d, B) acceleration disturbance, or None.
+
+    Returns:
+        (steps, n, 2d, B): positions and velocities after each step.
+    """
+    d, n_l = cfg.d, prep.wn.shape[-1]
+    b = plan_batched
+    columns = [_last(x[..., :-1, :, :], b) for x in (prep.p_ref, prep.v_ref, prep.a_ref)]  # (T-1, n, d, B')
+    if not smoothing:
+        seg = prep.seg[..., :-1]
+        if b:
+            pick = jax.vmap(lambda a, k: a[k])
+            roles = [pick(prep.wn, seg), pick(prep.select_t, seg), pick(prep.masks, seg)[..., None]]
+        else:
+            roles = [prep.wn[seg], prep.select_t[seg], prep.masks[seg][..., None]]
+        columns += [_last(r, b) for r in roles]
+    # One (n, F, B') slab per step: a single slice per step in the loop.
+    xs = (jnp.concatenate(columns, axis=2), disturbance)
+    if smoothing:
+        xs = xs + (_last(prep.weights[..., :-1, :], b),)  # (T-1, K, B')
+        seg_maps = tuple(_last(x, b) for x in (prep.wn, prep.select_t, prep.masks))  # (K, ..., B')
+
+    def body(state, x):
+        p, v = state
+        slab, dist = x[0], x[1]
+        pr, vr, ar = slab[:, :d], slab[:, d : 2 * d], slab[:, 2 * d : 3 * d]
+        if not smoothing:
+            c = 3 * d
+            a = _accelerations(cfg, p, v, pr, vr, ar, slab[:, c : c + n_l], slab[:, c + n_l : c + 2 * n_l], slab[:, c + 2 * n_l])
+        else:
+            wn, sel, masks = seg_maps
+            a = sum(x[2][k] * _accelerations(cfg, p, v, pr, vr, ar, wn[k], sel[k], masks[k]) for k in range(wn.shape[0]))
+        if dist is not None:
+            a = a + dist
+        v1 = saturate(v + a * cfg.dt, cfg.max_speed, axis=1)
+        p1 = p + 0.5 * (v + v1) * cfg.dt
+        return (p1, v1), jnp.concatenate([p1, v1], 1)
+
+    _, out = jax.lax.scan(body, (p0, jnp.zeros_like(p0)), xs, unroll=cfg.unroll)
+    return out
+
+
+def trajectory(cfg: Config, prep: Prepared, plan: Plan, p0, out) -> Trajectory:
+    """Assemble one item's :class:`Trajectory` from its (steps, n, 2d) integration output."""
+    d = cfg.d
+    pos = jnp.concatenate([p0[None], out[:, :, :d]])
+    vel = jnp.concatenate([jnp.zeros_like(p0)[None], out[:, :, d:]])
+    acc = jnp.diff(vel, axis=0) / cfg.dt
+    acc = jnp.concatenate([acc, acc[-1:]])
+    seg = prep.seg
+    # Each segment's formation error and leader mask, weighted like its roles: the hard values
+    # with hard switches, smooth in the switch times with smoothed ones.
+    lead_pos = pos[:, plan.leaders]  # (T, K, n_l, d)
+    errs = _safe_norm(pos[:, None] - jnp.einsum("knl,tkld->tknd", prep.wn, lead_pos))[..., 0]  # (T, K, n)
+    ferr = jnp.einsum("tk,tkn->tn", prep.weights, errs)
+    mask = prep.weights @ prep.masks
+    return Trajectory(prep.t, pos, vel, acc, prep.p_ref, prep.v_ref, mask, plan.perms[seg], seg,
+                      prep.heading, prep.shape, ferr)
 
 
 def simulate(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, disturbance=None) -> Trajectory:
-    """The rollout as a pure function (trace it under ``jit``/``vmap``/``grad``).
+    """One rollout as a pure function (trace it under ``jit``/``grad``; see :func:`simulate_batch`
+    to batch).
 
     Args:
         cfg: static configuration (:func:`config`).
@@ -172,44 +298,33 @@ def simulate(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=N
         initial_error: (n, d) offset of the initial positions from the references.
         disturbance: (steps, n, d) acceleration disturbance (wind gusts).
     """
-    t, p_ref, seg, u, shape = references(cfg, sc, plan)
-    v_ref = _derivative(p_ref, cfg.dt)
-    a_ref = _derivative(v_ref, cfg.dt)
-    wn, masks = role_maps(sc.nominal, plan.leaders, plan.perms)
-    dtype = sc.nominal.dtype
-    if disturbance is None:
-        disturbance = jnp.zeros((cfg.steps, cfg.n, cfg.d), dtype)
-    steps_t = t[:-1]
-    if smoothing is None:
-        weights = jax.nn.one_hot(seg[:-1], plan.leaders.shape[0], dtype=dtype)
+    prep = prepare(cfg, sc, plan, smoothing)
+    p0 = prep.p_ref[0] if initial_error is None else prep.p_ref[0] + initial_error
+    dist = None if disturbance is None else disturbance[..., None]
+    out = integrate(cfg, prep, p0[..., None], smoothing is not None, dist)[..., 0]
+    return trajectory(cfg, prep, plan, p0, out)
+
+
+def simulate_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=None,
+                   initial_error=None, disturbance=None, batch: int | None = None) -> Trajectory:
+    """Many rollouts in one batch-last loop; returns a Trajectory with a leading batch axis.
+
+    ``plan`` has a leading batch axis on every leaf if ``plan_batched``; ``initial_error``
+    (B, n, d) and ``disturbance`` (B, steps, n, d) are batched when given. ``batch`` gives B when
+    no argument is batched (the same rollout B times, e.g. to score B environments).
+    """
+    prep = (jax.vmap(prepare, in_axes=(None, None, 0, None))(cfg, sc, plan, smoothing) if plan_batched
+            else prepare(cfg, sc, plan, smoothing))
+    ref0 = prep.p_ref[:, 0] if plan_batched else prep.p_ref[0][None]
+    if initial_error is not None:
+        p0 = ref0 + initial_error
     else:
-        edges = jnp.concatenate([jnp.array([-jnp.inf], dtype), plan.switch_times, jnp.array([jnp.inf], dtype)])
-        sig = jax.nn.sigmoid((steps_t[:, None] - edges[None, :]) / smoothing)
-        weights = sig[:, :-1] - sig[:, 1:]
-
-    def body(state, xs):
-        p, v = state
-        pr, vr, ar, w_seg, k, dist = xs
-        if smoothing is None:
-            a = _accelerations(cfg, p, v, pr, vr, ar, wn[k], plan.leaders[k], masks[k])
-        else:
-            each = jax.vmap(lambda wk, lk, mk: _accelerations(cfg, p, v, pr, vr, ar, wk, lk, mk))(wn, plan.leaders, masks)
-            a = jnp.tensordot(w_seg, each, 1)
-        v1 = saturate(v + (a + dist) * cfg.dt, cfg.max_speed)
-        p1 = p + 0.5 * (v + v1) * cfg.dt
-        return (p1, v1), (p1, v1, (v1 - v) / cfg.dt)
-
-    p0 = p_ref[0] if initial_error is None else p_ref[0] + initial_error
-    v0 = jnp.zeros_like(p0)
-    xs = (p_ref[:-1], v_ref[:-1], a_ref[:-1], weights, seg[:-1], disturbance)
-    _, (ps, vs, accs) = jax.lax.scan(body, (p0, v0), xs, unroll=cfg.unroll)
-    pos = jnp.concatenate([p0[None], ps])
-    vel = jnp.concatenate([v0[None], vs])
-    acc = jnp.concatenate([accs, accs[-1:]])
-    wn_t, mask_t = wn[seg], masks[seg]
-    lead_pos = jnp.take_along_axis(pos, plan.leaders[seg][:, :, None], axis=1)
-    ferr = jnp.linalg.norm(pos - jnp.einsum("tnl,tld->tnd", wn_t, lead_pos), axis=-1)
-    return Trajectory(t, pos, vel, acc, p_ref, v_ref, mask_t, plan.perms[seg], seg, u, shape, ferr)
+        p0 = jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
+    dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
+    out = integrate(cfg, prep, jnp.moveaxis(p0, 0, -1), smoothing is not None, dist, plan_batched)
+    out = jnp.moveaxis(out, -1, 0)
+    item = (0 if plan_batched else None)
+    return jax.vmap(lambda pr, pl, q, o: trajectory(cfg, pr, pl, q, o), in_axes=(item, item, 0, 0))(prep, plan, p0, out)
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "soft"))

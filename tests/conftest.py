@@ -1,11 +1,12 @@
 import os
 
-import jax
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
-jax.config.update("jax_enable_x64", True)
+from rhf_opt import runtime
+
+runtime.configure()  # the same process set-up as the CLI: float64, XLA CPU flags
 
 settings.register_profile(
     "default", max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow]
@@ -22,3 +23,21 @@ ZHAO_EDGES = [(i - 1, j - 1) for i, j in ZHAO_EDGES_1B]
 @pytest.fixture
 def zhao():
     return ZHAO_R.copy(), list(ZHAO_EDGES)
+
+
+SMALL_MISSION = {
+    "name": "small",
+    "description": "a short 2D pentagon mission for fast tests",
+    "formation": {"shape": "pentagon", "size": 1.2, "rotate_deg": 90.0, "leaders": 3},
+    "time": {"dt": 0.02, "horizon": 12.0},
+    "route": {"waypoints": [[0.0, 0.0], [4.0, 0.0], [6.0, 3.0]], "speed": 1.0},
+    "maneuver": {"transition": 0.8},
+    "reorganization": {"max": 2, "switch_times": [3.0, 6.0]},
+}
+
+
+@pytest.fixture
+def small_mission():
+    from rhf_opt.mission import mission_from_dict
+
+    return mission_from_dict(SMALL_MISSION)

@@ -1,0 +1,176 @@
+"""Evaluate many plans or many perturbed missions in one ``vmap``, sharded over local devices.
+
+The batch axis is laid over a one-dimensional ``jax.sharding.Mesh`` of all local devices
+(``NamedSharding(mesh, P("batch"))``), so the same call uses one CPU, several GPUs, or a CPU split
+into several XLA devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2``) unchanged. The
+batch is padded to a multiple of the device count and the padding dropped from the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from .environment import Environment, signed_distance
+from .errors import MissionError
+from .mission import Mission
+from .objectives import Context, context, objective_terms, total
+from .plan import Plan, validate_plan
+from .rollout import as_device_plan, simulate_batch
+
+
+def stack(items):
+    """Stack a list of pytrees of equal structure (plans, environments) along a new batch axis."""
+    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *items)
+
+
+def _summary(ctx: Context, weights: tuple, plan, traj) -> dict:
+    w = dict(weights)
+    terms = objective_terms(ctx, w, plan, traj)
+    pos = traj.positions
+    lengths = jnp.sum(jnp.linalg.norm(jnp.diff(pos, axis=0), axis=-1), axis=0)
+    iu = jnp.triu_indices(ctx.cfg.n, 1)
+    sep = jnp.min(jnp.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)) - 2 * ctx.radius
+    env = ctx.scene.environment
+    # no obstacles (known from the shapes): skip a reduction XLA would constant-fold at length
+    empty = all(x.shape[0] == 0 for x in (env.spheres, env.cylinders, env.boxes, env.hoops)) and ctx.cfg.d == 2
+    clear = jnp.inf if empty else jnp.min(signed_distance(env, pos)) - ctx.radius
+    out = {f"term_{k}": v for k, v in terms.items()}
+    out.update(
+        objective=total(w, terms),
+        path_length_spread_m=jnp.max(lengths) - jnp.min(lengths),
+        min_separation_m=sep,
+        min_clearance_m=clear,
+        max_formation_error_m=jnp.max(traj.formation_error),
+        final_error_m=jnp.linalg.norm(jnp.mean(pos[-1], 0) - ctx.scene.waypoints[-1]),
+    )
+    return out
+
+
+@functools.partial(jax.jit, static_argnames=("ctx_static", "weights", "axes", "soft"))
+def _batched(ctx_static, weights, axes, soft, scene, plan, initial_error, disturbance, environment, smoothing):
+    cfg, radius, comm, horizon = ctx_static
+
+    plan_axis, _, _, env_axis = axes
+    batch = jax.tree_util.tree_leaves(environment)[0].shape[0] if env_axis == 0 else None
+    trajs = simulate_batch(cfg, scene, plan, plan_axis == 0, smoothing if soft else None, initial_error, disturbance, batch)
+
+    def one(plan, traj, env):
+        ctx = Context(cfg, dataclasses.replace(scene, environment=env), radius, comm, horizon)
+        return _summary(ctx, weights, plan, traj)
+
+    return jax.vmap(one, in_axes=(plan_axis, 0, env_axis))(plan, trajs, environment)
+
+
+def evaluate_batch(
+    mission: Mission,
+    plans=None,
+    *,
+    initial_errors=None,
+    disturbances=None,
+    environments: Environment | None = None,
+    switch_smoothing: float | None = None,
+    dtype=None,
+) -> dict[str, np.ndarray]:
+    """Roll out and score a batch in one vmapped, sharded, jit-compiled call.
+
+    Args:
+        mission: the mission.
+        plans: one :class:`Plan` (shared by the batch), a list of plans, or a Plan whose every leaf
+            has a leading batch axis (see :func:`stack`). Default: the mission's initial plan.
+        initial_errors: (B, n, d) initial position errors.
+        disturbances: (B, steps, n, d) acceleration disturbances.
+        environments: an Environment whose arrays have a leading batch axis (e.g. random forests
+            of equal size, see :func:`stack`).
+        switch_smoothing: as in :func:`rhf_opt.rollout`.
+        dtype: floating dtype of the computation (default JAX's default float; float32 halves the
+            memory of large batches).
+
+    Returns:
+        NumPy arrays of shape (B,): ``objective``, ``term_<name>`` for every weighted term,
+        ``path_length_spread_m``, ``min_separation_m``, ``min_clearance_m``,
+        ``max_formation_error_m``, ``final_error_m``.
+    """
+    from .plan import initial_plan
+
+    dtype = dtype or jnp.result_type(float)
+    if plans is None:
+        plans = initial_plan(mission)
+    if isinstance(plans, (list, tuple)):
+        if not plans:
+            raise MissionError("plans: the list of plans is empty")
+        plans = stack([validate_plan(mission, p) for p in plans])
+        plan_axis = 0
+    elif np.ndim(plans.waypoint_times) == 2:
+        plan_axis = 0
+        for b in range(np.shape(plans.waypoint_times)[0]):
+            validate_plan(mission, jax.tree_util.tree_map(lambda x: np.asarray(x)[b], plans))
+    else:
+        plans, plan_axis = validate_plan(mission, plans), None
+    sizes = {}
+    if plan_axis == 0:
+        sizes["plans"] = np.shape(plans.waypoint_times)[0]
+    n, d, steps = mission.n, mission.d, mission.steps
+    arrays = {}
+    for name, value, shape in (
+        ("initial_errors", initial_errors, (n, d)),
+        ("disturbances", disturbances, (steps, n, d)),
+    ):
+        if value is None:
+            arrays[name] = None
+            continue
+        a = np.asarray(value, dtype=np.float64)
+        if a.ndim != len(shape) + 1 or a.shape[1:] != shape:
+            raise MissionError(f"{name}: expected shape (B,) + {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise MissionError(f"{name}: contains non-finite values")
+        arrays[name], sizes[name] = a, a.shape[0]
+    env = mission.environment
+    if environments is not None:
+        batch_env = np.shape(environments.cylinders)[0]
+        for f in dataclasses.fields(Environment):
+            got, ref = np.shape(getattr(environments, f.name)), np.shape(getattr(env, f.name))
+            if len(got) != len(ref) + 1 or got[0] != batch_env or got[2:] != ref[1:]:
+                raise MissionError(f"environments.{f.name}: expected shape (B, count) + {ref[1:]}, got {got}")
+        sizes["environments"], env = batch_env, environments
+    if not sizes:
+        raise MissionError("evaluate_batch: nothing is batched; pass several plans, initial_errors, disturbances or environments")
+    if len(set(sizes.values())) != 1:
+        raise MissionError(f"evaluate_batch: batch sizes disagree: {sizes}")
+    batch = next(iter(sizes.values()))
+
+    devices = jax.devices()
+    padded = -(-batch // len(devices)) * len(devices)
+    mesh = Mesh(np.array(devices), ("batch",))
+    sharded = NamedSharding(mesh, PartitionSpec("batch"))
+    replicated = NamedSharding(mesh, PartitionSpec())
+
+    def put(x, batched, integer=False):
+        if x is None:
+            return None
+        x = jnp.asarray(x, jnp.int32 if integer else dtype)
+        if not batched:
+            return jax.device_put(x, replicated)
+        pad = [(0, padded - batch)] + [(0, 0)] * (x.ndim - 1)
+        return jax.device_put(jnp.pad(x, pad, mode="edge"), sharded)
+
+    dev_plan = as_device_plan(plans, dtype)
+    dev_plan = Plan(*(put(getattr(dev_plan, f.name), plan_axis == 0, f.name in ("leaders", "perms"))
+                      for f in dataclasses.fields(Plan)))
+    dev_env = jax.tree_util.tree_map(lambda x: put(x, environments is not None), env)
+    ie, dist = put(arrays["initial_errors"], True), put(arrays["disturbances"], True)
+    axes = (plan_axis, None if ie is None else 0, None if dist is None else 0, 0 if environments is not None else None)
+    ctx = context(mission)
+    sc = jax.tree_util.tree_map(lambda x: put(x, False), dataclasses.replace(ctx.scene, environment=mission.environment))
+    weights = tuple(sorted((k, float(v)) for k, v in mission.weights.items()))
+    smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
+    out = _batched(
+        (ctx.cfg, ctx.radius, ctx.comm_range, ctx.horizon), weights, axes, switch_smoothing is not None,
+        sc, dev_plan, ie, dist, dev_env, smoothing,
+    )
+    return {k: np.asarray(v)[:batch] for k, v in out.items()}

@@ -1,0 +1,77 @@
+"""Hard numbers from a trajectory (NumPy): what users report and what the paper's tables show."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .environment import signed_distance
+from .mission import Mission
+from .plan import Plan, segment_formations
+from .rollout import Trajectory
+
+#: Distance (m) within which the formation centre counts as having reached a waypoint.
+WAYPOINT_TOLERANCE = 0.5
+
+
+def _arrival_time(t: np.ndarray, centre: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
+    """First time after which the centre stays within ``tol`` of ``goal``, or None."""
+    far = np.linalg.norm(centre - goal, axis=1) > tol
+    if far[-1]:
+        return None
+    last_far = np.flatnonzero(far)
+    return float(t[last_far[-1] + 1]) if last_far.size else float(t[0])
+
+
+def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: float | None = None) -> dict:
+    """Per-drone path length and mean speed, spreads, mission time, clearance, separation,
+    collisions, follower formation error, det(Omega_FF) per segment and waypoints reached.
+
+    Mission time is when the formation centre settles within ``WAYPOINT_TOLERANCE`` of the final
+    waypoint (the horizon if it never does); mean speed is path length over mission time.
+    A collision is an agent pair closer than two body radii, or an agent whose body touches an
+    obstacle, at any time (each pair or agent-obstacle contact counted once).
+    """
+    tr = {k: np.asarray(v) for k, v in vars(trajectory).items()}
+    t, pos = tr["t"], tr["positions"]
+    n = pos.shape[1]
+    steps = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
+    lengths = steps.sum(axis=0)
+    centre = pos.mean(axis=1)
+    arrival = _arrival_time(t, centre, mission.waypoints[-1], WAYPOINT_TOLERANCE)
+    mission_time = arrival if arrival is not None else float(t[-1])
+    # after arrival the formation hovers: count the path up to the mission time only
+    upto = max(1, int(round(mission_time / mission.dt)))
+    lengths = steps[:upto].sum(axis=0)
+    speeds = lengths / max(mission_time, 1e-9)
+    gaps = np.asarray(signed_distance(mission.environment, pos)) - mission.vehicle.radius
+    iu = np.triu_indices(n, 1)
+    pair = np.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)
+    reached, k = [], 0
+    near = np.linalg.norm(centre[:, None, :] - mission.waypoints[None], axis=-1) <= WAYPOINT_TOLERANCE
+    for w in range(len(mission.waypoints)):  # in order: each waypoint after the previous one
+        hits = np.flatnonzero(near[k:, w])
+        reached.append(bool(hits.size))
+        k = k + int(hits[0]) if hits.size else k
+    dets = [float(np.linalg.det(f.stress[np.ix_(f.followers, f.followers)])) if f.followers else 1.0
+            for f in segment_formations(mission, plan)]
+    switches = np.asarray(plan.switch_times)
+    return {
+        "path_length_m": lengths.round(4).tolist(),
+        "path_length_spread_m": float(lengths.max() - lengths.min()),
+        "mean_speed_mps": speeds.round(4).tolist(),
+        "mean_speed_spread_mps": float(speeds.max() - speeds.min()),
+        "mission_time_s": mission_time,
+        "min_clearance_m": float(gaps.min()) if mission.environment.n_obstacles or mission.d == 3 and np.isfinite(gaps.min()) else None,
+        "min_separation_m": float(pair.min() - 2 * mission.vehicle.radius),
+        "collisions": int(np.sum((pair < 2 * mission.vehicle.radius).any(axis=0)) + np.sum((gaps < 0).any(axis=0))),
+        "n_reorganizations": int(len(switches)),
+        "switch_times_s": switches.round(4).tolist(),
+        "det_omega_ff": dets,
+        "det_omega_ff_min": float(min(dets)),
+        "max_formation_error_m": float(tr["formation_error"].max()),
+        "max_tracking_error_m": float(np.linalg.norm(pos - tr["references"], axis=-1).max()),
+        "max_speed_mps": float(np.linalg.norm(tr["velocities"], axis=-1).max()),
+        "reached_all_waypoints": bool(all(reached)),
+        "waypoints_reached": reached,
+        "objective": None if objective is None else float(objective),
+    }

@@ -1,0 +1,174 @@
+"""The objective phi(G, r, E) as a weighted sum of pure, differentiable terms (MODEL.md section 5).
+
+Every term maps ``(ctx, plan, trajectory)`` to a scalar, where ``ctx`` holds the mission's
+static numbers and arrays. Terms are penalties (lower is better) in natural units:
+
+========================  ===================================================================
+mission_time              arrival time at the final waypoint (s)
+path_length_spread        max - min per-drone path length (m)
+path_length_std           standard deviation of the per-drone path lengths (m)
+speed_spread              max - min per-drone mean speed (m/s) over the mission time
+waypoints                 mean squared distance of the formation centre from each waypoint at
+                          its arrival time, plus arrival after the horizon (m^2, s^2)
+clearance                 mean squared shortfall of obstacle clearance below a 0.1 m margin (m^2)
+separation                mean squared shortfall of pairwise distance below 2 radius + 0.1 m
+front                     followers' minus leaders' mean position along the heading, over the
+                          shape's scale (negative when the leaders are at the front)
+communication             mean squared excess of follower-leader distances over comm_range (m^2)
+distortion                distance of each keyframe's shape part from a scaled rotation (0 for a
+                          similarity; relative Frobenius norm of S^T S - (tr S^T S / d) I)
+effort                    mean squared acceleration (m^2/s^4)
+limits                    mean squared excess of reference speed over 95% of max_speed and of
+                          actual speed/acceleration over their limits
+formation_error           mean squared follower formation error |p_i - sum_j w_ij p_j| (m^2)
+========================  ===================================================================
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .environment import signed_distance
+from .mission import DEFAULT_WEIGHTS
+from .rollout import Config, Scene, Trajectory
+
+CLEARANCE_MARGIN = 0.1
+SEPARATION_MARGIN = 0.1
+#: At most this many time samples enter the O(n^2) separation term.
+SEPARATION_SAMPLES = 400
+
+
+class Context(NamedTuple):
+    cfg: Config
+    scene: Scene
+    radius: float
+    comm_range: float
+    horizon: float
+
+
+def _norm(x):
+    return jnp.sqrt(jnp.sum(x * x, -1) + 1e-12)
+
+
+def path_lengths(traj: Trajectory):
+    """Per-drone path length (n,)."""
+    return jnp.sum(_norm(jnp.diff(traj.positions, axis=0)), axis=0)
+
+
+def mission_time(ctx, plan, traj):
+    return plan.waypoint_times[-1]
+
+
+def path_length_spread(ctx, plan, traj):
+    lengths = path_lengths(traj)
+    return jnp.max(lengths) - jnp.min(lengths)
+
+
+def path_length_std(ctx, plan, traj):
+    return jnp.std(path_lengths(traj))
+
+
+def speed_spread(ctx, plan, traj):
+    speeds = path_lengths(traj) / plan.waypoint_times[-1]
+    return jnp.max(speeds) - jnp.min(speeds)
+
+
+def waypoints(ctx, plan, traj):
+    idx = jnp.clip(jnp.round(plan.waypoint_times / ctx.cfg.dt).astype(jnp.int32), 0, ctx.cfg.steps)
+    centre = jnp.mean(traj.positions[idx], axis=1)
+    late = jax.nn.relu(plan.waypoint_times[-1] - ctx.horizon + 1.0)
+    return jnp.mean(jnp.sum((centre - ctx.scene.waypoints) ** 2, -1)) + late**2
+
+
+def clearance(ctx, plan, traj):
+    gap = signed_distance(ctx.scene.environment, traj.positions) - ctx.radius
+    return jnp.mean(jax.nn.relu(CLEARANCE_MARGIN - gap) ** 2)
+
+
+def _pairwise(traj, cfg):
+    stride = max(1, cfg.steps // SEPARATION_SAMPLES)
+    p = traj.positions[::stride]
+    iu = jnp.triu_indices(cfg.n, 1)
+    return _norm(p[:, iu[0]] - p[:, iu[1]])
+
+
+def separation(ctx, plan, traj):
+    return jnp.mean(jax.nn.relu(2 * ctx.radius + SEPARATION_MARGIN - _pairwise(traj, ctx.cfg)) ** 2)
+
+
+def _scale(nominal):
+    return jnp.max(_norm(nominal - jnp.mean(nominal, 0)))
+
+
+def front(ctx, plan, traj):
+    proj = jnp.einsum("tnk,tk->tn", traj.positions[..., :2], traj.heading)
+    lead = traj.leader_mask
+    ahead = jnp.sum(proj * lead, 1) / jnp.sum(lead, 1) - jnp.sum(proj * (1 - lead), 1) / jnp.maximum(jnp.sum(1 - lead, 1), 1)
+    return -jnp.mean(ahead) / _scale(ctx.scene.nominal)
+
+
+def communication(ctx, plan, traj):
+    lead = traj.leader_mask
+    dist = _norm(traj.positions[:, :, None, :] - traj.positions[:, None, :, :])  # (T, n, n)
+    pair = (1 - lead)[:, :, None] * lead[:, None, :]
+    return jnp.sum(pair * jax.nn.relu(dist - ctx.comm_range) ** 2) / jnp.sum(pair)
+
+
+def distortion(ctx, plan, traj):
+    s = plan.shape_keys
+    g = jnp.swapaxes(s, 1, 2) @ s
+    iso = jnp.trace(g, axis1=1, axis2=2) / s.shape[-1]
+    dev = g - iso[:, None, None] * jnp.eye(s.shape[-1])
+    return jnp.mean(jnp.sqrt(jnp.sum(dev**2, (1, 2)) + 1e-12) / (iso + 1e-9))
+
+
+def effort(ctx, plan, traj):
+    return jnp.mean(jnp.sum(traj.accelerations**2, -1))
+
+
+def limits(ctx, plan, traj):
+    cfg = ctx.cfg
+    ref = jax.nn.relu(_norm(traj.reference_velocities) - 0.95 * cfg.max_speed)
+    speed = jax.nn.relu(_norm(traj.velocities) - cfg.max_speed)
+    acc = jax.nn.relu(_norm(traj.accelerations) - cfg.max_accel)
+    return jnp.mean(ref**2) + jnp.mean(speed**2) + jnp.mean(acc**2)
+
+
+def formation_error(ctx, plan, traj):
+    return jnp.mean(traj.formation_error**2)
+
+
+TERMS = {
+    "mission_time": mission_time,
+    "path_length_spread": path_length_spread,
+    "path_length_std": path_length_std,
+    "speed_spread": speed_spread,
+    "waypoints": waypoints,
+    "clearance": clearance,
+    "separation": separation,
+    "front": front,
+    "communication": communication,
+    "distortion": distortion,
+    "effort": effort,
+    "limits": limits,
+    "formation_error": formation_error,
+}
+assert set(TERMS) == set(DEFAULT_WEIGHTS)
+
+
+def objective_terms(ctx: Context, weights: dict, plan, traj) -> dict:
+    """Every term with a nonzero weight (a dict of scalars); pure and traceable."""
+    return {name: TERMS[name](ctx, plan, traj) for name, w in weights.items() if w != 0}
+
+
+def total(weights: dict, terms: dict):
+    return sum(weights[name] * value for name, value in terms.items())
+
+
+def context(mission) -> Context:
+    from .rollout import config, scene
+
+    return Context(config(mission), scene(mission), mission.vehicle.radius, mission.comm_range, mission.horizon)

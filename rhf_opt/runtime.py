@@ -1,0 +1,23 @@
+"""Process set-up for entry points (the CLI, benchmark scripts); the library itself sets nothing.
+
+XLA's CPU backend maps small broadcast-and-sum reductions to XNNPACK ("ynn") fusions, which on
+the batch-last rollout loop measured about 4x slower than XLA's own loop fusions (2 cores,
+256 x 5 agents x 4000 steps). ``configure()`` turns that fusion off and enables float64, and must
+run before JAX creates its CPU client (i.e. before the first JAX computation).
+"""
+
+from __future__ import annotations
+
+import os
+
+YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
+
+
+def configure(x64: bool = True) -> None:
+    """Set XLA_FLAGS (unless the user already chose a ynn setting) and JAX's float64 mode."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "ynn_fusion_type" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {YNN_OFF}".strip()
+    import jax
+
+    jax.config.update("jax_enable_x64", x64)

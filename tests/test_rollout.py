@@ -1,0 +1,176 @@
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rhf_opt import Formation, viable_role_permutations
+from rhf_opt.batch import evaluate_batch, stack
+from rhf_opt.errors import MissionError
+from rhf_opt.metrics import metrics
+from rhf_opt.mission import load_mission
+from rhf_opt.objectives import context, objective_terms, total
+from rhf_opt.plan import initial_plan
+from rhf_opt.rollout import as_device_plan, role_maps, rollout, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_exp4_followers_track_and_line_works():
+    m = load_mission(ROOT / "problems" / "exp4_pentagon.toml")
+    plan = initial_plan(m)
+    assert plan.leaders.tolist() == [[0, 1, 4], [1, 2, 3], [0, 2, 3], [0, 1, 4]]
+    traj = rollout(m, plan)
+    met = metrics(m, plan, traj)
+    # documented in the README: followers stay within 0.3 m of their stress-localized targets
+    assert met["max_formation_error_m"] < 0.3
+    assert met["collisions"] == 0 and met["reached_all_waypoints"]
+    assert met["det_omega_ff_min"] > 0.99
+    # the singular keyframe [[2,0],[0.5,0]] at t = 4 s: the references collapse onto a line
+    ref = np.asarray(traj.references)[int(round(4.0 / m.dt))]
+    centred = ref - ref.mean(0)
+    assert np.linalg.svd(centred, compute_uv=False)[1] < 1e-9
+    # no reference jumps at the switch times (re-expression): one step moves < max_speed * dt * 1.5
+    steps = np.linalg.norm(np.diff(np.asarray(traj.references), axis=0), axis=-1)
+    assert steps.max() < 1.5 * m.vehicle.max_speed * m.dt
+
+
+def test_role_maps_match_numpy_formation(small_mission):
+    m = small_mission
+    perms = viable_role_permutations(m.nominal)
+    leaders = np.array([[0, 1, 2], [1, 3, 4]])
+    perm = np.array([perms[0], perms[3]])
+    wn, mask = role_maps(jnp.asarray(m.nominal), jnp.asarray(leaders), jnp.asarray(perm))
+    for k in range(2):
+        f = Formation.create(m.nominal, leaders[k].tolist(), perm[k].tolist())
+        np.testing.assert_allclose(np.asarray(wn[k])[list(f.followers)], f.follower_map, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(wn[k])[list(f.leaders)], np.eye(3), atol=1e-12)
+
+
+def test_relabelling_keeps_references_continuous(small_mission):
+    m = small_mission
+    perms = viable_role_permutations(m.nominal)
+    plan = initial_plan(m, perms=[perms[0], perms[3], perms[7]], leaders=[[0, 1, 2], [1, 2, 3], [0, 3, 4]])
+    traj = rollout(m, plan)
+    # a relabelling without re-expression would move references by a slot spacing (1.2 m) in one
+    # step; the blended transition moves them by centimetres per step
+    steps = np.linalg.norm(np.diff(np.asarray(traj.references), axis=0), axis=-1)
+    assert steps.max() < 0.1
+    assert np.asarray(traj.slots)[-1].tolist() == list(perms[7])
+
+
+def test_batch_matches_single(small_mission):
+    m = small_mission
+    plan = initial_plan(m)
+    errors = np.random.default_rng(0).normal(scale=0.05, size=(3, m.n, m.d))
+    out = evaluate_batch(m, plan, initial_errors=errors)
+    ctx, w = context(m), dict(m.weights)
+    for b in range(3):
+        traj = rollout(m, plan, initial_error=errors[b])
+        j = total(w, objective_terms(ctx, w, as_device_plan(plan), traj))
+        np.testing.assert_allclose(out["objective"][b], float(j), rtol=1e-10)
+        np.testing.assert_allclose(out["max_formation_error_m"][b], float(traj.formation_error.max()), rtol=1e-10)
+    perms = viable_role_permutations(m.nominal)
+    plans = [plan, initial_plan(m, perms=[perms[0], perms[2], perms[5]])]
+    out = evaluate_batch(m, plans)
+    traj = rollout(m, plans[1])
+    np.testing.assert_allclose(out["max_formation_error_m"][1], float(traj.formation_error.max()), rtol=1e-10)
+
+
+def _switching_plan(m):
+    perms = viable_role_permutations(m.nominal)
+    return initial_plan(m, leaders=[[0, 1, 4], [1, 2, 3], [0, 2, 3]], perms=[perms[0], perms[0], perms[3]])
+
+
+def _loss(m, smoothing):
+    ctx, w = context(m), dict(m.weights)
+
+    def loss(keys, switch):
+        base = as_device_plan(_switching_plan(m))
+        plan = dataclasses.replace(base, shape_keys=keys, switch_times=switch)
+        traj = simulate(ctx.cfg, ctx.scene, plan, smoothing)
+        return total(w, objective_terms(ctx, w, plan, traj))
+
+    return loss
+
+
+def test_gradients_match_central_differences(small_mission):
+    m = dataclasses.replace(small_mission, weights={**small_mission.weights, "front": 1.0, "path_length_std": 1.0})
+    base = as_device_plan(_switching_plan(m))
+    loss = jax.jit(_loss(m, 0.1))
+    keys = base.shape_keys + 0.05 * jnp.asarray(np.random.default_rng(1).normal(size=base.shape_keys.shape))
+    switch = base.switch_times
+    gk, gs = jax.grad(loss, argnums=(0, 1))(keys, switch)
+    h = 1e-5
+    for idx in [(1, 0, 0), (1, 1, 0), (2, 0, 1)]:
+        e = jnp.zeros_like(keys).at[idx].set(h)
+        fd = (loss(keys + e, switch) - loss(keys - e, switch)) / (2 * h)
+        np.testing.assert_allclose(gk[idx], fd, rtol=1e-5, atol=1e-8)
+    # The references are C1 but not C2 in a switch time (the smoothstep blend starts where a grid
+    # point crosses it), so the central difference converges only linearly in h: use a small h.
+    h = 1e-6
+    for i in range(2):
+        e = jnp.zeros_like(switch).at[i].set(h)
+        fd = (loss(keys, switch + e) - loss(keys, switch - e)) / (2 * h)
+        np.testing.assert_allclose(gs[i], fd, rtol=2e-3, atol=1e-7)
+        assert abs(float(gs[i])) > 1e-6  # the smoothed switch really reaches the switch times
+
+
+def test_sharded_path_on_two_cpu_devices():
+    code = (
+        "import numpy as np, jax\n"
+        "from rhf_opt import runtime; runtime.configure()\n"
+        "assert len(jax.devices()) == 2, jax.devices()\n"
+        "from rhf_opt.mission import mission_from_dict\n"
+        "from rhf_opt.batch import evaluate_batch\n"
+        "from conftest import SMALL_MISSION\n"
+        "m = mission_from_dict(SMALL_MISSION)\n"
+        "e = np.random.default_rng(0).normal(scale=0.05, size=(5, m.n, m.d))\n"
+        "out = evaluate_batch(m, initial_errors=e)\n"
+        "ref = evaluate_batch(m, initial_errors=e[:1])\n"
+        "assert out['objective'].shape == (5,)\n"
+        "np.testing.assert_allclose(out['objective'][0], ref['objective'][0], rtol=1e-10)\n"
+        "print('ok')\n"
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               PYTHONPATH=f"{ROOT / 'tests'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.strip().endswith("ok")
+
+
+def test_batched_random_forests(small_mission):
+    from rhf_opt.environment import Environment, random_forest
+
+    m = small_mission
+    envs = [dataclasses.replace(Environment.empty(2), cylinders=random_forest(s, 4, [[1, -3], [6, 4]], keep_clear=m.waypoints, clear_radius=1.5))
+            for s in range(3)]
+    m_forest = dataclasses.replace(m, environment=envs[0])
+    out = evaluate_batch(m_forest, initial_plan(m), environments=stack(envs))
+    assert out["min_clearance_m"].shape == (3,) and np.all(np.isfinite(out["min_clearance_m"]))
+    assert len(set(np.round(out["min_clearance_m"], 9))) == 3
+
+
+def test_rollout_input_errors(small_mission):
+    m = small_mission
+    plan = initial_plan(m)
+    with pytest.raises(MissionError, match="switch_smoothing"):
+        rollout(m, plan, switch_smoothing=-1.0)
+    with pytest.raises(MissionError, match="initial_error: expected shape"):
+        rollout(m, plan, initial_error=np.zeros((2, 2)))
+    bad = dataclasses.replace(plan, perms=np.array([[0, 1, 2, 3, 4], [1, 0, 2, 3, 4], [0, 1, 2, 3, 4]]))
+    with pytest.raises(MissionError, match="segment 1: permutation \\[1, 0, 2, 3, 4\\] is not an affine symmetry"):
+        rollout(m, bad)
+    bad = dataclasses.replace(plan, leaders=np.array([[0, 1, 2], [0, 1, 2], [0, 1, 1]]))
+    with pytest.raises(MissionError, match="segment 2"):
+        rollout(m, bad)
+    bad = dataclasses.replace(plan, switch_times=np.array([6.0, 3.0]))
+    with pytest.raises(MissionError, match="increase strictly"):
+        rollout(m, bad)
+    with pytest.raises(MissionError, match="nothing is batched"):
+        evaluate_batch(m, plan)
