@@ -9,8 +9,9 @@ leaders' *simulated* states: with the normalized directed stress (weights summin
 
 At a switch time the leader set, roles and topology change; the maneuver is re-expressed
 (maneuver.relabel_transforms) so that no reference jumps. With ``switch_smoothing = tau`` the
-roles blend through logistic weights of width tau seconds, so gradients reach the switch times;
-``None`` gives hard switches (used for every reported result).
+role arrays (follower weights, leader selection, leader mask) blend through logistic weights of
+width tau seconds, so gradients reach the switch times; ``None`` gives hard switches (used for
+every reported result).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class Config(NamedTuple):
     max_accel: float
     maneuver: str
     transition: float
-    unroll: int = 4
+    unroll: int = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,7 +83,7 @@ jax.tree_util.register_dataclass(
 )
 
 
-def config(mission: Mission, unroll: int = 4) -> Config:
+def config(mission: Mission, unroll: int = 2) -> Config:
     g, v = mission.gains, mission.vehicle
     return Config(
         mission.n, mission.d, mission.steps, mission.dt, g.kp_leader, g.kv_leader, g.kp_follower,
@@ -155,24 +156,25 @@ def _derivative(x, dt):
 def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, select_t, mask):
     """Commanded accelerations (n, d, B) of all agents under one segment's roles.
 
-    Batch-last layout: states are (n, d, B) and every role array carries a trailing batch axis
-    (size 1 broadcasts). ``select_t`` (n, n_l, B) is the transposed one-hot selection of the
+    Batch-last layout: states are (n, d) or (n, d, B), and role arrays carry the same trailing
+    batch axis or none (broadcast). ``select_t`` (n, n_l, B) is the transposed one-hot selection of the
     leaders, ``wn`` (n, n_l, B) the follower weights (see :func:`role_maps`), ``mask`` (n, B) the
     leader mask. The weighted sums are fused broadcast-and-sums, O(n n_l d B): on CPU that is
     several times cheaper inside the loop than dots or gathers, and the batch axis is contiguous.
     """
     a_lead = saturate(ar + cfg.kp_leader * (pr - p) + cfg.kv_leader * (vr - v), cfg.max_accel, axis=1)
 
-    def through_leaders(x):  # sum_l wn[i, l] x[leader l]
-        lead = jnp.sum(select_t[:, :, None, :] * x[:, None, :, :], axis=0)  # (n_l, d, B)
-        return jnp.sum(wn[:, :, None, :] * lead[None], axis=1)
-
+    # sum_l wn[i, l] x[leader l] for x = p, v, a_lead at once: two reductions per step
+    x = jnp.concatenate([p, v, a_lead], axis=1)
+    lead = jnp.sum(jnp.expand_dims(select_t, 2) * jnp.expand_dims(x, 1), axis=0)  # (n_l, 3d[, B])
+    target = jnp.sum(jnp.expand_dims(wn, 2) * lead[None], axis=1)
+    d = p.shape[1]
     a_fol = (
-        cfg.kp_follower * (through_leaders(p) - p)
-        + cfg.kv_follower * (through_leaders(v) - v)
-        + through_leaders(a_lead)
+        cfg.kp_follower * (target[:, :d] - p)
+        + cfg.kv_follower * (target[:, d : 2 * d] - v)
+        + target[:, 2 * d :]
     )
-    return jnp.where(mask[:, None, :] > 0, a_lead, saturate(a_fol, cfg.max_accel, axis=1))
+    return jnp.where(jnp.expand_dims(mask, 1) > 0, a_lead, saturate(a_fol, cfg.max_accel, axis=1))
 
 
 class Prepared(NamedTuple):
@@ -212,59 +214,54 @@ def prepare(cfg: Config, sc: Scene, plan: Plan, smoothing=None) -> Prepared:
     return Prepared(t, p_ref, v_ref, _derivative(v_ref, cfg.dt), seg, u, shape, wn, masks, select_t, weights)
 
 
-def _last(x, batched: bool):
-    """Move a leading batch axis to the end, or add a trailing axis of size 1."""
-    return jnp.moveaxis(x, 0, -1) if batched else x[..., None]
+def _last(x, batched: bool, state_batched: bool):
+    """Move a leading batch axis to the end; broadcastable trailing axis when only the state is batched."""
+    if batched:
+        return jnp.moveaxis(x, 0, -1)
+    return x[..., None] if state_batched else x
 
 
-def integrate(cfg: Config, prep: Prepared, p0, smoothing: bool = False, disturbance=None,
-              plan_batched: bool = False):
+def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: bool = False):
     """The closed loop of leaders and followers over the grid, batch-last.
+
+    Each step uses the role arrays blended by ``prep.weights``: with hard switches (one-hot
+    weights) exactly the active segment's roles; with smoothed switches a logistic blend of the
+    neighbouring segments' follower weights, leader selections and leader masks, which is smooth
+    in the switch times and costs no more than a hard step.
 
     Args:
         prep: :func:`prepare` output, with a leading batch axis on every leaf if ``plan_batched``.
-        p0: (n, d, B) initial positions (agents start at rest).
-        smoothing: blend all segments' roles by ``prep.weights`` (smoothed switches) instead of
-            streaming the active segment's roles (hard switches).
-        disturbance: (steps, n, d, B) acceleration disturbance, or None.
+        p0: (n, d) or (n, d, B) initial positions (agents start at rest).
+        disturbance: (steps, n, d[, B]) acceleration disturbance, or None.
 
     Returns:
-        (steps, n, 2d, B): positions and velocities after each step.
+        (steps, n, 2d[, B]): positions and velocities after each step.
     """
     d, n_l = cfg.d, prep.wn.shape[-1]
-    b = plan_batched
-    columns = [_last(x[..., :-1, :, :], b) for x in (prep.p_ref, prep.v_ref, prep.a_ref)]  # (T-1, n, d, B')
-    if not smoothing:
-        seg = prep.seg[..., :-1]
-        if b:
-            pick = jax.vmap(lambda a, k: a[k])
-            roles = [pick(prep.wn, seg), pick(prep.select_t, seg), pick(prep.masks, seg)[..., None]]
-        else:
-            roles = [prep.wn[seg], prep.select_t[seg], prep.masks[seg][..., None]]
-        columns += [_last(r, b) for r in roles]
-    # One (n, F, B') slab per step: a single slice per step in the loop.
-    xs = (jnp.concatenate(columns, axis=2), disturbance)
-    if smoothing:
-        xs = xs + (_last(prep.weights[..., :-1, :], b),)  # (T-1, K, B')
-        seg_maps = tuple(_last(x, b) for x in (prep.wn, prep.select_t, prep.masks))  # (K, ..., B')
+    b, sb = plan_batched, p0.ndim == 3
+    w = prep.weights[..., :-1, :]  # (T-1, K)
+    roles = [jnp.einsum("...tk,...kij->...tij", w, prep.wn), jnp.einsum("...tk,...kij->...tij", w, prep.select_t),
+             jnp.einsum("...tk,...ki->...ti", w, prep.masks)[..., None]]
+    refs = [x[..., :-1, :, :] for x in (prep.p_ref, prep.v_ref, prep.a_ref)]
+    # One (n, F[, B]) slab per step: a single slice per step in the loop.
+    slab = jnp.concatenate([_last(x, b, sb) for x in refs + roles], axis=2)
 
     def body(state, x):
         p, v = state
-        slab, dist = x[0], x[1]
-        pr, vr, ar = slab[:, :d], slab[:, d : 2 * d], slab[:, 2 * d : 3 * d]
-        if not smoothing:
-            c = 3 * d
-            a = _accelerations(cfg, p, v, pr, vr, ar, slab[:, c : c + n_l], slab[:, c + n_l : c + 2 * n_l], slab[:, c + 2 * n_l])
-        else:
-            wn, sel, masks = seg_maps
-            a = sum(x[2][k] * _accelerations(cfg, p, v, pr, vr, ar, wn[k], sel[k], masks[k]) for k in range(wn.shape[0]))
+        x, dist = x
+        c = 3 * d
+        a = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c],
+                           x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l])
         if dist is not None:
             a = a + dist
         v1 = saturate(v + a * cfg.dt, cfg.max_speed, axis=1)
         p1 = p + 0.5 * (v + v1) * cfg.dt
         return (p1, v1), jnp.concatenate([p1, v1], 1)
 
-    _, out = jax.lax.scan(body, (p0, jnp.zeros_like(p0)), xs, unroll=cfg.unroll)
+    # Recompute each step in the backward pass instead of stacking every intermediate: fewer,
+    # larger kernels per step (measured faster for value-and-gradient on CPU).
+    body = jax.checkpoint(body, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
+    _, out = jax.lax.scan(body, (p0, jnp.zeros_like(p0)), (slab, disturbance), unroll=cfg.unroll)
     return out
 
 
@@ -300,8 +297,7 @@ def simulate(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=N
     """
     prep = prepare(cfg, sc, plan, smoothing)
     p0 = prep.p_ref[0] if initial_error is None else prep.p_ref[0] + initial_error
-    dist = None if disturbance is None else disturbance[..., None]
-    out = integrate(cfg, prep, p0[..., None], smoothing is not None, dist)[..., 0]
+    out = integrate(cfg, prep, p0, disturbance)
     return trajectory(cfg, prep, plan, p0, out)
 
 
@@ -321,7 +317,7 @@ def simulate_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoot
     else:
         p0 = jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
     dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
-    out = integrate(cfg, prep, jnp.moveaxis(p0, 0, -1), smoothing is not None, dist, plan_batched)
+    out = integrate(cfg, prep, jnp.moveaxis(p0, 0, -1), dist, plan_batched)
     out = jnp.moveaxis(out, -1, 0)
     item = (0 if plan_batched else None)
     return jax.vmap(lambda pr, pl, q, o: trajectory(cfg, pr, pl, q, o), in_axes=(item, item, 0, 0))(prep, plan, p0, out)

@@ -1,0 +1,225 @@
+"""Benchmark of the differentiable rollout; prints one JSON object as its last line.
+
+Timed on a 2D pentagon mission with three reorganizations (new leaders and a relabelling by a
+symmetry), the follower law, and a forest of cylinders entering the objective:
+
+* ``jax_fwd_s``: the jit-compiled rollout and its full objective (float64), median of repeats.
+* ``jax_value_and_grad_s``: objective and its gradient with respect to the shape keyframes,
+  waypoint times and switch times, with smoothed switches (float64).
+* ``numpy_fwd_s``: a plain NumPy loop over the steps of the same model (leader PD law, follower
+  law with the follower map from the NumPy stress code, the same smooth limits and integrator)
+  plus the same objective terms. It integrates the references that rhf_opt computes once, and
+  their cost is not counted: the speedup is conservative. The two trajectories are compared.
+* ``vmap_*``: many perturbed missions (initial errors) in one batch-last call, float32
+  (``evaluate_batch``'s dtype option), forward and gradient of the summed objective.
+* ``grad_fd_max_rel_err``: largest relative gap between the gradient and central differences.
+* ``scaling``: forward time for 5, 20, 50 and 100 agents (random shapes, 3 leaders).
+
+    python scripts/bench_rollout.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+from rhf_opt import runtime
+
+runtime.configure()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rhf_opt import Formation, viable_role_permutations  # noqa: E402
+from rhf_opt.mission import mission_from_dict  # noqa: E402
+from rhf_opt.objectives import context, objective_terms, total  # noqa: E402
+from rhf_opt.plan import initial_plan  # noqa: E402
+from rhf_opt.rollout import as_device_plan, config, prepare, scene, simulate, simulate_batch  # noqa: E402
+
+
+def bench_mission(steps: int, nominal=None, n_leaders=3):
+    route = [[0.0, 0.0], [12.0, 0.0], [18.0, 8.0], [10.0, 16.0], [0.0, 14.0]]
+    data = {
+        "name": "bench",
+        "formation": {"shape": "pentagon", "size": 1.2, "rotate_deg": 90.0, "leaders": n_leaders},
+        "time": {"dt": 0.01, "horizon": steps * 0.01},
+        "route": {"waypoints": route, "speed": 1.2},
+        "reorganization": {"max": 3, "switch_times": [8.0, 16.0, 26.0]},
+        "obstacles": [{"type": "cylinder", "center": [c, 5.0], "radius": 0.4} for c in (4.0, 8.0, 14.0)],
+        "objective": {"front": 1.0, "path_length_std": 1.0},
+    }
+    if nominal is not None:
+        data["formation"] = {"nominal": np.asarray(nominal).tolist(), "leaders": n_leaders}
+    return mission_from_dict(data)
+
+
+def bench_plan(m):
+    if m.n == 5:
+        perms = viable_role_permutations(m.nominal)
+        return initial_plan(m, leaders=[[0, 1, 4], [1, 2, 3], [0, 2, 3], [2, 3, 4]],
+                            perms=[perms[0], perms[0], perms[2], perms[2]])
+    n = m.n
+    return initial_plan(m, leaders=[[0, 1, 2], [1, 2, 3], [2, 3, 4], [0, 3, 4]], perms=[list(range(n))] * 4)
+
+
+def median_s(fn, *args, repeats=10):
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def _sat(x, limit):
+    q = np.sum(x * x, -1, keepdims=True) / limit**2
+    return x / (1.0 + q**4) ** 0.125
+
+
+def numpy_rollout(m, plan, prep):
+    """The model as a plain per-step NumPy loop (independent of the JAX code path)."""
+    g, veh, dt = m.gains, m.vehicle, m.dt
+    segs = []
+    for lead, perm in zip(plan.leaders, plan.perms):
+        f = Formation.create(m.nominal, lead.tolist(), perm.tolist())
+        segs.append((list(f.leaders), list(f.followers), f.follower_map))
+    p_ref, v_ref, a_ref = (np.asarray(x) for x in (prep.p_ref, prep.v_ref, prep.a_ref))
+    seg = np.asarray(prep.seg)
+    p, v = p_ref[0].copy(), np.zeros_like(p_ref[0])
+    out = [p.copy()]
+    for j in range(m.steps):
+        lead, fol, w = segs[seg[j]]
+        a = _sat(a_ref[j] + g.kp_leader * (p_ref[j] - p) + g.kv_leader * (v_ref[j] - v), veh.max_accel)
+        a_fol = g.kp_follower * (w @ p[lead] - p[fol]) + g.kv_follower * (w @ v[lead] - v[fol]) + w @ a[lead]
+        a[fol] = _sat(a_fol, veh.max_accel)
+        v1 = _sat(v + a * dt, veh.max_speed)
+        p = p + 0.5 * (v + v1) * dt
+        v = v1
+        out.append(p.copy())
+    pos = np.array(out)
+    # the same objective terms, in NumPy
+    lengths = np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum(0)
+    cyl = m.environment.cylinders
+    gap = np.min(np.linalg.norm(pos[..., None, :2] - cyl[:, :2], axis=-1) - cyl[:, 2], -1) - veh.radius
+    iu = np.triu_indices(m.n, 1)
+    pair = np.linalg.norm(pos[:: max(1, m.steps // 400), iu[0]] - pos[:: max(1, m.steps // 400), iu[1]], axis=-1)
+    objective = (
+        (lengths.max() - lengths.min()) + lengths.std()
+        + 100 * np.mean(np.maximum(0.1 - gap, 0) ** 2)
+        + 100 * np.mean(np.maximum(2 * veh.radius + 0.1 - pair, 0) ** 2)
+    )
+    return pos, objective
+
+
+def loss_fn(m, smoothing=None, unroll=None):
+    ctx = context(m)
+    if unroll is not None:
+        ctx = ctx._replace(cfg=config(m, unroll))
+    w = dict(m.weights)
+
+    def loss(plan, free):
+        plan = dataclasses.replace(plan, shape_keys=free[0], waypoint_times=free[1], switch_times=free[2])
+        traj = simulate(ctx.cfg, ctx.scene, plan, smoothing)
+        return total(w, objective_terms(ctx, w, plan, traj))
+
+    return loss
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="the issue's settings, under 60 s on 2 cores")
+    parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--batch", type=int, default=256)
+    args = parser.parse_args()
+    steps, batch = args.steps, max(args.batch, 256 if args.quick else args.batch)
+    repeats = 10 if args.quick else 30
+
+    m = bench_mission(steps)
+    plan = bench_plan(m)
+    dplan = as_device_plan(plan)
+    free = (dplan.shape_keys, dplan.waypoint_times, dplan.switch_times)
+    fwd = jax.jit(loss_fn(m))
+    jax_fwd = median_s(fwd, dplan, free, repeats=repeats)
+    vg = jax.jit(jax.value_and_grad(loss_fn(m, smoothing=0.1), argnums=1))
+    jax_vg = median_s(vg, dplan, free, repeats=repeats)
+
+    cfg, sc = config(m), scene(m)
+    prep = jax.jit(lambda p: prepare(cfg, sc, p))(dplan)
+    t = time.perf_counter()
+    np_pos, np_obj = numpy_rollout(m, plan, prep)
+    numpy_fwd = time.perf_counter() - t
+    traj = jax.jit(lambda p: simulate(cfg, sc, p))(dplan)
+    traj_gap = float(np.abs(np.asarray(traj.positions) - np_pos).max())
+
+    # gradient against central differences (float64, smoothed switches)
+    loss = jax.jit(loss_fn(m, smoothing=0.1))
+    _, grads = vg(dplan, free)
+    rel = []
+    for part, idx, h in [(0, (1, 0, 0), 1e-5), (0, (2, 1, 0), 1e-5), (1, (2,), 1e-5), (2, (1,), 1e-6)]:
+        e = [jnp.zeros_like(x) for x in free]
+        e[part] = e[part].at[idx].set(h)
+        plus = tuple(x + y for x, y in zip(free, e))
+        minus = tuple(x - y for x, y in zip(free, e))
+        fd = float((loss(dplan, plus) - loss(dplan, minus)) / (2 * h))
+        rel.append(abs(float(grads[part][idx]) - fd) / max(abs(fd), 1e-9))
+
+    # batched: many perturbed missions, float32, batch-last loop
+    f32 = jnp.float32
+    ctx = context(m)
+    sc32 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), ctx.scene)
+    ctx32 = ctx._replace(scene=sc32)
+    plan32 = as_device_plan(plan, f32)
+    w = dict(m.weights)
+    errors = jnp.asarray(np.random.default_rng(0).normal(scale=0.05, size=(batch, m.n, m.d)), f32)
+
+    def batch_objective(keys, errs):
+        p = dataclasses.replace(plan32, shape_keys=keys)
+        trajs = simulate_batch(ctx.cfg, sc32, p, False, None, errs)
+        per = jax.vmap(lambda tr: total(w, objective_terms(ctx32, w, p, tr)))(trajs)
+        return jnp.sum(per)
+
+    vfwd = median_s(jax.jit(batch_objective), plan32.shape_keys, errors, repeats=max(3, repeats // 3))
+    vgrad = median_s(jax.jit(jax.grad(batch_objective)), plan32.shape_keys, errors, repeats=max(3, repeats // 3))
+    agent_steps = batch * m.n * steps
+
+    scaling = {}
+    rng = np.random.default_rng(1)
+    for n in (5, 20, 50, 100):
+        nominal = None if n == 5 else rng.uniform(-0.6 * np.sqrt(n), 0.6 * np.sqrt(n), size=(n, 2))
+        mn = bench_mission(steps, nominal)
+        scaling[str(n)] = median_s(jax.jit(loss_fn(mn)), as_device_plan(bench_plan(mn)),
+                                   free if n == 5 else _free(bench_plan(mn)), repeats=max(3, repeats // 3))
+
+    out = {
+        "agents": m.n,
+        "steps": steps,
+        "numpy_fwd_s": numpy_fwd,
+        "jax_fwd_s": jax_fwd,
+        "jax_value_and_grad_s": jax_vg,
+        "speedup_fwd_vs_numpy": numpy_fwd / jax_fwd,
+        "numpy_vs_jax_max_position_gap_m": traj_gap,
+        "numpy_objective": float(np_obj),
+        "vmap_batch": batch,
+        "vmap_dtype": "float32",
+        "vmap_fwd_s": vfwd,
+        "vmap_grad_s": vgrad,
+        "vmap_fwd_agent_steps_per_s": agent_steps / vfwd,
+        "vmap_grad_agent_steps_per_s": agent_steps / vgrad,
+        "grad_fd_max_rel_err": max(rel),
+        "scaling": scaling,
+        "device": str(jax.devices()[0]),
+    }
+    print(json.dumps(out))
+
+
+def _free(plan):
+    d = as_device_plan(plan)
+    return (d.shape_keys, d.waypoint_times, d.switch_times)
+
+
+if __name__ == "__main__":
+    main()
