@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
+
+import numpy as np
 
 from . import __version__
 from .errors import FormationError, MissionError
@@ -51,6 +54,113 @@ def _binom(n: int, k: int) -> int:
     return comb(n, k)
 
 
+def _load(path):
+    from .mission import load_mission
+
+    return load_mission(path)
+
+
+def _run_dir_mission(run_dir: Path):
+    """The mission a run folder was made from (its copy of the TOML), or None."""
+    path = run_dir / "mission.toml"
+    return _load(path) if path.is_file() else None
+
+
+def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True) -> None:
+    from .io import read_trajectories, write_run
+    from .plotting import plot_run
+
+    write_run(out, mission, plan, traj, met)
+    if figures:
+        plot_run(read_trajectories(out / "trajectories.csv"), out, mission, np.asarray(plan.switch_times).tolist())
+
+
+def _summary(met: dict) -> str:
+    keys = ["method", "objective", "path_length_spread_m", "mean_speed_spread_mps", "mission_time_s",
+            "min_clearance_m", "min_separation_m", "collisions", "n_reorganizations", "reached_all_waypoints",
+            "wall_time_s"]
+    return json.dumps({k: met.get(k) for k in keys if k in met})
+
+
+def _cmd_optimize(args) -> int:
+    from .io import prepare_output
+    from .optimize import optimize
+
+    mission = _load(args.mission)
+    out = prepare_output(args.out, args.force)
+    res = optimize(mission, args.method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
+    _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+    if res.interrupted:
+        print("rhf-opt: interrupted; wrote the best plan found so far", file=sys.stderr)
+    print(_summary(res.metrics))
+    return 0
+
+
+TABLE_ROWS = [
+    ("Path length (m)", "path_length_m"),
+    ("Mean speed (m/s)", "mean_speed_mps"),
+]
+
+
+def compare_table(results: dict) -> str:
+    """Markdown in the layout of the paper's Tables I and II, one row per method."""
+    n = len(next(iter(results.values()))["path_length_m"])
+    lines = []
+    for title, key in TABLE_ROWS:
+        lines.append(f"| {title} | " + " | ".join(f"Drone {i}" for i in range(n)) + " | spread |")
+        lines.append("|---" * (n + 2) + "|")
+        for method, met in results.items():
+            vals = met[key]
+            lines.append(f"| {method} | " + " | ".join(f"{v:.2f}" for v in vals) + f" | {max(vals) - min(vals):.2f} |")
+        lines.append("")
+    lines.append("| method | objective | mission time (s) | collisions | min clearance (m) | min separation (m) | reorganizations | all waypoints |")
+    lines.append("|---|---|---|---|---|---|---|---|")
+    for method, met in results.items():
+        clear = "n/a" if met["min_clearance_m"] is None else f"{met['min_clearance_m']:.2f}"
+        lines.append(f"| {method} | {met['objective']:.4f} | {met['mission_time_s']:.2f} | {met['collisions']} | {clear} | "
+                     f"{met['min_separation_m']:.2f} | {met['n_reorganizations']} | {met['reached_all_waypoints']} |")
+    return "\n".join(lines) + "\n"
+
+
+def _cmd_compare(args) -> int:
+    from .io import clean_metrics, prepare_output, write_json
+    from .optimize import METHODS, optimize
+
+    mission = _load(args.mission)
+    out = prepare_output(args.out, args.force, files=("compare.json", "compare.md"))
+    results = {}
+    for method in METHODS:
+        res = optimize(mission, method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
+        sub = prepare_output(out / method, args.force)
+        _write_outputs(sub, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+        results[method] = clean_metrics(res.metrics)
+        print(_summary(res.metrics))
+    write_json(out / "compare.json", {"mission": mission.name, "methods": results})
+    (out / "compare.md").write_text(f"# {mission.name}: fixed vs heuristic vs optimized\n\n{compare_table(results)}")
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    from .io import read_plan, read_trajectories
+    from .plotting import plot_run
+
+    run = Path(args.dir)
+    plan = read_plan(run / "plan.json")
+    files = plot_run(read_trajectories(run / "trajectories.csv"), run, _run_dir_mission(run),
+                     np.asarray(plan.switch_times).tolist())
+    print("\n".join(str(f) for f in files))
+    return 0
+
+
+def _cmd_animate(args) -> int:
+    from .io import read_trajectories
+    from .plotting import animate_run
+
+    run = Path(args.dir)
+    print(animate_run(read_trajectories(run / "trajectories.csv"), run, _run_dir_mission(run), args.frames))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rhf-opt", description="Plan affine drone formations with hierarchical reorganization."
@@ -63,16 +173,46 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--leaders", type=int, default=None, help="leader-set size (default d+1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_info)
+
+    def common(p):
+        p.add_argument("mission", help="a mission TOML file (see problems/)")
+        p.add_argument("--out", required=True, help="output folder")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--iterations", type=int, default=100, help="Adam iterations (then an L-BFGS polish)")
+        p.add_argument("--force", action="store_true", help="overwrite results already in --out")
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+        p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+    p = sub.add_parser("optimize", help="plan a mission: plan.json, metrics.json, trajectories.csv, figures")
+    common(p)
+    p.add_argument("--method", choices=["optimized", "heuristic", "fixed"], default="optimized")
+    p.set_defaults(func=_cmd_optimize)
+    p = sub.add_parser("compare", help="run fixed, heuristic and optimized: compare.json, compare.md")
+    common(p)
+    p.set_defaults(func=_cmd_compare)
+    p = sub.add_parser("plot", help="figures of a run folder (trajectories.png, speeds.png)")
+    p.add_argument("dir")
+    p.set_defaults(func=_cmd_plot)
+    p = sub.add_parser("animate", help="animation.gif of a run folder")
+    p.add_argument("dir")
+    p.add_argument("--frames", type=int, default=80)
+    p.set_defaults(func=_cmd_animate)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from . import runtime
+
+    runtime.configure()
     try:
         return args.func(args)
     except (FormationError, MissionError) as exc:
         print(f"rhf-opt: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("rhf-opt: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

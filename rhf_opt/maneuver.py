@@ -1,12 +1,14 @@
 """The affine maneuver as functions of time, vectorized over a time grid (JAX, traceable).
 
-* ``route``: the formation's centre b(t), a cubic Hermite spline through the waypoints at the
-  plan's waypoint times (Catmull-Rom tangents inside, at rest at both ends), and its velocity.
+* ``route``: the formation's centre b(t) through the waypoints at the plan's waypoint times:
+  straight legs joined by short cubic Hermite corners (see :func:`corner_knots`), at rest at both
+  ends, and its velocity.
 * ``heading``: unit vector of the horizontal direction of travel, from db/dt (MODEL.md section 4).
 * ``shape_part``: S(t), smoothstep interpolation between the plan's keyframes (C1 in time).
 * ``relabel_transforms``: for each segment, the transition (M(t), m(t)) that re-expresses the
   maneuver after a role change (MODEL.md section 3) so that no reference jumps, blended to the
-  identity over the mission's ``transition`` time.
+  identity over the mission's ``transition`` time (by angle for a rotation about the vertical,
+  so the shape stays rigid; linearly otherwise).
 
 Agent i's reference in segment k is ``A(t) (M_k(t) r[perm_k[i]] + m_k(t)) + b(t)`` with
 ``A = R(heading) S`` (or ``A = S`` for free maneuvers).
@@ -15,6 +17,12 @@ Agent i's reference in segment k is ``A(t) (M_k(t) r[perm_k[i]] + m_k(t)) + b(t)
 from __future__ import annotations
 
 import jax.numpy as jnp
+
+#: Metres before and after an interior waypoint where the route leaves its straight legs.
+ROUTE_CORNER = 2.0
+#: The same for the heading: the formation turns over a longer stretch than its centre does, so
+#: a sharp corner does not force a sudden rotation of the whole shape.
+HEADING_CORNER = 6.0
 
 #: Seconds from either end of the route at which the heading at rest is read off db/dt.
 HEADING_LOOKAHEAD = 0.5
@@ -25,11 +33,36 @@ def smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
-def route(t, knots, points):
-    """b(t) (T, d) and db/dt (T, d) of the Hermite route through ``points`` at times ``knots``."""
+def corner_knots(knots, points, corner: float):
+    """Split every interior waypoint into three knots: ``corner`` metres before it on the
+    incoming leg, the waypoint, and as far after it on the outgoing leg (at most 45% of
+    either leg), timed at each leg's mean speed. Between corners the route is then exactly
+    straight; only the short corner is curved (no overshoot of long legs)."""
+    legs = points[1:] - points[:-1]
+    length = jnp.sqrt(jnp.sum(legs**2, -1))
+    unit = legs / length[:, None]
+    dur = knots[1:] - knots[:-1]
+    if points.shape[0] < 3:
+        return knots, points
+    delta = jnp.minimum(corner, 0.45 * jnp.minimum(length[:-1], length[1:]))
+    mid_p = points[1:-1]
+    p3 = jnp.stack([mid_p - delta[:, None] * unit[:-1], mid_p, mid_p + delta[:, None] * unit[1:]], 1)
+    t3 = jnp.stack([knots[1:-1] - delta * dur[:-1] / length[:-1], knots[1:-1], knots[1:-1] + delta * dur[1:] / length[1:]], 1)
+    d = points.shape[1]
+    return (jnp.concatenate([knots[:1], t3.reshape(-1), knots[-1:]]),
+            jnp.concatenate([points[:1], p3.reshape(-1, d), points[-1:]]))
+
+
+def route(t, knots, points, corner: float = None):
+    """b(t) (T, d) and db/dt (T, d) of the route through ``points`` at times ``knots``.
+
+    A cubic Hermite spline through the corner knots (:func:`corner_knots`, default
+    ``ROUTE_CORNER``) with finite-difference tangents (the mean of the adjacent sections'
+    velocities), at rest at both ends."""
+    knots, points = corner_knots(knots, points, ROUTE_CORNER if corner is None else corner)
     w = points.shape[0]
-    gap = knots[2:] - knots[:-2]
-    inner = (points[2:] - points[:-2]) / gap[:, None]
+    leg_v = (points[1:] - points[:-1]) / (knots[1:] - knots[:-1])[:, None]
+    inner = 0.5 * (leg_v[1:] + leg_v[:-1])
     tangents = jnp.concatenate([jnp.zeros_like(points[:1]), inner, jnp.zeros_like(points[:1])])
     tc = jnp.clip(t, knots[0], knots[-1])
     j = jnp.clip(jnp.searchsorted(knots, tc, side="right", method="compare_all") - 1, 0, w - 2)
@@ -45,7 +78,8 @@ def route(t, knots, points):
 def heading(db, db_ahead):
     """Unit horizontal direction of travel (T, 2).
 
-    ``db`` is db/dt on the grid and ``db_ahead`` db/dt at the grid clipped to
+    ``db`` is the route's velocity (with ``HEADING_CORNER`` corners) on the grid and ``db_ahead``
+    the same at the grid clipped to
     [t_0 + HEADING_LOOKAHEAD, t_W - HEADING_LOOKAHEAD]: their sum has the direction of db/dt
     while the formation moves, and stays defined (and continuous) at rest at both ends.
     """
@@ -81,6 +115,28 @@ def relabel_maps(nominal, perms):
     return jnp.swapaxes(x[:, :d], 1, 2), x[:, d]
 
 
+def _blend(g, sig):
+    """Path from the carry matrix ``g`` (d, d) at sig = 0 to the identity at sig = 1.
+
+    A rotation about the vertical axis (the symmetries that absorb a turn) is interpolated by its
+    angle, so the shape stays rigid; any other matrix linearly."""
+    d = g.shape[0]
+    theta = jnp.arctan2(g[1, 0], g[0, 0])
+    c, s = jnp.cos((1 - sig) * theta), jnp.sin((1 - sig) * theta)
+    rot = jnp.zeros(sig.shape + (d, d), g.dtype).at[..., 0, 0].set(c).at[..., 0, 1].set(-s)
+    rot = rot.at[..., 1, 0].set(s).at[..., 1, 1].set(c)
+    if d == 3:
+        rot = rot.at[..., 2, 2].set(1.0)
+    eye = jnp.eye(d, dtype=g.dtype)
+    reference = jnp.zeros((d, d), g.dtype).at[:2, :2].set(
+        jnp.array([[jnp.cos(theta), -jnp.sin(theta)], [jnp.sin(theta), jnp.cos(theta)]], g.dtype))
+    if d == 3:
+        reference = reference.at[2, 2].set(1.0)
+    is_rotation = jnp.sum((g - reference) ** 2) < 1e-12
+    linear = (1 - sig)[..., None, None] * g + sig[..., None, None] * eye
+    return jnp.where(is_rotation, rot, linear)
+
+
 def relabel_transforms(t, switch_times, nominal, perms, transition: float):
     """M_k(t) (K, T, d, d) and m_k(t) (K, T, d) for every segment k (segment 0: identity)."""
     k_count, d = perms.shape[0], nominal.shape[1]
@@ -94,10 +150,10 @@ def relabel_transforms(t, switch_times, nominal, perms, transition: float):
     for k in range(1, k_count):
         tau = switch_times[k - 1]
         g_m, g_v = carry_m @ tk[k - 1], carry_m @ ck[k - 1] + carry_v
-        sig = smoothstep((t - tau) / transition)[:, None, None]
-        ms.append((1 - sig) * g_m + sig * eye)
-        vs.append((1 - sig[:, :, 0]) * g_v)
+        sig = smoothstep((t - tau) / transition)
+        ms.append(_blend(g_m, sig))
+        vs.append((1 - sig[:, None]) * g_v)
         if k + 1 < k_count:
             s_next = smoothstep((switch_times[k] - tau) / transition)
-            carry_m, carry_v = (1 - s_next) * g_m + s_next * eye, (1 - s_next) * g_v
+            carry_m, carry_v = _blend(g_m, s_next[None])[0], (1 - s_next) * g_v
     return jnp.stack(ms), jnp.stack(vs)

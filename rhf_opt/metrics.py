@@ -9,10 +9,6 @@ from .mission import Mission
 from .plan import Plan, segment_formations
 from .rollout import Trajectory
 
-#: Distance (m) within which the formation centre counts as having reached a waypoint.
-WAYPOINT_TOLERANCE = 0.5
-
-
 def _arrival_time(t: np.ndarray, centre: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
     """First time after which the centre stays within ``tol`` of ``goal``, or None."""
     far = np.linalg.norm(centre - goal, axis=1) > tol
@@ -26,7 +22,8 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     """Per-drone path length and mean speed, spreads, mission time, clearance, separation,
     collisions, follower formation error, det(Omega_FF) per segment and waypoints reached.
 
-    Mission time is when the formation centre settles within ``WAYPOINT_TOLERANCE`` of the final
+    Mission time is when the formation centre settles within 0.25 m (or the mission's smaller
+    ``waypoint_tolerance``) of the final
     waypoint (the horizon if it never does); mean speed is path length over mission time.
     A collision is an agent pair closer than two body radii, or an agent whose body touches an
     obstacle, at any time (each pair or agent-obstacle contact counted once).
@@ -37,7 +34,8 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     steps = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
     lengths = steps.sum(axis=0)
     centre = pos.mean(axis=1)
-    arrival = _arrival_time(t, centre, mission.waypoints[-1], WAYPOINT_TOLERANCE)
+    tol = mission.waypoint_tolerance
+    arrival = _arrival_time(t, centre, mission.waypoints[-1], min(tol, 0.25))
     mission_time = arrival if arrival is not None else float(t[-1])
     # after arrival the formation hovers: count the path up to the mission time only
     upto = max(1, int(round(mission_time / mission.dt)))
@@ -47,7 +45,7 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     iu = np.triu_indices(n, 1)
     pair = np.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)
     reached, k = [], 0
-    near = np.linalg.norm(centre[:, None, :] - mission.waypoints[None], axis=-1) <= WAYPOINT_TOLERANCE
+    near = np.linalg.norm(centre[:, None, :] - mission.waypoints[None], axis=-1) <= tol
     for w in range(len(mission.waypoints)):  # in order: each waypoint after the previous one
         hits = np.flatnonzero(near[k:, w])
         reached.append(bool(hits.size))

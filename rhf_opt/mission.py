@@ -91,6 +91,8 @@ class Mission:
     initial_leaders: tuple[int, ...] = ()
     formation_error_threshold: float = 0.3
     heartbeat_timeout: float = 0.2
+    waypoint_tolerance: float = 1.0  # m: the formation's centroid "reaches" a waypoint within it
+    optimize_shape: bool = True  # may the optimizer change the shape keyframes?
     source: str = "<dict>"
 
     @property
@@ -193,6 +195,8 @@ def _formation(rd: _Reader) -> tuple[np.ndarray, int, tuple[int, ...]]:
         raise f.fail("nominal", f"slots must have 2 or 3 coordinates, got {d}")
     if n < d + 1 or affine_rank(nominal) < d + 1:
         raise f.fail("nominal", f"the {n} slots do not affinely span R^{d}")
+    # the route is the path of the shape's centroid: centre the slots on it
+    nominal = nominal - nominal.mean(axis=0)
     sep = min(np.linalg.norm(nominal[i] - nominal[j]) for i in range(n) for j in range(i))
     if sep < 1e-9:
         raise f.fail("nominal", "two slots coincide")
@@ -255,16 +259,21 @@ def _obstacles(rd: _Reader, d: int, waypoints: np.ndarray) -> Environment:
         if region is None or region.shape != (2, 2) or np.any(region[1] <= region[0]):
             raise fo.fail("region", "expected [[xmin, ymin], [xmax, ymax]] with max > min")
         rad = fo.array("radius", "[rmin, rmax]", default=[0.2, 0.4], ndim=1)
+        corridor = fo.number("corridor", 0.0, nonneg=True)
+        keep = waypoints
+        if corridor > 0:  # keep trees off the route itself: sample its legs every 0.25 m
+            keep = np.concatenate([np.linspace(a, b, max(2, int(np.linalg.norm(b - a) / 0.25)))
+                                   for a, b in zip(waypoints[:-1], waypoints[1:])])
         trees = random_forest(
             fo.number("seed", 0, integer=True, nonneg=True),
             fo.number("count", integer=True, positive=True),
             region,
             tuple(rad),
             fo.number("min_gap", 1.0, nonneg=True),
-            waypoints,
-            fo.number("clear_radius", 2.0, nonneg=True),
+            keep,
+            max(corridor, fo.number("clear_radius", 2.0, nonneg=True)) if corridor == 0 else corridor,
         )
-        fo.check_unknown({"seed", "count", "region", "radius", "min_gap", "clear_radius"})
+        fo.check_unknown({"seed", "count", "region", "radius", "min_gap", "clear_radius", "corridor"})
         cylinders.extend(trees.tolist())
     b = rd.table("bounds")
     floor = -np.inf if b.data.get("floor") is None else b.number("floor")
@@ -335,7 +344,8 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
             f"the route is {legs.sum():.1f} m long: at {cruise} m/s it takes {legs.sum() / cruise:.1f} s, "
             f"more than time.horizon = {horizon} s",
         )
-    route.check_unknown({"waypoints", "speed"})
+    tolerance = route.number("tolerance", 1.0, positive=True)
+    route.check_unknown({"waypoints", "speed", "tolerance"})
 
     m = rd.table("maneuver")
     kind = m.get("kind", "heading")
@@ -353,7 +363,10 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
             raise kr.fail("t", f"= {time} must be after the previous keyframe's {keyframes[-1].time}")
         kr.check_unknown({"A", "t"})
         keyframes.append(Keyframe(time, mat))
-    m.check_unknown({"kind", "transition", "keyframes"})
+    optimize_shape = m.get("optimize_shape", not keyframes)
+    if not isinstance(optimize_shape, bool):
+        raise m.fail("optimize_shape", f"= {optimize_shape!r}: expected true or false")
+    m.check_unknown({"kind", "transition", "keyframes", "optimize_shape"})
 
     ro = rd.table("reorganization")
     max_reorg = ro.number("max", 5, integer=True, nonneg=True)
@@ -396,7 +409,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     return Mission(
         name, description, nominal, n_l, vehicle, gains, wps, cruise, dt, horizon, kind, transition, env,
         MappingProxyType(weights), max_reorg, comm, tuple(keyframes), tuple(float(s) for s in switch),
-        tuple(tuple(s) for s in schedule), init, threshold, heartbeat, source,
+        tuple(tuple(s) for s in schedule), init, threshold, heartbeat, tolerance, optimize_shape, source,
     )
 
 

@@ -10,13 +10,16 @@ path_length_std           standard deviation of the per-drone path lengths (m)
 speed_spread              max - min per-drone mean speed (m/s) over the mission time
 waypoints                 mean squared distance of the formation centre from each waypoint at
                           its arrival time, plus arrival after the horizon (m^2, s^2)
-clearance                 mean squared shortfall of obstacle clearance below a 0.1 m margin (m^2)
-separation                mean squared shortfall of pairwise distance below 2 radius + 0.1 m
+clearance                 squared shortfall of obstacle clearance below a 0.1 m margin, summed over
+                          agents, mean over time (m^2)
+separation                squared shortfall of pairwise distance below 2 radius + 0.1 m, summed
+                          over pairs, mean over time (m^2)
 front                     followers' minus leaders' mean position along the heading, over the
                           shape's scale (negative when the leaders are at the front)
 communication             mean squared excess of follower-leader distances over comm_range (m^2)
-distortion                distance of each keyframe's shape part from a scaled rotation (0 for a
-                          similarity; relative Frobenius norm of S^T S - (tr S^T S / d) I)
+distortion                distance of each keyframe's shape part from the nominal size and shape:
+                          relative Frobenius norm of S^T S - (tr S^T S / d) I (0 for a
+                          similarity) plus the squared log of its RMS scale
 effort                    mean squared acceleration (m^2/s^4)
 limits                    mean squared excess of reference speed over 95% of max_speed and of
                           actual speed/acceleration over their limits
@@ -85,7 +88,7 @@ def waypoints(ctx, plan, traj):
 
 def clearance(ctx, plan, traj):
     gap = signed_distance(ctx.scene.environment, traj.positions) - ctx.radius
-    return jnp.mean(jax.nn.relu(CLEARANCE_MARGIN - gap) ** 2)
+    return jnp.mean(jnp.sum(jax.nn.relu(CLEARANCE_MARGIN - gap) ** 2, axis=1))
 
 
 def _pairwise(traj, cfg):
@@ -96,7 +99,8 @@ def _pairwise(traj, cfg):
 
 
 def separation(ctx, plan, traj):
-    return jnp.mean(jax.nn.relu(2 * ctx.radius + SEPARATION_MARGIN - _pairwise(traj, ctx.cfg)) ** 2)
+    shortfall = jax.nn.relu(2 * ctx.radius + SEPARATION_MARGIN - _pairwise(traj, ctx.cfg))
+    return jnp.mean(jnp.sum(shortfall**2, axis=1))
 
 
 def _scale(nominal):
@@ -122,7 +126,8 @@ def distortion(ctx, plan, traj):
     g = jnp.swapaxes(s, 1, 2) @ s
     iso = jnp.trace(g, axis1=1, axis2=2) / s.shape[-1]
     dev = g - iso[:, None, None] * jnp.eye(s.shape[-1])
-    return jnp.mean(jnp.sqrt(jnp.sum(dev**2, (1, 2)) + 1e-12) / (iso + 1e-9))
+    # log(iso)/2 is the log of the keyframe's RMS scale: shrinking the shape is distortion too
+    return jnp.mean(jnp.sqrt(jnp.sum(dev**2, (1, 2)) + 1e-12) / (iso + 1e-9) + (0.5 * jnp.log(iso + 1e-9)) ** 2)
 
 
 def effort(ctx, plan, traj):

@@ -132,9 +132,10 @@ def role_maps(nominal, leaders, perms):
 def references(cfg: Config, sc: Scene, plan: Plan):
     """Reference positions (T, n, d) of every agent, plus what the objective needs about them."""
     t = jnp.arange(cfg.steps + 1, dtype=sc.nominal.dtype) * cfg.dt
-    b, db = maneuver.route(t, plan.waypoint_times, sc.waypoints)
-    wt, ahead = plan.waypoint_times, maneuver.HEADING_LOOKAHEAD
-    _, db_ahead = maneuver.route(jnp.clip(t, wt[0] + ahead, wt[-1] - ahead), wt, sc.waypoints)
+    b, _ = maneuver.route(t, plan.waypoint_times, sc.waypoints)
+    wt, ahead, wide = plan.waypoint_times, maneuver.HEADING_LOOKAHEAD, maneuver.HEADING_CORNER
+    _, db = maneuver.route(t, wt, sc.waypoints, wide)
+    _, db_ahead = maneuver.route(jnp.clip(t, wt[0] + ahead, wt[-1] - ahead), wt, sc.waypoints, wide)
     u = maneuver.heading(db, db_ahead)
     shape = maneuver.shape_part(t, plan.shape_times, plan.shape_keys)
     a = maneuver.rotation(u, cfg.d) @ shape if cfg.maneuver == "heading" else shape

@@ -15,10 +15,12 @@ def regular_polygon(n: int, side: float) -> np.ndarray:
 
 
 def _square_pyramid(side: float) -> np.ndarray:
-    """(5, 3) square base of the given side at z = 0 and an apex above it, apex last."""
+    """(5, 3) square base of the given side and an apex side/sqrt(2) above it (apex last),
+    centred on the centroid."""
     h = side / 2.0
     base = np.array([[h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0], [-h, h, 0.0]])
-    return np.vstack([base, [[0.0, 0.0, side / np.sqrt(2.0)]]]) - np.array([0.0, 0.0, side / (4 * np.sqrt(2.0))])
+    pts = np.vstack([base, [[0.0, 0.0, side / np.sqrt(2.0)]]])
+    return pts - pts.mean(axis=0)
 
 
 _ZHAO7 = np.array([[2, 0], [1, 1], [1, -1], [0, 1], [0, -1], [-1, 1], [-1, -1]], dtype=np.float64)

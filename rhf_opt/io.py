@@ -1,0 +1,113 @@
+"""Files a run writes and reads: plan.json, metrics.json, trajectories.csv, a copy of the mission.
+
+Output folders are never overwritten without ``force=True`` (``--force`` on the command line).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MissionError
+from .plan import Plan
+
+CSV_COLUMNS = ["t", "agent", "role", "slot", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
+
+
+def prepare_output(out, force: bool = False, files=("plan.json", "metrics.json", "trajectories.csv")) -> Path:
+    """Create ``out`` or refuse if it already holds results (unless ``force``)."""
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise MissionError(f"--out {path}: exists and is not a folder")
+    clash = [f for f in files if (path / f).exists()]
+    if clash and not force:
+        raise MissionError(f"--out {path}: already holds {', '.join(clash)}; pass --force to overwrite")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def write_json(path, data) -> None:
+    Path(path).write_text(json.dumps(data, indent=2, allow_nan=False, default=_jsonable) + "\n")
+
+
+def _jsonable(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON serializable: {type(x).__name__}")
+
+
+def clean_metrics(metrics: dict) -> dict:
+    """Metrics with non-finite numbers (e.g. clearance with no obstacles) as None, for JSON."""
+    def fix(v):
+        if isinstance(v, float) and not np.isfinite(v):
+            return None
+        if isinstance(v, list):
+            return [fix(x) for x in v]
+        return v
+    return {k: fix(v) for k, v in metrics.items()}
+
+
+def write_run(out: Path, mission, plan: Plan, trajectory, metrics: dict, extra: dict | None = None) -> None:
+    """plan.json, metrics.json, trajectories.csv and mission.toml (a copy of the source) in ``out``."""
+    data = {"mission": mission.name, **plan.to_dict(), **(extra or {})}
+    write_json(out / "plan.json", data)
+    write_json(out / "metrics.json", clean_metrics(metrics))
+    write_trajectories(out / "trajectories.csv", trajectory)
+    src = Path(mission.source)
+    if src.is_file() and src.resolve() != (out / "mission.toml").resolve():
+        shutil.copyfile(src, out / "mission.toml")
+
+
+def write_trajectories(path, traj) -> None:
+    """One row per (time step, agent): t, agent, role (leader/follower), slot, position,
+    velocity, acceleration; 2D missions leave z at 0."""
+    t = np.asarray(traj.t)
+    pos, vel, acc = (np.asarray(x) for x in (traj.positions, traj.velocities, traj.accelerations))
+    lead, slots = np.asarray(traj.leader_mask) > 0.5, np.asarray(traj.slots)
+    steps, n, d = pos.shape
+    pad = lambda x: np.concatenate([x, np.zeros((steps, n, 3 - d))], -1) if d == 2 else x  # noqa: E731
+    pos, vel, acc = pad(pos), pad(vel), pad(acc)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for k in range(steps):
+            for i in range(n):
+                w.writerow([f"{t[k]:.4f}", i, "leader" if lead[k, i] else "follower", int(slots[k, i]),
+                            *(f"{v:.5f}" for v in (*pos[k, i], *vel[k, i], *acc[k, i]))])
+
+
+def read_trajectories(path) -> dict:
+    """trajectories.csv back as arrays: t (T,), positions/velocities/accelerations (T, n, 3), leader (T, n)."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise MissionError(f"{path}: cannot read ({exc.strerror})") from None
+    if not rows or set(CSV_COLUMNS) - set(rows[0]):
+        raise MissionError(f"{path}: not a trajectories.csv written by rhf-opt (columns {CSV_COLUMNS})")
+    n = max(int(r["agent"]) for r in rows) + 1
+    steps = len(rows) // n
+    num = np.array([[float(r[c]) for c in CSV_COLUMNS[4:]] for r in rows]).reshape(steps, n, 9)
+    return {
+        "t": np.array([float(rows[k * n]["t"]) for k in range(steps)]),
+        "positions": num[..., 0:3],
+        "velocities": num[..., 3:6],
+        "accelerations": num[..., 6:9],
+        "leader": np.array([r["role"] == "leader" for r in rows]).reshape(steps, n),
+    }
+
+
+def read_plan(path) -> Plan:
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise MissionError(f"{path}: cannot read the plan ({exc.strerror})") from None
+    except json.JSONDecodeError as exc:
+        raise MissionError(f"{path}: not valid JSON ({exc})") from None
+    return Plan.from_dict(data)
