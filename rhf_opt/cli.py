@@ -140,6 +140,22 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_simulate(args) -> int:
+    from .io import prepare_output, read_plan
+    from .simulate import Disturbance, simulate
+
+    mission = _load(args.mission)
+    plan = read_plan(args.plan)
+    out = prepare_output(args.out, args.force)
+    dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
+    traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
+    _write_outputs(out, mission, plan, traj, met, not args.no_figures)
+    print(json.dumps({k: met[k] for k in ("controller", "tracking_err_mean_m", "tracking_err_max_m",
+                                          "formation_err_mean_m", "solver_ms_per_drone_median",
+                                          "solver_failures", "collisions")}))
+    return 0
+
+
 def _cmd_plot(args) -> int:
     from .io import read_plan, read_trajectories
     from .plotting import plot_run
@@ -190,6 +206,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="run fixed, heuristic and optimized: compare.json, compare.md")
     common(p)
     p.set_defaults(func=_cmd_compare)
+    p = sub.add_parser("simulate", help="fly a plan in closed loop with MPC or PD tracking")
+    p.add_argument("mission")
+    p.add_argument("--plan", required=True, help="a plan.json written by optimize")
+    p.add_argument("--controller", choices=["osqp", "casadi", "casadi_rti", "pd"], default="osqp")
+    p.add_argument("--out", required=True)
+    p.add_argument("--horizon", type=int, default=20, help="MPC horizon (steps)")
+    p.add_argument("--wind", type=float, default=0.0, help="gust strength (m/s^2, seeded)")
+    p.add_argument("--noise", type=float, default=0.0, help="position measurement noise (m)")
+    p.add_argument("--initial-error", type=float, default=0.0, help="initial position error (m)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--force", action="store_true")
+    p.add_argument("--no-figures", action="store_true")
+    p.set_defaults(func=_cmd_simulate)
     p = sub.add_parser("plot", help="figures of a run folder (trajectories.png, speeds.png)")
     p.add_argument("dir")
     p.set_defaults(func=_cmd_plot)

@@ -86,8 +86,8 @@ def _leg_direction(mission: Mission, k: int) -> np.ndarray:
 
 
 def _switch_times(mission: Mission, times: np.ndarray, turns: list[int]) -> np.ndarray:
-    # switch a little before the turn's apex so the new roles take the turn
-    return np.array([times[k] - 0.25 * mission.transition for k in turns])
+    # centre the relabelling blend on the turn's apex, where the heading turns fastest
+    return np.array([times[k] - 0.5 * mission.transition for k in turns])
 
 
 def fixed_plan(mission: Mission) -> Plan:

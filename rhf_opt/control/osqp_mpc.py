@@ -1,0 +1,125 @@
+"""Linear MPC of double-integrator drones as one sparse QP solved by OSQP.
+
+Decision vector ``z = [x_0 .. x_N, u_0 .. u_{N-1}]`` with ``x_k`` the stacked states [p, v] of all
+drones and ``u_k`` their accelerations. Dynamics are equality rows, speed and acceleration limits
+are per-axis boxes at the limits (the box around the norm ball, so a state the plant reached is
+never infeasible; the plant enforces the norm), on x_1 .. x_N and u_0 .. u_{N-1}. The matrices are built
+once with scipy.sparse; a control step only updates the linear cost, the initial-state bounds and,
+when separation is on, the coefficients and bounds of the half-planes
+``n_ij . (p_i - p_j) >= d_min`` linearized along the previous prediction. OSQP warm-starts from
+the previous solution. All drones share one QP: one factorization and one solve per step
+(measured faster than one QP per drone for five drones).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+
+class LinearMPC:
+    name = "osqp"
+
+    def __init__(self, n: int, d: int, dt: float, horizon: int, max_speed: float, max_accel: float,
+                 q_pos: float = 100.0, q_vel: float = 10.0, r_acc: float = 0.1, separation: float | None = None):
+        self.n, self.d, self.dt, self.N = n, d, dt, horizon
+        self.separation = separation
+        nx, nu = 2 * d * n, d * n
+        self.nx, self.nu = nx, nu
+        # per-drone double integrator, exact for piecewise-constant acceleration
+        a1 = np.block([[np.eye(d), dt * np.eye(d)], [np.zeros((d, d)), np.eye(d)]])
+        b1 = np.vstack([0.5 * dt**2 * np.eye(d), dt * np.eye(d)])
+        ad, bd = sp.kron(sp.eye(n), a1), sp.kron(sp.eye(n), b1)
+        qx = sp.kron(sp.eye(n), sp.diags([q_pos] * d + [q_vel] * d))
+        self.qx = qx
+        p_mat = sp.block_diag([sp.kron(sp.eye(horizon + 1), qx), r_acc * sp.eye(horizon * nu)], format="csc")
+        # equality: x0 = x_init; x_{k+1} - A x_k - B u_k = 0
+        ax = sp.kron(sp.eye(horizon + 1), -sp.eye(nx)) + sp.kron(sp.eye(horizon + 1, k=-1), ad)
+        bu = sp.kron(sp.vstack([sp.csc_matrix((1, horizon)), sp.eye(horizon)]), bd)
+        a_eq = sp.hstack([ax, bu])
+        # boxes on velocities (x_1 .. x_N: x_0 is the measured state) and accelerations
+        vel_sel = sp.kron(sp.eye(n), sp.hstack([sp.csc_matrix((d, d)), sp.eye(d)]))
+        skip0 = sp.hstack([sp.csc_matrix((horizon, 1)), sp.eye(horizon)])
+        a_box = sp.block_diag([sp.kron(skip0, vel_sel), sp.eye(horizon * nu)])
+        vbox, abox = max_speed, max_accel
+        lo = np.concatenate([np.full(horizon * n * d, -vbox), np.full(horizon * nu, -abox)])
+        rows = [a_eq, a_box]
+        lows = [np.zeros(a_eq.shape[0]), lo]
+        highs = [np.zeros(a_eq.shape[0]), -lo]
+        self.pairs = list(itertools.combinations(range(n), 2)) if separation else []
+        self._pi = np.array([i for i, _ in self.pairs], dtype=int)
+        self._pj = np.array([j for _, j in self.pairs], dtype=int)
+        if self.pairs:
+            # one row per pair and horizon step k = 1..N over (p_i, p_j); coefficients set per step
+            entries_r, entries_c = [], []
+            for k in range(1, horizon + 1):
+                for r, (i, j) in enumerate(self.pairs):
+                    row = (k - 1) * len(self.pairs) + r
+                    for agent in (i, j):
+                        for c in range(d):
+                            entries_r.append(row)
+                            entries_c.append(k * nx + agent * 2 * d + c)
+            a_sep = sp.csc_matrix((np.ones(len(entries_r)), (entries_r, entries_c)),
+                                  shape=(horizon * len(self.pairs), (horizon + 1) * nx + horizon * nu))
+            rows.append(a_sep)
+            lows.append(np.full(a_sep.shape[0], -np.inf))
+            highs.append(np.full(a_sep.shape[0], np.inf))
+        a_mat = sp.vstack(rows, format="csc")
+        self.l, self.u = np.concatenate(lows), np.concatenate(highs)
+        self.n_eq, self.n_box = a_eq.shape[0], a_box.shape[0]
+        if self.pairs:
+            self._sep_idx = self._locate(a_mat, self.n_eq + self.n_box, entries_r, entries_c)
+        self.solver = osqp.OSQP()
+        self.solver.setup(p_mat, np.zeros(p_mat.shape[0]), a_mat, self.l, self.u, warm_starting=True,
+                          verbose=False, eps_abs=1e-4, eps_rel=1e-4, max_iter=4000, polishing=False)
+        self.prev = None
+
+    @staticmethod
+    def _locate(a_mat, row0, rows, cols):
+        """Indices in the CSC data array of the separation coefficients (for update(Ax_idx=...))."""
+        idx = []
+        for r, c in zip(rows, cols):
+            start, end = a_mat.indptr[c], a_mat.indptr[c + 1]
+            hit = np.flatnonzero(a_mat.indices[start:end] == row0 + r)
+            idx.append(start + int(hit[0]))
+        return np.asarray(idx)
+
+    def _states(self, p, v):
+        return np.concatenate([p, v], axis=-1).reshape(-1)
+
+    def __call__(self, p, v, p_ref, v_ref, a_ref):
+        """p, v (n, d); references (N+1, n, d). Returns (accelerations (n, d), solved)."""
+        n, d, N, nx = self.n, self.d, self.N, self.nx
+        x0 = self._states(p, v)
+        xr = np.concatenate([p_ref, v_ref], axis=-1).reshape(N + 1, nx)
+        q = np.concatenate([-(self.qx @ xr.T).T.reshape(-1), np.zeros(N * self.nu)])
+        self.l[:nx] = -x0
+        self.u[:nx] = -x0
+        update = dict(q=q, l=self.l, u=self.u)
+        if self.pairs:
+            pred = self.prev[: (N + 1) * nx].reshape(N + 1, n, 2 * d)[:, :, :d] if self.prev is not None else p_ref
+            diff = pred[1:, self._pi] - pred[1:, self._pj]  # (N, pairs, d)
+            normal = diff / np.maximum(np.linalg.norm(diff, axis=-1, keepdims=True), 1e-9)
+            coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
+            self.l[self.n_eq + self.n_box :] = self.separation
+            update.update(Ax=coef, Ax_idx=self._sep_idx, l=self.l)
+        self.solver.update(**update)
+        res = self.solver.solve(raise_error=False)
+        solved = res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+        if solved:
+            self.prev = res.x
+            u0 = res.x[(N + 1) * nx : (N + 1) * nx + self.nu]
+            return u0.reshape(n, d), True
+        return self.fallback(v), False
+
+    def fallback(self, v):
+        """The previous plan's next input (shifted), else braking at the acceleration limit."""
+        nx, nu = self.nx, self.nu
+        if self.prev is not None:
+            u1 = self.prev[(self.N + 1) * nx + nu : (self.N + 1) * nx + 2 * nu].reshape(self.n, self.d)
+            self.prev = None  # use a shifted plan once; brake if the next solve fails too
+            return u1
+        return -v / max(self.dt, 1e-9)

@@ -1,0 +1,141 @@
+"""Closed loop: leaders track the plan, followers compute their targets online from the leaders'
+*measured* states through the current stress (MODEL.md section 4), a controller (MPC or PD) per
+step, a double-integrator plant with seeded wind gusts and position noise.
+
+Follower i's reference over the horizon is ``sum_j w_ij (p_j,measured + (p*_j(t+k) - p*_j(t)))``:
+the leaders' measured positions carried forward by their planned motion, through the follower
+weights of the active segment. A solver failure never stops the flight: the controller falls
+back (shifted previous solution or braking), the failure is counted and reported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from .control import LinearMPC, PDTracker
+from .control.pd import clip_norm
+from .errors import MissionError
+from .metrics import metrics as hard_metrics
+from .mission import Mission
+from .plan import Plan, segment_formations, validate_plan
+from .rollout import Trajectory, rollout
+
+CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
+
+
+@dataclasses.dataclass(frozen=True)
+class Disturbance:
+    """Seeded disturbances: Ornstein-Uhlenbeck wind gusts (m/s^2), position noise (m), initial error (m)."""
+
+    wind: float = 0.0
+    wind_time: float = 2.0
+    noise: float = 0.0
+    initial_error: float = 0.0
+
+
+def follower_references(formation, p_meas, v_meas, p_ref, v_ref):
+    """Horizon references (N+1, n, d) for every agent: leaders keep the plan's; followers get
+    ``W (x_L,measured + (x*_L(t+k) - x*_L(t)))`` for x = p, v, through the current stress."""
+    lead, fol, w = list(formation.leaders), list(formation.followers), formation.follower_map
+    pr, vr = p_ref.copy(), v_ref.copy()
+    if fol:
+        for out, meas, plan in ((pr, p_meas, p_ref), (vr, v_meas, v_ref)):
+            carried = meas[lead][None] + (plan[:, lead] - plan[:1, lead])
+            out[:, fol] = np.einsum("fl,kld->kfd", w, carried)
+    return pr, vr
+
+
+def make_controller(name: str, mission: Mission, horizon: int = 20):
+    v, g, dt = mission.vehicle, mission.gains, mission.dt
+    if name == "pd":
+        return PDTracker(g.kp_leader, g.kv_leader, v.max_accel)
+    if name == "osqp":
+        return LinearMPC(mission.n, mission.d, dt, horizon, v.max_speed, v.max_accel,
+                         separation=2 * v.radius + 0.05)
+    if name in ("casadi", "casadi_rti"):
+        from .control.casadi_mpc import QuadrotorMPC
+
+        return QuadrotorMPC(mission.n, mission.d, dt, horizon, v.max_speed, v.max_accel,
+                            mode="converged" if name == "casadi" else "rti",
+                            separation=2 * v.radius + 0.05, cylinders=mission.environment.cylinders,
+                            radius=v.radius)
+    raise MissionError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")
+
+
+def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance: Disturbance | None = None,
+             seed: int = 0, horizon: int = 20, steps: int | None = None) -> tuple[Trajectory, dict]:
+    """Fly ``plan`` in closed loop. Returns the trajectory and metrics: everything
+    :func:`rhf_opt.metrics` reports plus tracking and formation errors, solver time per step per
+    drone (median, p95, max, ms) and solver failures."""
+    plan = validate_plan(mission, plan)
+    dist = disturbance or Disturbance()
+    for f in dataclasses.fields(Disturbance):
+        val = getattr(dist, f.name)
+        if not (np.isfinite(val) and val >= 0):
+            raise MissionError(f"disturbance.{f.name} = {val!r} must be a finite non-negative number")
+    ctrl = make_controller(controller, mission, horizon)
+    ref = rollout(mission, plan)  # references and the planned roles
+    p_ref, v_ref = np.asarray(ref.references), np.asarray(ref.reference_velocities)
+    seg = np.asarray(ref.segment)
+    forms = segment_formations(mission, plan)
+    total = mission.steps if steps is None else min(steps, mission.steps)
+    n, d, dt = mission.n, mission.d, mission.dt
+    rng = np.random.default_rng(seed)
+    p = p_ref[0] + dist.initial_error * rng.standard_normal((n, d))
+    v = np.zeros((n, d))
+    wind = np.zeros((n, d))
+    pos, vel, acc, times, ferr = [p.copy()], [v.copy()], [], [], [np.zeros(n)]
+    failures = 0
+    last = p_ref.shape[0] - 1
+    for k in range(total):
+        f = forms[seg[k]]
+        lead, fol = list(f.leaders), list(f.followers)
+        meas_p = p + dist.noise * rng.standard_normal((n, d))
+        window = np.minimum(np.arange(k, k + horizon + 1), last)
+        pr, vr = follower_references(f, meas_p, v, p_ref[window], v_ref[window])
+        ar = np.gradient(vr, dt, axis=0) if len(window) > 1 else np.zeros_like(vr)
+        t0 = time.perf_counter()
+        a, ok = ctrl(meas_p, v, pr, vr, ar)
+        times.append((time.perf_counter() - t0) / n)
+        failures += not ok
+        a = clip_norm(np.asarray(a, dtype=np.float64), mission.vehicle.max_accel)
+        wind += (-wind / dist.wind_time) * dt + dist.wind * np.sqrt(2 * dt / dist.wind_time) * rng.standard_normal((n, d))
+        v1 = clip_norm(v + (a + wind) * dt, mission.vehicle.max_speed)
+        p = p + 0.5 * (v + v1) * dt
+        acc.append((v1 - v) / dt)
+        v = v1
+        pos.append(p.copy())
+        vel.append(v.copy())
+        target = np.zeros(n)
+        if fol:
+            target[fol] = np.linalg.norm(p[fol] - f.follower_map @ p[lead], axis=1)
+        ferr.append(target)
+    T = len(pos)
+    acc.append(acc[-1])
+    traj = Trajectory(
+        ref.t[:T], np.array(pos), np.array(vel), np.array(acc), p_ref[:T], v_ref[:T],
+        np.asarray(ref.leader_mask)[:T], np.asarray(ref.slots)[:T], seg[:T], np.asarray(ref.heading)[:T],
+        np.asarray(ref.shape)[:T], np.array(ferr),
+    )
+    sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
+    met = hard_metrics(sub, plan, traj)
+    lead_mask = np.asarray(ref.leader_mask)[:T] > 0.5
+    err = np.linalg.norm(traj.positions - p_ref[:T], axis=-1)
+    fe = np.array(ferr)[~lead_mask]
+    ms = 1e3 * np.array(times)
+    met.update(
+        controller=ctrl.name,
+        horizon=horizon,
+        tracking_err_mean_m=float(err[lead_mask].mean()),
+        tracking_err_max_m=float(err[lead_mask].max()),
+        formation_err_mean_m=float(fe.mean()) if fe.size else 0.0,
+        formation_err_max_m=float(fe.max()) if fe.size else 0.0,
+        solver_ms_per_drone_median=float(np.median(ms)),
+        solver_ms_per_drone_p95=float(np.percentile(ms, 95)),
+        solver_ms_per_drone_max=float(ms.max()),
+        solver_failures=int(failures),
+    )
+    return traj, met

@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from rhf_opt import Formation, named_shape
+from rhf_opt.control import LinearMPC, PDTracker
+from rhf_opt.errors import MissionError
+from rhf_opt.plan import initial_plan
+from rhf_opt.simulate import Disturbance, follower_references, simulate
+
+
+def test_qp_step_matches_dense_kkt_solution():
+    n, d, N, dt = 2, 2, 8, 0.1
+    mpc = LinearMPC(n, d, dt, N, max_speed=50.0, max_accel=50.0)  # boxes inactive
+    rng = np.random.default_rng(0)
+    p, v = rng.normal(size=(n, d)), 0.1 * rng.normal(size=(n, d))
+    p_ref = p[None] + 0.05 * np.arange(N + 1)[:, None, None] * np.array([1.0, 0.5])
+    v_ref = np.broadcast_to(np.array([0.5, 0.25]), (N + 1, n, d)).copy()
+    u, ok = mpc(p, v, p_ref, v_ref, None)
+    assert ok
+    # dense reference: equality-constrained QP by its KKT system
+    a1 = np.block([[np.eye(d), dt * np.eye(d)], [np.zeros((d, d)), np.eye(d)]])
+    b1 = np.vstack([0.5 * dt**2 * np.eye(d), dt * np.eye(d)])
+    ad, bd = np.kron(np.eye(n), a1), np.kron(np.eye(n), b1)
+    nx, nu = 2 * d * n, d * n
+    qx = np.kron(np.eye(n), np.diag([100.0] * d + [10.0] * d))
+    nz = (N + 1) * nx + N * nu
+    P = sp.block_diag([np.kron(np.eye(N + 1), qx), 0.1 * np.eye(N * nu)]).toarray()
+    xr = np.concatenate([p_ref, v_ref], -1).reshape(N + 1, nx)
+    q = np.concatenate([-(qx @ xr.T).T.reshape(-1), np.zeros(N * nu)])
+    A = np.zeros(((N + 1) * nx, nz))
+    b = np.zeros((N + 1) * nx)
+    A[:nx, :nx] = np.eye(nx)
+    b[:nx] = np.concatenate([p, v], -1).reshape(-1)
+    for k in range(N):
+        r = (k + 1) * nx
+        A[r : r + nx, k * nx : (k + 1) * nx] = ad
+        A[r : r + nx, (k + 1) * nx : (k + 2) * nx] = -np.eye(nx)
+        A[r : r + nx, (N + 1) * nx + k * nu : (N + 1) * nx + (k + 1) * nu] = bd
+    kkt = np.block([[P, A.T], [A, np.zeros((A.shape[0], A.shape[0]))]])
+    z = np.linalg.solve(kkt, np.concatenate([-q, b]))[:nz]
+    u_dense = z[(N + 1) * nx : (N + 1) * nx + nu].reshape(n, d)
+    np.testing.assert_allclose(u, u_dense, atol=2e-3)
+
+
+def test_infeasible_step_falls_back_and_reports():
+    mpc = LinearMPC(2, 2, 0.1, 5, max_speed=1.0, max_accel=1.0)
+    p = np.zeros((2, 2))
+    v = np.array([[3.0, 0.0], [0.0, 3.0]])  # too fast to get under the speed box in one step
+    refs = np.zeros((6, 2, 2))
+    u, ok = mpc(p, v, refs, refs, None)
+    assert not ok
+    np.testing.assert_allclose(u, -v / 0.1)  # braking (the loop clips it to max_accel)
+
+
+def test_follower_targets_come_from_measured_leaders():
+    r = named_shape("pentagon")
+    f = Formation.create(r, [0, 1, 4])
+    p_ref = np.broadcast_to(r, (4, 5, 2)) + np.arange(4)[:, None, None] * np.array([0.1, 0.0])
+    v_ref = np.zeros((4, 5, 2))
+    meas = r + np.array([0.3, -0.2])  # the whole formation measured shifted
+    pr, _ = follower_references(f, meas, np.zeros((5, 2)), p_ref, v_ref)
+    np.testing.assert_allclose(pr[:, [0, 1, 4]], p_ref[:, [0, 1, 4]])  # leaders keep the plan
+    np.testing.assert_allclose(pr[0, [2, 3]], meas[[2, 3]], atol=1e-12)  # followers: the stress of measured leaders
+    np.testing.assert_allclose(pr[3, [2, 3]], meas[[2, 3]] + [0.3, 0.0], atol=1e-12)  # carried by the plan
+
+
+@pytest.mark.parametrize("controller", ["pd", "osqp", "casadi_rti"])
+def test_closed_loop_tracks(small_mission, controller):
+    plan = initial_plan(small_mission)
+    steps = None if controller != "casadi_rti" else 120
+    traj, met = simulate(small_mission, plan, controller, Disturbance(wind=0.2, noise=0.005), seed=1, steps=steps)
+    assert met["solver_failures"] == 0
+    assert met["tracking_err_mean_m"] < 0.1
+    assert met["collisions"] == 0
+    for key in ("solver_ms_per_drone_median", "solver_ms_per_drone_p95", "formation_err_mean_m", "path_length_m"):
+        assert key in met
+
+
+def test_simulate_rejects_bad_input(small_mission):
+    plan = initial_plan(small_mission)
+    with pytest.raises(MissionError, match="controller = 'lqr'"):
+        simulate(small_mission, plan, "lqr")
+    with pytest.raises(MissionError, match="disturbance.wind"):
+        simulate(small_mission, plan, "pd", Disturbance(wind=-1.0))
