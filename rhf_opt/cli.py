@@ -156,6 +156,36 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _cmd_montecarlo(args) -> int:
+    from .io import prepare_output, read_plan, write_json
+    from .optimize import fixed_plan
+    from .plotting import recovery_histogram
+    from .resilience import montecarlo
+
+    mission = _load(args.mission)
+    kind = args.failure or (mission.failure[0] if mission.failure else "leader")
+    out = prepare_output(args.out, args.force, files=("montecarlo.json",))
+    plan = read_plan(args.plan) if args.plan else fixed_plan(mission)
+    if args.controller:
+        from .resilience import montecarlo_closed_loop
+
+        res = montecarlo_closed_loop(mission, plan, args.runs, kind, args.controller, seed=args.seed)
+    else:
+        res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=min(args.runs, args.batch))
+    hist = {m: res[m].pop("recovery_times_s") for m in ("reorganize", "fixed")}
+    write_json(out / "montecarlo.json", res)
+    recovery_histogram(hist, out / "recovery_times.png", kind)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        for m in ("reorganize", "fixed"):
+            s = res[m]
+            print(f"{m:10s} success {100 * s['success_rate']:.1f}% (95% CI {100 * s['ci95'][0]:.1f}-"
+                  f"{100 * s['ci95'][1]:.1f}%), collisions {s['collisions']}, median recovery "
+                  f"{s['median_recovery_time_s']} s")
+    return 0
+
+
 def _cmd_plot(args) -> int:
     from .io import read_plan, read_trajectories
     from .plotting import plot_run
@@ -219,6 +249,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true")
     p.add_argument("--no-figures", action="store_true")
     p.set_defaults(func=_cmd_simulate)
+    p = sub.add_parser("montecarlo", help="seeded failures with and without reorganization: montecarlo.json")
+    p.add_argument("mission")
+    p.add_argument("--runs", type=int, default=1000)
+    p.add_argument("--failure", choices=["leader", "follower", "dropout"], default=None,
+                   help="default: the mission's [failure] kind, else leader")
+    p.add_argument("--out", required=True)
+    p.add_argument("--plan", default=None, help="a plan.json (default: the fixed schedule)")
+    p.add_argument("--controller", choices=["osqp", "casadi", "casadi_rti", "pd"], default=None,
+                   help="fly each run in closed loop with this controller (slower)")
+    p.add_argument("--batch", type=int, default=250, help="scenarios per vmapped batch")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print montecarlo.json to stdout")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_montecarlo)
     p = sub.add_parser("plot", help="figures of a run folder (trajectories.png, speeds.png)")
     p.add_argument("dir")
     p.set_defaults(func=_cmd_plot)

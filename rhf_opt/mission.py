@@ -93,6 +93,7 @@ class Mission:
     heartbeat_timeout: float = 0.2
     waypoint_tolerance: float = 1.0  # m: the formation's centroid "reaches" a waypoint within it
     optimize_shape: bool = True  # may the optimizer change the shape keyframes?
+    failure: tuple = ()  # (kind, time, agent or -1 for any, duration) of a scripted failure
     source: str = "<dict>"
 
     @property
@@ -399,17 +400,31 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         weights[k] = ob.number(k, nonneg=True)
     ob.check_unknown(set(DEFAULT_WEIGHTS))
 
+    failure = ()
+    if "failure" in data:
+        fa = rd.table("failure")
+        kind_f = fa.get("kind")
+        if kind_f not in ("leader", "follower", "dropout"):
+            raise fa.fail("kind", f"= {kind_f!r}: expected 'leader', 'follower' or 'dropout'")
+        t_f = fa.number("time", positive=True)
+        if t_f >= horizon:
+            raise fa.fail("time", f"= {t_f} s is not before the horizon {horizon} s")
+        agent = fa.number("agent", -1, integer=True)
+        if not -1 <= agent < n:
+            raise fa.fail("agent", f"= {agent}: expected an agent index in 0..{n - 1} (or omit it)")
+        failure = (kind_f, t_f, agent, fa.number("duration", 2.0, positive=True))
+        fa.check_unknown({"kind", "time", "agent", "duration"})
     env = _obstacles(rd, d, wps)
     inside = np.asarray(signed_distance(env, wps)) < vehicle.radius
     if np.any(inside):
         k = int(np.argmax(inside))
         raise rd.fail("route.waypoints", f"waypoint {k} at {wps[k].tolist()} is inside an obstacle or out of bounds")
     rd.check_unknown({"name", "description", "formation", "vehicle", "control", "time", "route", "maneuver",
-                      "reorganization", "objective", "obstacles", "forest", "bounds"})
+                      "reorganization", "objective", "obstacles", "forest", "bounds", "failure"})
     return Mission(
         name, description, nominal, n_l, vehicle, gains, wps, cruise, dt, horizon, kind, transition, env,
         MappingProxyType(weights), max_reorg, comm, tuple(keyframes), tuple(float(s) for s in switch),
-        tuple(tuple(s) for s in schedule), init, threshold, heartbeat, tolerance, optimize_shape, source,
+        tuple(tuple(s) for s in schedule), init, threshold, heartbeat, tolerance, optimize_shape, failure, source,
     )
 
 

@@ -101,3 +101,18 @@ def animate_run(data: dict, out: Path, mission=None, frames: int = 80) -> Path:
     anim.save(path, writer=PillowWriter(fps=12))
     plt.close(fig)
     return path
+
+
+def recovery_histogram(times: dict, path: Path, kind: str) -> Path:
+    """Histogram of recovery times per method (runs that recovered)."""
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for method, values in times.items():
+        if values:
+            ax.hist(values, bins=30, alpha=0.6, label=f"{method} ({len(values)} recovered)")
+    ax.set_xlabel("recovery time (s)")
+    ax.set_ylabel("runs")
+    ax.set_title(f"single {kind} failure")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path

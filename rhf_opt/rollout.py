@@ -154,21 +154,26 @@ def _derivative(x, dt):
     return jnp.concatenate([(x[1:2] - x[:1]) / dt, inner, (x[-1:] - x[-2:-1]) / dt])
 
 
-def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, select_t, mask):
-    """Commanded accelerations (n, d, B) of all agents under one segment's roles.
+def _leader_mix(wn, select_t, x):
+    """sum_l wn[i, l] x[leader l] for x (n, F[, B]): two fused broadcast-and-sum reductions."""
+    lead = jnp.sum(jnp.expand_dims(select_t, 2) * jnp.expand_dims(x, 1), axis=0)  # (n_l, F[, B])
+    return jnp.sum(jnp.expand_dims(wn, 2) * lead[None], axis=1)
+
+
+def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, select_t, mask, heard=None):
+    """Commanded accelerations (n, d[, B]) of all agents under one segment's roles.
 
     Batch-last layout: states are (n, d) or (n, d, B), and role arrays carry the same trailing
-    batch axis or none (broadcast). ``select_t`` (n, n_l, B) is the transposed one-hot selection of the
-    leaders, ``wn`` (n, n_l, B) the follower weights (see :func:`role_maps`), ``mask`` (n, B) the
-    leader mask. The weighted sums are fused broadcast-and-sums, O(n n_l d B): on CPU that is
-    several times cheaper inside the loop than dots or gathers, and the batch axis is contiguous.
+    batch axis or none (broadcast). ``select_t`` (n, n_l[, B]) is the transposed one-hot
+    selection of the leaders, ``wn`` (n, n_l[, B]) the follower weights (see :func:`role_maps`),
+    ``mask`` (n[, B]) the leader mask. The weighted sums are fused broadcast-and-sums,
+    O(n n_l d B): on CPU several times cheaper inside the loop than dots or gathers.
+    ``heard(x)`` maps the broadcast states x = [p, v, a_lead] (n, 3d[, B]) to what each follower
+    hears of its leaders (failures, dropouts); the default is everything, live.
     """
     a_lead = saturate(ar + cfg.kp_leader * (pr - p) + cfg.kv_leader * (vr - v), cfg.max_accel, axis=1)
-
-    # sum_l wn[i, l] x[leader l] for x = p, v, a_lead at once: two reductions per step
     x = jnp.concatenate([p, v, a_lead], axis=1)
-    lead = jnp.sum(jnp.expand_dims(select_t, 2) * jnp.expand_dims(x, 1), axis=0)  # (n_l, 3d[, B])
-    target = jnp.sum(jnp.expand_dims(wn, 2) * lead[None], axis=1)
+    target = _leader_mix(wn, select_t, x) if heard is None else heard(x)
     d = p.shape[1]
     a_fol = (
         cfg.kp_follower * (target[:, :d] - p)
@@ -222,7 +227,17 @@ def _last(x, batched: bool, state_batched: bool):
     return x[..., None] if state_batched else x
 
 
-def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: bool = False):
+class Events(NamedTuple):
+    """Per-step agent events (T-1, n[, B]): ``alive`` 0 once an agent has failed (it brakes to a
+    hover and falls silent: what it last broadcast is held), ``listening`` 0 while a follower's
+    link to its leaders is down (it keeps what it last heard)."""
+
+    alive: jax.Array
+    listening: jax.Array
+
+
+def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: bool = False,
+              events: Events | None = None):
     """The closed loop of leaders and followers over the grid, batch-last.
 
     Each step uses the role arrays blended by ``prep.weights``: with hard switches (one-hot
@@ -234,6 +249,7 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
         prep: :func:`prepare` output, with a leading batch axis on every leaf if ``plan_batched``.
         p0: (n, d) or (n, d, B) initial positions (agents start at rest).
         disturbance: (steps, n, d[, B]) acceleration disturbance, or None.
+        events: failures and communication dropouts (:class:`Events`), or None.
 
     Returns:
         (steps, n, 2d[, B]): positions and velocities after each step.
@@ -244,25 +260,47 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
     roles = [jnp.einsum("...tk,...kij->...tij", w, prep.wn), jnp.einsum("...tk,...kij->...tij", w, prep.select_t),
              jnp.einsum("...tk,...ki->...ti", w, prep.masks)[..., None]]
     refs = [x[..., :-1, :, :] for x in (prep.p_ref, prep.v_ref, prep.a_ref)]
+    columns = [_last(x, b, sb) for x in refs + roles]
+    if events is not None:  # (T-1, n) for one rollout, (B, T-1, n) for a batch
+        columns += [_last(e[..., None], e.ndim == 3, sb) for e in (events.alive, events.listening)]
     # One (n, F[, B]) slab per step: a single slice per step in the loop.
-    slab = jnp.concatenate([_last(x, b, sb) for x in refs + roles], axis=2)
+    slab = jnp.concatenate(columns, axis=2)
 
     def body(state, x):
-        p, v = state
+        p, v, held, stale = state
         x, dist = x
         c = 3 * d
-        a = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c],
-                           x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l])
+        wn, sel, mask = x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l]
+        heard = None
+        if events is not None:
+            alive, listening = x[:, c + 2 * n_l + 1 : c + 2 * n_l + 2], x[:, c + 2 * n_l + 2]
+
+            def heard(xb):
+                # a failed agent's last broadcast is held; a follower whose link is down keeps
+                # the leader states it last heard
+                nonlocal held, stale
+                held = jnp.where(alive > 0, xb, held)
+                live = _leader_mix(wn, sel, held)
+                old = _leader_mix(wn, sel, stale)
+                listen = jnp.expand_dims(listening, 1) > 0
+                stale = jnp.where(jnp.all(listen, axis=0, keepdims=True), held, stale)
+                return jnp.where(listen, live, old)
+
+        a = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask, heard)
+        if events is not None:
+            a = jnp.where(alive > 0, a, saturate(-cfg.kv_leader * v, cfg.max_accel, axis=1))  # brake to a hover
         if dist is not None:
             a = a + dist
         v1 = saturate(v + a * cfg.dt, cfg.max_speed, axis=1)
         p1 = p + 0.5 * (v + v1) * cfg.dt
-        return (p1, v1), jnp.concatenate([p1, v1], 1)
+        return (p1, v1, held, stale), jnp.concatenate([p1, v1], 1)
 
     # Recompute each step in the backward pass instead of stacking every intermediate: fewer,
     # larger kernels per step (measured faster for value-and-gradient on CPU).
     body = jax.checkpoint(body, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
-    _, out = jax.lax.scan(body, (p0, jnp.zeros_like(p0)), (slab, disturbance), unroll=cfg.unroll)
+    zeros = jnp.zeros_like(p0)
+    broadcast0 = jnp.concatenate([p0, zeros, zeros], axis=1)
+    _, out = jax.lax.scan(body, (p0, zeros, broadcast0, broadcast0), (slab, disturbance), unroll=cfg.unroll)
     return out
 
 
@@ -284,7 +322,8 @@ def trajectory(cfg: Config, prep: Prepared, plan: Plan, p0, out) -> Trajectory:
                       prep.heading, prep.shape, ferr)
 
 
-def simulate(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, disturbance=None) -> Trajectory:
+def simulate(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, disturbance=None,
+             events: Events | None = None) -> Trajectory:
     """One rollout as a pure function (trace it under ``jit``/``grad``; see :func:`simulate_batch`
     to batch).
 
@@ -295,19 +334,22 @@ def simulate(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=N
         smoothing: ``None`` for hard switches, else the logistic width (seconds) of role blending.
         initial_error: (n, d) offset of the initial positions from the references.
         disturbance: (steps, n, d) acceleration disturbance (wind gusts).
+        events: agent failures and communication dropouts (:class:`Events`, (steps, n) each).
     """
     prep = prepare(cfg, sc, plan, smoothing)
     p0 = prep.p_ref[0] if initial_error is None else prep.p_ref[0] + initial_error
-    out = integrate(cfg, prep, p0, disturbance)
+    out = integrate(cfg, prep, p0, disturbance, events=events)
     return trajectory(cfg, prep, plan, p0, out)
 
 
 def simulate_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=None,
-                   initial_error=None, disturbance=None, batch: int | None = None) -> Trajectory:
+                   initial_error=None, disturbance=None, batch: int | None = None,
+                   events: Events | None = None) -> Trajectory:
     """Many rollouts in one batch-last loop; returns a Trajectory with a leading batch axis.
 
     ``plan`` has a leading batch axis on every leaf if ``plan_batched``; ``initial_error``
-    (B, n, d) and ``disturbance`` (B, steps, n, d) are batched when given. ``batch`` gives B when
+    (B, n, d), ``disturbance`` (B, steps, n, d) and ``events`` ((B, steps, n) each) are batched
+    when given. ``batch`` gives B when
     no argument is batched (the same rollout B times, e.g. to score B environments).
     """
     prep = (jax.vmap(prepare, in_axes=(None, None, 0, None))(cfg, sc, plan, smoothing) if plan_batched
@@ -318,7 +360,7 @@ def simulate_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoot
     else:
         p0 = jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
     dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
-    out = integrate(cfg, prep, jnp.moveaxis(p0, 0, -1), dist, plan_batched)
+    out = integrate(cfg, prep, jnp.moveaxis(p0, 0, -1), dist, plan_batched, events)
     out = jnp.moveaxis(out, -1, 0)
     item = (0 if plan_batched else None)
     return jax.vmap(lambda pr, pl, q, o: trajectory(cfg, pr, pl, q, o), in_axes=(item, item, 0, 0))(prep, plan, p0, out)

@@ -23,6 +23,15 @@ def _square_pyramid(side: float) -> np.ndarray:
     return pts - pts.mean(axis=0)
 
 
+def _bipyramid(side: float) -> np.ndarray:
+    """(5, 3) triangular bipyramid: an equilateral triangle of the given side (first slot on +x)
+    and apexes side/sqrt(2) above and below. Every four of its slots affinely span R^3, so it
+    keeps a viable leader set after the loss of any one drone."""
+    tri = np.concatenate([regular_polygon(3, side), np.zeros((3, 1))], axis=1)
+    h = side / np.sqrt(2.0)
+    return np.vstack([tri, [[0.0, 0.0, h], [0.0, 0.0, -h]]])
+
+
 _ZHAO7 = np.array([[2, 0], [1, 1], [1, -1], [0, 1], [0, -1], [-1, 1], [-1, -1]], dtype=np.float64)
 
 #: name -> (builder(size) -> (n, d) array, default size, description)
@@ -33,6 +42,7 @@ SHAPES = {
     "hexagon": (lambda s: regular_polygon(6, s), 1.2, "regular hexagon, side = size"),
     "zhao7": (lambda s: s * _ZHAO7, 1.0, "Zhao 2018 Fig. 3 seven-agent shape, scaled by size"),
     "pyramid": (_square_pyramid, 2.0, "3D square pyramid (4 base slots + apex), base side = size"),
+    "bipyramid": (_bipyramid, 2.0, "3D triangular bipyramid (3 equatorial slots + 2 apexes), side = size"),
 }
 
 

@@ -66,11 +66,23 @@ def make_controller(name: str, mission: Mission, horizon: int = 20):
 
 
 def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance: Disturbance | None = None,
-             seed: int = 0, horizon: int = 20, steps: int | None = None) -> tuple[Trajectory, dict]:
+             seed: int = 0, horizon: int = 20, steps: int | None = None, failure=None,
+             reorganize: bool = True) -> tuple[Trajectory, dict]:
     """Fly ``plan`` in closed loop. Returns the trajectory and metrics: everything
     :func:`rhf_opt.metrics` reports plus tracking and formation errors, solver time per step per
-    drone (median, p95, max, ms) and solver failures."""
+    drone (median, p95, max, ms) and solver failures.
+
+    ``failure`` (:class:`rhf_opt.resilience.Failure`) injects a lost agent (it brakes to a hover,
+    its last broadcast is held) or a follower's dropout (it keeps its last leader data). With
+    ``reorganize`` the survivors switch to their best leader set after the heartbeat timeout
+    (:func:`rhf_opt.resilience.with_failure`); otherwise they keep their leaders (Zhao 2018)."""
     plan = validate_plan(mission, plan)
+    if failure is not None:
+        from .resilience import survivor_leader_sets, with_failure
+
+        if failure.kind != "dropout" and reorganize:
+            seg = min(int(np.searchsorted(plan.switch_times, failure.time, side="right")), len(plan.perms) - 1)
+            plan = with_failure(mission, plan, failure, survivor_leader_sets(mission, plan.perms[seg], failure.agent, 1)[0])
     dist = disturbance or Disturbance()
     for f in dataclasses.fields(Disturbance):
         val = getattr(dist, f.name)
@@ -90,18 +102,36 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     pos, vel, acc, times, ferr = [p.copy()], [v.copy()], [], [], [np.zeros(n)]
     failures = 0
     last = p_ref.shape[0] - 1
+    alive_t = [np.ones(n, bool)]
+    held_p, held_v = p.copy(), v.copy()  # what the followers last heard from each agent
+    stale_p, stale_v = p.copy(), v.copy()  # what a follower in dropout last heard
     for k in range(total):
+        t = k * dt
         f = forms[seg[k]]
         lead, fol = list(f.leaders), list(f.followers)
         meas_p = p + dist.noise * rng.standard_normal((n, d))
+        lost = failure is not None and failure.kind != "dropout" and t >= failure.time
+        dropped = failure is not None and failure.kind == "dropout" and failure.time <= t < failure.time + failure.duration
+        alive = np.ones(n, bool)
+        if lost:
+            alive[failure.agent] = False
+        held_p[alive], held_v[alive] = meas_p[alive], v[alive]
         window = np.minimum(np.arange(k, k + horizon + 1), last)
-        pr, vr = follower_references(f, meas_p, v, p_ref[window], v_ref[window])
+        pr, vr = follower_references(f, held_p, held_v, p_ref[window], v_ref[window])
+        if dropped:
+            spr, svr = follower_references(f, stale_p, stale_v, p_ref[window], v_ref[window])
+            pr[:, failure.agent], vr[:, failure.agent] = spr[:, failure.agent], svr[:, failure.agent]
+        else:
+            stale_p, stale_v = held_p.copy(), held_v.copy()
         ar = np.gradient(vr, dt, axis=0) if len(window) > 1 else np.zeros_like(vr)
         t0 = time.perf_counter()
         a, ok = ctrl(meas_p, v, pr, vr, ar)
         times.append((time.perf_counter() - t0) / n)
         failures += not ok
-        a = clip_norm(np.asarray(a, dtype=np.float64), mission.vehicle.max_accel)
+        a = np.asarray(a, dtype=np.float64)
+        if lost:
+            a[failure.agent] = -mission.gains.kv_leader * v[failure.agent]  # brake to a hover
+        a = clip_norm(a, mission.vehicle.max_accel)
         wind += (-wind / dist.wind_time) * dt + dist.wind * np.sqrt(2 * dt / dist.wind_time) * rng.standard_normal((n, d))
         v1 = clip_norm(v + (a + wind) * dt, mission.vehicle.max_speed)
         p = p + 0.5 * (v + v1) * dt
@@ -112,7 +142,8 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         target = np.zeros(n)
         if fol:
             target[fol] = np.linalg.norm(p[fol] - f.follower_map @ p[lead], axis=1)
-        ferr.append(target)
+        ferr.append(np.where(alive, target, 0.0))  # a lost agent is out of the formation
+        alive_t.append(alive)
     T = len(pos)
     acc.append(acc[-1])
     traj = Trajectory(
@@ -123,8 +154,10 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
     met = hard_metrics(sub, plan, traj)
     lead_mask = np.asarray(ref.leader_mask)[:T] > 0.5
+    alive_t = np.array(alive_t)
     err = np.linalg.norm(traj.positions - p_ref[:T], axis=-1)
-    fe = np.array(ferr)[~lead_mask]
+    fe = np.array(ferr)[~lead_mask & alive_t]
+    lead_mask = lead_mask & alive_t
     ms = 1e3 * np.array(times)
     met.update(
         controller=ctrl.name,

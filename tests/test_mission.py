@@ -1,0 +1,113 @@
+"""Mission loader validation, including hypothesis fuzzing (found cases kept as regressions)."""
+
+import copy
+import math
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rhf_opt.errors import FormationError, MissionError
+from rhf_opt.mission import load_mission, mission_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = {
+    "name": "t",
+    "formation": {"shape": "pentagon", "size": 1.2, "leaders": 3},
+    "time": {"dt": 0.05, "horizon": 20.0},
+    "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], "speed": 1.0},
+}
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "problems").glob("*.toml")))
+def test_bundled_missions_load(name):
+    m = load_mission(ROOT / "problems" / f"{name}.toml")
+    assert m.description and m.n >= m.d + 1
+
+
+def with_(path, value):
+    data = copy.deepcopy(BASE)
+    node = data
+    *head, last = path
+    for k in head:
+        node = node.setdefault(k, {})
+    node[last] = value
+    return data
+
+
+@pytest.mark.parametrize(
+    "path, value, match",
+    [
+        (("formation", "shape"), "pentagn", "did you mean 'pentagon'"),
+        (("formation", "leaders"), 2, "formation.leaders: = 2"),
+        (("formation", "size"), -1.0, "formation.size: = -1.0 must be positive"),
+        (("vehicle", "max_speed"), float("nan"), "vehicle.max_speed: = nan is not finite"),
+        (("vehicle", "max_sped"), 1.0, "vehicle.max_sped: unknown key; did you mean 'max_speed'"),
+        (("time", "dt"), 0.0, "time.dt: = 0.0 must be positive"),
+        (("time", "horizon"), 0.1, "fewer than 10 steps"),
+        (("route", "speed"), 5.0, "exceeds vehicle.max_speed"),
+        (("route", "waypoints"), [[0.0, 0.0]], "at least 2 points"),
+        (("route", "waypoints"), [[0.0, 0.0], [0.0, 0.0]], "coincide"),
+        (("route", "waypoints"), [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], "formation's dimension"),
+        (("route", "speed"), 0.1, "more than time.horizon"),
+        (("maneuver", "kind"), "wobbly", "maneuver.kind"),
+        (("reorganization", "switch_times"), [5.0, 3.0], "increase strictly"),
+        (("objective", "clearence"), 1.0, "did you mean 'clearance'"),
+        (("objective", "separation"), -1.0, "must not be negative"),
+        (("formation", "nominal"), [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]], "give exactly one"),
+    ],
+)
+def test_field_errors_name_the_key(path, value, match):
+    with pytest.raises(MissionError, match=match):
+        mission_from_dict(with_(path, value), "t.toml")
+
+
+def test_nominal_and_obstacle_errors():
+    data = copy.deepcopy(BASE)
+    data["formation"] = {"nominal": [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]], "leaders": 3}
+    with pytest.raises(MissionError, match="do not affinely span"):
+        mission_from_dict(data)
+    data = copy.deepcopy(BASE)
+    data["obstacles"] = [{"type": "cylinder", "center": [5.0, 0.0], "radius": 0.5}]
+    with pytest.raises(MissionError, match="waypoint 1 at \\[5.0, 0.0\\] is inside an obstacle"):
+        mission_from_dict(data)
+    data["obstacles"] = [{"type": "tree", "center": [9.0, 9.0]}]
+    with pytest.raises(MissionError, match="obstacles\\[0\\].type"):
+        mission_from_dict(data)
+
+
+def test_unreadable_files(tmp_path):
+    with pytest.raises(MissionError, match="cannot read"):
+        load_mission(tmp_path / "none.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[formation\nshape = 1")
+    with pytest.raises(MissionError, match="not valid TOML"):
+        load_mission(bad)
+
+
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-5, 50), st.floats(allow_nan=True, allow_infinity=True),
+                    st.text(max_size=5), st.lists(st.floats(-10, 10), max_size=4))
+FIELDS = [("formation", "size"), ("formation", "leaders"), ("formation", "shape"), ("vehicle", "max_speed"),
+          ("vehicle", "radius"), ("time", "dt"), ("time", "horizon"), ("route", "speed"), ("route", "waypoints"),
+          ("maneuver", "transition"), ("reorganization", "max"), ("objective", "front"), ("control", "kp_leader")]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(FIELDS), scalars)
+def test_fuzz_mission_fields_fail_cleanly(path, value):
+    """Any value in any field either loads into finite numbers or raises MissionError naming the key."""
+    try:
+        m = mission_from_dict(with_(path, value), "fuzz.toml")
+    except MissionError as exc:
+        assert path[-1] in str(exc) or path[0] in str(exc) or "fuzz.toml" in str(exc)
+    else:
+        assert math.isfinite(m.dt) and math.isfinite(m.vehicle.max_speed) and m.steps >= 10
+
+
+# found by the fuzzer: kept as regressions
+@pytest.mark.parametrize("path, value", [(("formation", "leaders"), True), (("route", "waypoints"), [1.0, 2.0]),
+                                         (("time", "horizon"), float("inf")), (("formation", "shape"), 3)])
+def test_fuzz_regressions(path, value):
+    with pytest.raises((MissionError, FormationError)):
+        mission_from_dict(with_(path, value), "fuzz.toml")

@@ -1,0 +1,102 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rhf_opt import FormationError
+from rhf_opt.errors import MissionError
+from rhf_opt.mission import load_mission, mission_from_dict
+from rhf_opt.optimize import fixed_plan
+from rhf_opt.resilience import Failure, montecarlo, survivor_leader_sets, with_failure
+from rhf_opt.simulate import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL_3D = {
+    "name": "small3d",
+    "formation": {"shape": "bipyramid", "size": 2.0, "leaders": 4},
+    "time": {"dt": 0.05, "horizon": 30.0},
+    "route": {"waypoints": [[0.0, 0.0, 2.0], [14.0, 0.0, 2.0], [14.0, 12.0, 2.5]], "speed": 1.5},
+    "maneuver": {"optimize_shape": False},
+    "reorganization": {"heartbeat_timeout": 0.2},
+    "bounds": {"floor": 0.3},
+}
+
+
+def test_survivor_sets_exclude_the_lost_agent_and_span():
+    m = mission_from_dict(SMALL_3D)
+    for lost in range(m.n):
+        sets = survivor_leader_sets(m, list(range(m.n)), lost)
+        assert sets and all(lost not in s and len(s) == 4 for s in sets)
+
+
+def test_too_few_survivors_must_land():
+    m = mission_from_dict({**SMALL_3D, "formation": {"shape": "pyramid", "size": 2.0, "leaders": 4}})
+    with pytest.raises(FormationError, match="must land"):
+        survivor_leader_sets(m, list(range(5)), 4)  # the apex: the four base drones are coplanar
+
+
+def test_with_failure_inserts_reorganization():
+    m = mission_from_dict(SMALL_3D)
+    plan = fixed_plan(m)
+    lead = [int(i) for i in plan.leaders[0]]
+    f = Failure("leader", lead[0], 8.0)
+    p = with_failure(m, plan, f, survivor_leader_sets(m, plan.perms[0], lead[0], 1)[0])
+    assert p.n_segments == 2 and np.isclose(p.switch_times[0], 8.0 + m.heartbeat_timeout)
+    assert lead[0] not in p.leaders[1]
+
+
+def test_montecarlo_reorganization_beats_fixed_leaders():
+    m = mission_from_dict(SMALL_3D)
+    out = montecarlo(m, fixed_plan(m), 24, "leader", seed=3, batch=24)
+    assert set(out) >= {"runs", "failure", "reorganize", "fixed"}
+    for stats in (out["reorganize"], out["fixed"]):
+        assert {"success_rate", "ci95", "median_recovery_time_s", "collisions", "median_reorganization_ms"} <= set(stats)
+        assert 0 <= stats["ci95"][0] <= stats["success_rate"] <= stats["ci95"][1] <= 1
+    assert out["reorganize"]["success_rate"] >= 0.9
+    assert out["fixed"]["success_rate"] <= 0.2
+    assert out["reorganize"]["median_recovery_time_s"] >= m.heartbeat_timeout - 1e-9
+
+
+def test_follower_loss_and_dropout_keep_flying():
+    m = mission_from_dict(SMALL_3D)
+    for kind in ("follower", "dropout"):
+        out = montecarlo(m, fixed_plan(m), 8, kind, seed=1, batch=8)
+        assert out["reorganize"]["success_rate"] >= 0.75, (kind, out)
+
+
+def test_closed_loop_leader_failure():
+    m = mission_from_dict(SMALL_3D)
+    plan = fixed_plan(m)
+    lead = int(plan.leaders[0][0])
+    f = Failure("leader", lead, 6.0)
+    _, met_re = simulate(m, plan, "pd", failure=f, reorganize=True)
+    _, met_fx = simulate(m, plan, "pd", failure=f, reorganize=False)
+    assert met_re["solver_failures"] == 0
+    # reorganized survivors stay in formation; followers of the lost leader do not
+    assert met_re["max_formation_error_m"] < met_fx["max_formation_error_m"]
+
+
+def test_montecarlo_cli_on_bundled_failure_mission(tmp_path):
+    out = tmp_path / "mc"
+    res = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "montecarlo", str(ROOT / "problems" / "leader_failure.toml"),
+                          "--runs", "40", "--out", str(out), "--json"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = json.loads((out / "montecarlo.json").read_text())
+    assert data["runs"] == 40 and data["failure"] == "leader"
+    assert data["reorganize"]["success_rate"] > data["fixed"]["success_rate"]
+    assert (out / "recovery_times.png").exists()
+    again = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "montecarlo", str(ROOT / "problems" / "leader_failure.toml"),
+                            "--runs", "4", "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 2 and "--force" in again.stderr
+
+
+def test_montecarlo_bad_input():
+    m = mission_from_dict(SMALL_3D)
+    with pytest.raises(MissionError, match="failure = 'meteor'"):
+        montecarlo(m, fixed_plan(m), 4, "meteor")
+    with pytest.raises(MissionError, match="runs = 0"):
+        montecarlo(m, fixed_plan(m), 0, "leader")
