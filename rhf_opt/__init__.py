@@ -4,17 +4,34 @@ Public API (NumPy in, NumPy out, 0-based agent indices; bad input raises
 :class:`FormationError` or :class:`MissionError`, both ``ValueError`` subclasses):
 
 Geometry and stress (paper Sections III-IV, MODEL.md sections 1-3)
-    affinely_spans, fit_affine, in_affine_image, stress_matrix, follower_map,
+    affinely_spans, fit_affine, in_affine_image, heading_aligned, stress_matrix, follower_map,
     stability_margin, power_centric_edges, viable_leader_sets, best_leader_set,
-    viable_role_permutations, reexpress, Formation, named_shape
+    viable_role_permutations, reexpress, Formation, named_shape, regular_polygon
+Missions, plans and rollouts (MODEL.md sections 3-5)
+    load_mission, mission_from_dict, Mission, Plan, initial_plan, rollout, Trajectory, metrics,
+    evaluate_batch, Environment, random_forest
+Optimization, closed loop, resilience
+    optimize, Result, simulate, Disturbance, montecarlo, Failure
+
+``rollout``, ``metrics``, ``optimize``, ``simulate`` name the functions here; their modules stay
+importable as ``rhf_opt.rollout`` etc. through ``from rhf_opt.<module> import ...``.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
 from .affine import affinely_spans, fit_affine, heading_aligned, in_affine_image
+from .batch import evaluate_batch
+from .environment import Environment, random_forest
 from .errors import FormationError, MissionError
 from .formation import Formation
+from .metrics import metrics
+from .mission import Mission, load_mission, mission_from_dict
+from .optimize import Result, optimize
+from .plan import Plan, initial_plan
+from .resilience import Failure, montecarlo
+from .rollout import Trajectory, rollout
 from .shapes import SHAPES, named_shape, regular_polygon
+from .simulate import Disturbance, simulate
 from .stress import follower_map, stability_margin, stress_matrix
 from .topology import (
     best_leader_set,
@@ -30,20 +47,37 @@ except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0+unknown"
 
 __all__ = [
+    "Disturbance",
+    "Environment",
+    "Failure",
     "Formation",
     "FormationError",
+    "Mission",
     "MissionError",
+    "Plan",
+    "Result",
     "SHAPES",
+    "Trajectory",
     "affinely_spans",
     "best_leader_set",
+    "evaluate_batch",
     "fit_affine",
     "follower_map",
     "heading_aligned",
     "in_affine_image",
+    "initial_plan",
+    "load_mission",
+    "metrics",
+    "mission_from_dict",
+    "montecarlo",
     "named_shape",
+    "optimize",
     "power_centric_edges",
+    "random_forest",
     "reexpress",
     "regular_polygon",
+    "rollout",
+    "simulate",
     "stability_margin",
     "stress_matrix",
     "viable_leader_sets",

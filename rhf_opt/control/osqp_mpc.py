@@ -6,7 +6,8 @@ are per-axis boxes at the limits (the box around the norm ball, so a state the p
 never infeasible; the plant enforces the norm), on x_1 .. x_N and u_0 .. u_{N-1}. The matrices are built
 once with scipy.sparse; a control step only updates the linear cost, the initial-state bounds and,
 when separation is on, the coefficients and bounds of the half-planes
-``n_ij . (p_i - p_j) >= d_min`` linearized along the previous prediction. OSQP warm-starts from
+``n_ij . (p_i - p_j) >= d_min`` linearized along the previous prediction (on the first
+``separation_steps`` steps of the horizon). OSQP warm-starts from
 the previous solution. All drones share one QP: one factorization and one solve per step
 (measured faster than one QP per drone for five drones).
 """
@@ -24,7 +25,8 @@ class LinearMPC:
     name = "osqp"
 
     def __init__(self, n: int, d: int, dt: float, horizon: int, max_speed: float, max_accel: float,
-                 q_pos: float = 100.0, q_vel: float = 10.0, r_acc: float = 0.1, separation: float | None = None):
+                 q_pos: float = 100.0, q_vel: float = 10.0, r_acc: float = 0.1, separation: float | None = None,
+                 separation_steps: int = 5):
         self.n, self.d, self.dt, self.N = n, d, dt, horizon
         self.separation = separation
         nx, nu = 2 * d * n, d * n
@@ -50,12 +52,15 @@ class LinearMPC:
         lows = [np.zeros(a_eq.shape[0]), lo]
         highs = [np.zeros(a_eq.shape[0]), -lo]
         self.pairs = list(itertools.combinations(range(n), 2)) if separation else []
+        # separation half-planes on the first steps only: they matter for the next moves, and each
+        # horizon step adds a row per pair
+        self.n_sep = min(horizon, separation_steps)
         self._pi = np.array([i for i, _ in self.pairs], dtype=int)
         self._pj = np.array([j for _, j in self.pairs], dtype=int)
         if self.pairs:
             # one row per pair and horizon step k = 1..N over (p_i, p_j); coefficients set per step
             entries_r, entries_c = [], []
-            for k in range(1, horizon + 1):
+            for k in range(1, self.n_sep + 1):
                 for r, (i, j) in enumerate(self.pairs):
                     row = (k - 1) * len(self.pairs) + r
                     for agent in (i, j):
@@ -63,7 +68,7 @@ class LinearMPC:
                             entries_r.append(row)
                             entries_c.append(k * nx + agent * 2 * d + c)
             a_sep = sp.csc_matrix((np.ones(len(entries_r)), (entries_r, entries_c)),
-                                  shape=(horizon * len(self.pairs), (horizon + 1) * nx + horizon * nu))
+                                  shape=(self.n_sep * len(self.pairs), (horizon + 1) * nx + horizon * nu))
             rows.append(a_sep)
             lows.append(np.full(a_sep.shape[0], -np.inf))
             highs.append(np.full(a_sep.shape[0], np.inf))
@@ -101,7 +106,8 @@ class LinearMPC:
         update = dict(q=q, l=self.l, u=self.u)
         if self.pairs:
             pred = self.prev[: (N + 1) * nx].reshape(N + 1, n, 2 * d)[:, :, :d] if self.prev is not None else p_ref
-            diff = pred[1:, self._pi] - pred[1:, self._pj]  # (N, pairs, d)
+            ks = slice(1, self.n_sep + 1)
+            diff = pred[ks, self._pi] - pred[ks, self._pj]  # (n_sep, pairs, d)
             normal = diff / np.maximum(np.linalg.norm(diff, axis=-1, keepdims=True), 1e-9)
             coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
             self.l[self.n_eq + self.n_box :] = self.separation
