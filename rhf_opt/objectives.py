@@ -11,9 +11,9 @@ speed_spread              max - min per-drone mean speed (m/s) over the mission 
 waypoints                 mean squared distance of the formation centre from each waypoint at
                           its arrival time, plus arrival after the horizon (m^2, s^2)
 clearance                 squared shortfall of obstacle clearance below a 0.1 m margin, summed over
-                          agents, mean over time (m^2)
+                          agents, its mean plus its maximum over time (m^2)
 separation                squared shortfall of pairwise distance below 2 radius + 0.1 m, summed
-                          over pairs, mean over time (m^2)
+                          over pairs, its mean plus its maximum over time (m^2)
 front                     followers' minus leaders' mean position along the heading, over the
                           shape's scale (negative when the leaders are at the front)
 communication             mean squared excess of follower-leader distances over comm_range (m^2)
@@ -86,9 +86,14 @@ def waypoints(ctx, plan, traj):
     return jnp.mean(jnp.sum((centre - ctx.scene.waypoints) ** 2, -1)) + late**2
 
 
+def _mean_and_peak(per_step):
+    """Mean plus maximum over time: a brief contact must not average away."""
+    return jnp.mean(per_step) + jnp.max(per_step)
+
+
 def clearance(ctx, plan, traj):
     gap = signed_distance(ctx.scene.environment, traj.positions) - ctx.radius
-    return jnp.mean(jnp.sum(jax.nn.relu(CLEARANCE_MARGIN - gap) ** 2, axis=1))
+    return _mean_and_peak(jnp.sum(jax.nn.relu(CLEARANCE_MARGIN - gap) ** 2, axis=1))
 
 
 def _pairwise(traj, cfg):
@@ -100,7 +105,7 @@ def _pairwise(traj, cfg):
 
 def separation(ctx, plan, traj):
     shortfall = jax.nn.relu(2 * ctx.radius + SEPARATION_MARGIN - _pairwise(traj, ctx.cfg))
-    return jnp.mean(jnp.sum(shortfall**2, axis=1))
+    return _mean_and_peak(jnp.sum(shortfall**2, axis=1))
 
 
 def _scale(nominal):

@@ -136,13 +136,20 @@ def _candidates(mission: Mission, perms: list, per_perm: int = 2):
     return out
 
 
-def _orientation_preserving(nominal: np.ndarray, perm) -> bool:
-    """Only symmetries with det T > 0: a reflection cannot be reached continuously from the
-    identity without collapsing the shape, so the agents' paths would cross."""
+def _blend_keeps_shape(nominal: np.ndarray, perm) -> bool:
+    """Whether the relabelling blend of this symmetry T stays a non-degenerate shape: rotations
+    about the vertical turn rigidly (maneuver._blend); any other T is blended linearly, which
+    must keep det((1 - s) T + s I) away from 0 (a reflection, or a half-turn about a horizontal
+    axis, would collapse the shape and the agents' paths would cross)."""
     from .affine import fit_affine
 
     t, _, _ = fit_affine(nominal[list(perm)], nominal)
-    return bool(np.linalg.det(t) > 0)
+    d = t.shape[0]
+    vertical = d == 2 or (np.allclose(t[2], [0, 0, 1], atol=1e-9) and np.allclose(t[:2, 2], 0, atol=1e-9))
+    if vertical and np.allclose(t[:2, :2].T @ t[:2, :2], np.eye(2), atol=1e-9) and np.linalg.det(t) > 0:
+        return True
+    dets = [np.linalg.det((1 - s) * t + s * np.eye(d)) for s in np.linspace(0, 1, 21)]
+    return bool(min(dets) > 0.1 * min(1.0, np.linalg.det(t)))
 
 
 def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=None) -> tuple[Plan, list]:
@@ -154,7 +161,7 @@ def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=Non
     times = base.waypoint_times
     switch = _switch_times(mission, times, turns)
     k_count = len(turns) + 1
-    perms = [p for p in viable_role_permutations(mission.nominal) if _orientation_preserving(mission.nominal, p)]
+    perms = [p for p in viable_role_permutations(mission.nominal) if _blend_keeps_shape(mission.nominal, p)]
     options = _candidates(mission, perms)
     start = [(tuple(base.perms[0]), tuple(base.leaders[0]))] + [(p, l) for p, l in options if p == tuple(range(mission.n))]
 

@@ -24,9 +24,8 @@ from rhf_opt import Formation  # noqa: E402
 from rhf_opt.cli import compare_table  # noqa: E402
 from rhf_opt.io import clean_metrics, prepare_output, write_json, write_run  # noqa: E402
 from rhf_opt.mission import load_mission  # noqa: E402
-from rhf_opt.optimize import METHODS, fixed_plan, optimize  # noqa: E402
+from rhf_opt.optimize import METHODS, evaluate, fixed_plan, optimize  # noqa: E402
 from rhf_opt.plan import initial_plan  # noqa: E402
-from rhf_opt.optimize import evaluate  # noqa: E402
 from rhf_opt.resilience import montecarlo  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,8 +37,12 @@ PAPER = {
 }
 
 
-def _row(name, values):
-    return f"| {name} | " + " | ".join(f"{v:.2f}" for v in values) + f" | {max(values) - min(values):.2f} |"
+def _table(title, rows):
+    """A per-drone table with a spread column, as Markdown lines."""
+    head = ["", f"## {title}", "", "| | " + " | ".join(f"Drone {i}" for i in range(len(rows[0][1]))) + " | spread |",
+            "|---" * (len(rows[0][1]) + 2) + "|"]
+    body = [f"| {name} | " + " | ".join(f"{v:.2f}" for v in vals) + f" | {max(vals) - min(vals):.2f} |" for name, vals in rows]
+    return head + body + [""]
 
 
 def main() -> None:
@@ -80,25 +83,19 @@ def main() -> None:
         "The paper's numbers come from ROS + Gazebo + PX4 (and indoor flights); ours from rhf-opt's",
         "double-integrator rollouts of the bundled missions, so compare the patterns, not the digits.",
         "",
-        "## Path length per drone (paper Table I)",
-        "",
-        "| | Drone 0 | Drone 1 | Drone 2 | Drone 3 | Drone 4 | spread |",
-        "|---|---|---|---|---|---|---|",
-        _row("paper, with reorganization", PAPER["with"]),
-        _row("paper, without (Zhao 2018)", PAPER["without"]),
-        _row("rhf-opt optimized", o["path_length_m"]),
-        _row("rhf-opt heuristic", results["heuristic"]["path_length_m"]),
-        _row("rhf-opt fixed (Zhao 2018)", x["path_length_m"]),
-        "",
-        "## Mean speed per drone (paper Table II)",
-        "",
-        "| | Drone 0 | Drone 1 | Drone 2 | Drone 3 | Drone 4 | spread |",
-        "|---|---|---|---|---|---|---|",
-        _row("paper, with reorganization", PAPER["speed_with"]),
-        _row("paper, without (Zhao 2018)", PAPER["speed_without"]),
-        _row("rhf-opt optimized", o["mean_speed_mps"]),
-        _row("rhf-opt fixed (Zhao 2018)", x["mean_speed_mps"]),
-        "",
+        *_table("Path length per drone (paper Table I)", [
+            ("paper, with reorganization", PAPER["with"]),
+            ("paper, without (Zhao 2018)", PAPER["without"]),
+            ("rhf-opt optimized", o["path_length_m"]),
+            ("rhf-opt heuristic", results["heuristic"]["path_length_m"]),
+            ("rhf-opt fixed (Zhao 2018)", x["path_length_m"]),
+        ]),
+        *_table("Mean speed per drone (paper Table II)", [
+            ("paper, with reorganization", PAPER["speed_with"]),
+            ("paper, without (Zhao 2018)", PAPER["speed_without"]),
+            ("rhf-opt optimized", o["mean_speed_mps"]),
+            ("rhf-opt fixed (Zhao 2018)", x["mean_speed_mps"]),
+        ]),
         f"Mission time: paper 38.93 s with / 37.31 s without; rhf-opt {o['mission_time_s']:.1f} s optimized / "
         f"{x['mission_time_s']:.1f} s fixed (its route is ~115 m at a 1.75 m/s cruise).",
         "",
