@@ -11,9 +11,9 @@ speed_spread              max - min per-drone mean speed (m/s) over the mission 
 waypoints                 mean squared distance of the formation centre from each waypoint at
                           its arrival time, plus arrival after the horizon (m^2, s^2)
 clearance                 squared shortfall of obstacle clearance below a 0.1 m margin, summed over
-                          agents, its mean plus its maximum over time (m^2)
+                          agents, its mean plus its L4 mean over time (m^2)
 separation                squared shortfall of pairwise distance below 2 radius + 0.1 m, summed
-                          over pairs, its mean plus its maximum over time (m^2)
+                          over pairs, its mean plus its L4 mean over time (m^2)
 front                     followers' minus leaders' mean position along the heading, over the
                           shape's scale (negative when the leaders are at the front)
 communication             mean squared excess of follower-leader distances over comm_range (m^2)
@@ -87,8 +87,10 @@ def waypoints(ctx, plan, traj):
 
 
 def _mean_and_peak(per_step):
-    """Mean plus maximum over time: a brief contact must not average away."""
-    return jnp.mean(per_step) + jnp.max(per_step)
+    """Mean plus a smooth peak (the L4 mean over time) of a non-negative series: a brief contact
+    must not average away, and the gradient stays smooth (a hard max is not)."""
+    eps = 1e-16  # keeps the gradient finite where the series is all zero
+    return jnp.mean(per_step) + (jnp.mean(per_step**4) + eps) ** 0.25 - eps**0.25
 
 
 def clearance(ctx, plan, traj):

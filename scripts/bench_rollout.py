@@ -155,8 +155,12 @@ def main() -> None:
     traj = jax.jit(lambda p: simulate(cfg, sc, p))(dplan)
     traj_gap = float(np.abs(np.asarray(traj.positions) - np_pos).max())
 
-    # gradient against central differences (float64, smoothed switches)
+    # gradient against central differences (float64, smoothed switches). Waypoint times are
+    # nudged off the time grid: a grid point exactly on a route knot is a kink of the velocity
+    # reference with respect to that knot's time, where a central difference averages the two
+    # one-sided derivatives.
     loss = jax.jit(loss_fn(m, smoothing=0.1))
+    free = (free[0], free[1] + 0.00317 * jnp.arange(free[1].shape[0]), free[2])
     _, grads = vg(dplan, free)
     rel = []
     for part, idx, h in [(0, (1, 0, 0), 1e-5), (0, (2, 1, 0), 1e-5), (1, (2,), 1e-5), (2, (1,), 1e-6)]:
