@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .affine import affine_rank
+from .affine import affine_rank, rotation
 from .environment import Environment, random_forest, signed_distance
 from .errors import FormationError, MissionError
 from .shapes import named_shape
@@ -187,13 +187,11 @@ def _formation(rd: _Reader) -> tuple[np.ndarray, int, tuple[int, ...]]:
         except FormationError as exc:
             raise f.fail("shape", str(exc)) from None
     n, d = nominal.shape
-    if f.data.get("rotate_deg") is not None:
-        # turn the shape about the vertical axis (e.g. a pentagon with a vertex to the side)
-        from .affine import rotation
-
-        nominal = nominal @ rotation(math.radians(f.number("rotate_deg")), d).T if d in (2, 3) else nominal
     if d not in (2, 3):
         raise f.fail("nominal", f"slots must have 2 or 3 coordinates, got {d}")
+    if f.data.get("rotate_deg") is not None:
+        # turn the shape about the vertical axis (e.g. a pentagon with a vertex to the side)
+        nominal = nominal @ rotation(math.radians(f.number("rotate_deg")), d).T
     if n < d + 1 or affine_rank(nominal) < d + 1:
         raise f.fail("nominal", f"the {n} slots do not affinely span R^{d}")
     # the route is the path of the shape's centroid: centre the slots on it

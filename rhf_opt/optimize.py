@@ -33,7 +33,7 @@ import numpy as np
 import optax
 
 from .batch import evaluate_batch
-from .errors import MissionError
+from .errors import FormationError, MissionError
 from .formation import Formation
 from .metrics import metrics as hard_metrics
 from .mission import Mission
@@ -131,8 +131,8 @@ def _candidates(mission: Mission, perms: list, per_perm: int = 2):
                 second = greedy_leaders(r, mission.n_leaders, alt - 1e-9 * np.arange(mission.n))
                 if second != first:
                     out.append((tuple(perm), second))
-            except ValueError:
-                pass
+            except FormationError:  # the others do not span without it: no runner-up
+                continue
     return out
 
 
