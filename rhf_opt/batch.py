@@ -20,7 +20,7 @@ from .environment import Environment, signed_distance
 from .errors import MissionError
 from .mission import Mission
 from .objectives import Context, context, objective_terms, total
-from .plan import Plan, validate_plan
+from .plan import Plan, initial_plan, validate_plan
 from .rollout import as_device_plan, simulate_batch
 
 
@@ -96,8 +96,6 @@ def evaluate_batch(
         ``path_length_spread_m``, ``min_separation_m``, ``min_clearance_m``,
         ``max_formation_error_m``, ``final_error_m``.
     """
-    from .plan import initial_plan
-
     dtype = dtype or jnp.result_type(float)
     if plans is None:
         plans = initial_plan(mission)

@@ -5,18 +5,24 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from math import comb
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from . import __version__, runtime
 from .errors import FormationError, MissionError
+from .io import clean_metrics, prepare_output, read_plan, read_trajectories, write_json, write_run
+from .mission import load_mission
+from .optimize import METHODS, fixed_plan, optimize
+from .plotting import animate_run, plot_run, recovery_histogram
+from .resilience import montecarlo, montecarlo_closed_loop
+from .shapes import SHAPES, named_shape
+from .simulate import Disturbance, simulate
+from .topology import viable_leader_sets, viable_role_permutations
 
 
 def _cmd_info(args) -> int:
-    from .shapes import SHAPES, named_shape
-    from .topology import viable_leader_sets, viable_role_permutations
-
     r = named_shape(args.shape, args.size)
     n, d = r.shape
     n_l = d + 1 if args.leaders is None else args.leaders
@@ -39,7 +45,7 @@ def _cmd_info(args) -> int:
     print(f"shape {args.shape}: {info['description']}; {n} agents in R^{d}")
     for i, row in enumerate(info["nominal"]):
         print(f"  slot {i}: {row}")
-    print(f"viable leader sets of {n_l} (Theorem 1): {len(sets)} of {_binom(n, n_l)}")
+    print(f"viable leader sets of {n_l} (Theorem 1): {len(sets)} of {comb(n, n_l)}")
     for s in sets:
         print(f"  {list(s)}")
     print(f"viable role permutations (Theorem 2, affine symmetries): {len(perms)}")
@@ -48,28 +54,13 @@ def _cmd_info(args) -> int:
     return 0
 
 
-def _binom(n: int, k: int) -> int:
-    from math import comb
-
-    return comb(n, k)
-
-
-def _load(path):
-    from .mission import load_mission
-
-    return load_mission(path)
-
-
 def _run_dir_mission(run_dir: Path):
     """The mission a run folder was made from (its copy of the TOML), or None."""
     path = run_dir / "mission.toml"
-    return _load(path) if path.is_file() else None
+    return load_mission(path) if path.is_file() else None
 
 
 def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True) -> None:
-    from .io import read_trajectories, write_run
-    from .plotting import plot_run
-
     write_run(out, mission, plan, traj, met)
     if figures:
         plot_run(read_trajectories(out / "trajectories.csv"), out, mission, np.asarray(plan.switch_times).tolist())
@@ -83,10 +74,7 @@ def _summary(met: dict) -> str:
 
 
 def _cmd_optimize(args) -> int:
-    from .io import prepare_output
-    from .optimize import optimize
-
-    mission = _load(args.mission)
+    mission = load_mission(args.mission)
     out = prepare_output(args.out, args.force)
     res = optimize(mission, args.method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
     _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
@@ -123,10 +111,7 @@ def compare_table(results: dict) -> str:
 
 
 def _cmd_compare(args) -> int:
-    from .io import clean_metrics, prepare_output, write_json
-    from .optimize import METHODS, optimize
-
-    mission = _load(args.mission)
+    mission = load_mission(args.mission)
     out = prepare_output(args.out, args.force, files=("compare.json", "compare.md"))
     results = {}
     for method in METHODS:
@@ -141,10 +126,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from .io import prepare_output, read_plan
-    from .simulate import Disturbance, simulate
-
-    mission = _load(args.mission)
+    mission = load_mission(args.mission)
     plan = read_plan(args.plan)
     out = prepare_output(args.out, args.force)
     dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
@@ -157,18 +139,11 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_montecarlo(args) -> int:
-    from .io import prepare_output, read_plan, write_json
-    from .optimize import fixed_plan
-    from .plotting import recovery_histogram
-    from .resilience import montecarlo
-
-    mission = _load(args.mission)
+    mission = load_mission(args.mission)
     kind = args.failure or (mission.failure[0] if mission.failure else "leader")
     out = prepare_output(args.out, args.force, files=("montecarlo.json",))
     plan = read_plan(args.plan) if args.plan else fixed_plan(mission)
     if args.controller:
-        from .resilience import montecarlo_closed_loop
-
         res = montecarlo_closed_loop(mission, plan, args.runs, kind, args.controller, seed=args.seed)
     else:
         res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=min(args.runs, args.batch))
@@ -187,9 +162,6 @@ def _cmd_montecarlo(args) -> int:
 
 
 def _cmd_plot(args) -> int:
-    from .io import read_plan, read_trajectories
-    from .plotting import plot_run
-
     run = Path(args.dir)
     plan = read_plan(run / "plan.json")
     files = plot_run(read_trajectories(run / "trajectories.csv"), run, _run_dir_mission(run),
@@ -199,9 +171,6 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_animate(args) -> int:
-    from .io import read_trajectories
-    from .plotting import animate_run
-
     run = Path(args.dir)
     print(animate_run(read_trajectories(run / "trajectories.csv"), run, _run_dir_mission(run), args.frames))
     return 0
@@ -275,8 +244,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from . import runtime
-
     runtime.configure()
     try:
         return args.func(args)

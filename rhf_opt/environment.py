@@ -19,6 +19,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .errors import MissionError
+
 
 @dataclasses.dataclass(frozen=True)
 class Environment:
@@ -137,7 +139,5 @@ def random_forest(
             continue
         trees.append(np.array([xy[0], xy[1], rad, height[0], height[1]]))
     if len(trees) < count:
-        from .errors import MissionError
-
         raise MissionError(f"forest: could place only {len(trees)} of {count} trees in region {region}; lower the count or the gap")
     return np.array(trees).reshape(count, 5)

@@ -59,7 +59,7 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
         "mean_speed_mps": speeds.round(4).tolist(),
         "mean_speed_spread_mps": float(speeds.max() - speeds.min()),
         "mission_time_s": mission_time,
-        "min_clearance_m": float(gaps.min()) if mission.environment.n_obstacles or mission.d == 3 and np.isfinite(gaps.min()) else None,
+        "min_clearance_m": float(gaps.min()) if np.isfinite(gaps.min()) else None,  # None: nothing to clear
         "min_separation_m": float(pair.min() - 2 * mission.vehicle.radius),
         "collisions": int(np.sum((pair < 2 * mission.vehicle.radius).any(axis=0)) + np.sum((gaps < 0).any(axis=0))),
         "n_reorganizations": int(len(switches)),

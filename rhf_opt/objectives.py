@@ -36,7 +36,7 @@ import jax.numpy as jnp
 
 from .environment import signed_distance
 from .mission import DEFAULT_WEIGHTS
-from .rollout import Config, Scene, Trajectory
+from .rollout import Config, Scene, Trajectory, config, scene
 
 CLEARANCE_MARGIN = 0.1
 SEPARATION_MARGIN = 0.1
@@ -181,6 +181,4 @@ def total(weights: dict, terms: dict):
 
 
 def context(mission) -> Context:
-    from .rollout import config, scene
-
     return Context(config(mission), scene(mission), mission.vehicle.radius, mission.comm_range, mission.horizon)

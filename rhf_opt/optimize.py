@@ -32,13 +32,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .affine import fit_affine
 from .batch import evaluate_batch
 from .errors import FormationError, MissionError
 from .formation import Formation
 from .metrics import metrics as hard_metrics
 from .mission import Mission
 from .objectives import context, objective_terms, total
-from .plan import Plan, cruise_times, front_leaders, initial_plan, validate_plan
+from .plan import Plan, initial_plan, validate_plan
 from .rollout import as_device_plan, rollout, simulate
 from .topology import greedy_leaders, viable_role_permutations
 
@@ -141,8 +142,6 @@ def _blend_keeps_shape(nominal: np.ndarray, perm) -> bool:
     about the vertical turn rigidly (maneuver._blend); any other T is blended linearly, which
     must keep det((1 - s) T + s I) away from 0 (a reflection, or a half-turn about a horizontal
     axis, would collapse the shape and the agents' paths would cross)."""
-    from .affine import fit_affine
-
     t, _, _ = fit_affine(nominal[list(perm)], nominal)
     d = t.shape[0]
     vertical = d == 2 or (np.allclose(t[2], [0, 0, 1], atol=1e-9) and np.allclose(t[:2, 2], 0, atol=1e-9))

@@ -78,8 +78,9 @@ def with_failure(mission: Mission, plan: Plan, failure: Failure, leaders_after=N
     t_detect = failure.time + mission.heartbeat_timeout
     seg = _segment_at(plan, t_detect)
     switch = np.insert(np.asarray(plan.switch_times, dtype=np.float64), seg, t_detect)
-    leaders = np.insert(np.asarray(plan.leaders), seg, plan.leaders[max(seg - 1, 0)] if seg else plan.leaders[0], axis=0)
-    perms = np.insert(np.asarray(plan.perms), seg, plan.perms[seg - 1] if seg else plan.perms[0], axis=0)
+    src = max(seg - 1, 0)  # the segment active at detection
+    leaders = np.insert(np.asarray(plan.leaders), seg, plan.leaders[src], axis=0)
+    perms = np.insert(np.asarray(plan.perms), seg, plan.perms[src], axis=0)
     for k in range(seg, len(leaders)):
         if k == seg and leaders_after is not None:
             leaders[k] = np.sort(leaders_after)

@@ -271,11 +271,10 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
         x, dist = x
         c = 3 * d
         wn, sel, mask = x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l]
-        heard = None
         if events is not None:
             alive, listening = x[:, c + 2 * n_l + 1 : c + 2 * n_l + 2], x[:, c + 2 * n_l + 2]
 
-            def heard(xb):
+            def hear(xb):
                 # a failed agent's last broadcast is held; a follower whose link is down keeps
                 # the leader states it last heard
                 nonlocal held, stale
@@ -286,7 +285,8 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
                 stale = jnp.where(jnp.all(listen, axis=0, keepdims=True), held, stale)
                 return jnp.where(listen, live, old)
 
-        a = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask, heard)
+        a = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask,
+                           hear if events is not None else None)
         if events is not None:
             a = jnp.where(alive > 0, a, saturate(-cfg.kv_leader * v, cfg.max_accel, axis=1))  # brake to a hover
         if dist is not None:

@@ -21,6 +21,7 @@ from .errors import MissionError
 from .metrics import metrics as hard_metrics
 from .mission import Mission
 from .plan import Plan, segment_formations, validate_plan
+from .resilience import survivor_leader_sets, with_failure
 from .rollout import Trajectory, rollout
 
 CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
@@ -78,8 +79,6 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     (:func:`rhf_opt.resilience.with_failure`); otherwise they keep their leaders (Zhao 2018)."""
     plan = validate_plan(mission, plan)
     if failure is not None:
-        from .resilience import survivor_leader_sets, with_failure
-
         if failure.kind != "dropout" and reorganize:
             seg = min(int(np.searchsorted(plan.switch_times, failure.time, side="right")), len(plan.perms) - 1)
             plan = with_failure(mission, plan, failure, survivor_leader_sets(mission, plan.perms[seg], failure.agent, 1)[0])

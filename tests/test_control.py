@@ -3,7 +3,7 @@ import pytest
 import scipy.sparse as sp
 
 from rhf_opt import Formation, named_shape
-from rhf_opt.control import LinearMPC, PDTracker
+from rhf_opt.control import LinearMPC
 from rhf_opt.errors import MissionError
 from rhf_opt.plan import initial_plan
 from rhf_opt.simulate import Disturbance, follower_references, simulate

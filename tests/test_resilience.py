@@ -8,7 +8,7 @@ import pytest
 
 from rhf_opt import FormationError
 from rhf_opt.errors import MissionError
-from rhf_opt.mission import load_mission, mission_from_dict
+from rhf_opt.mission import mission_from_dict
 from rhf_opt.optimize import fixed_plan
 from rhf_opt.resilience import Failure, montecarlo, survivor_leader_sets, with_failure
 from rhf_opt.simulate import simulate
