@@ -127,7 +127,7 @@ def _cmd_compare(args) -> int:
 
 def _cmd_simulate(args) -> int:
     mission = load_mission(args.mission)
-    plan = read_plan(args.plan)
+    plan = read_plan(args.plan, mission)
     out = prepare_output(args.out, args.force)
     dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
     traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
@@ -142,7 +142,7 @@ def _cmd_montecarlo(args) -> int:
     mission = load_mission(args.mission)
     kind = args.failure or (mission.failure[0] if mission.failure else "leader")
     out = prepare_output(args.out, args.force, files=("montecarlo.json",))
-    plan = read_plan(args.plan) if args.plan else fixed_plan(mission)
+    plan = read_plan(args.plan, mission) if args.plan else fixed_plan(mission)
     if args.controller:
         res = montecarlo_closed_loop(mission, plan, args.runs, kind, args.controller, seed=args.seed)
     else:
@@ -163,8 +163,9 @@ def _cmd_montecarlo(args) -> int:
 
 def _cmd_plot(args) -> int:
     run = Path(args.dir)
-    plan = read_plan(run / "plan.json")
-    files = plot_run(read_trajectories(run / "trajectories.csv"), run, _run_dir_mission(run),
+    mission = _run_dir_mission(run)
+    plan = read_plan(run / "plan.json", mission)
+    files = plot_run(read_trajectories(run / "trajectories.csv"), run, mission,
                      np.asarray(plan.switch_times).tolist())
     print("\n".join(str(f) for f in files))
     return 0

@@ -103,11 +103,15 @@ def read_trajectories(path) -> dict:
     }
 
 
-def read_plan(path) -> Plan:
+def read_plan(path, mission=None) -> Plan:
+    """A plan written by ``plan.json``; segments without a blend time take ``mission.transition``."""
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
         raise MissionError(f"{path}: cannot read the plan ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
         raise MissionError(f"{path}: not valid JSON ({exc})") from None
-    return Plan.from_dict(data)
+    try:
+        return Plan.from_dict(data, None if mission is None else mission.transition)
+    except MissionError as exc:
+        raise MissionError(f"{path}: {exc}") from None

@@ -7,8 +7,9 @@
 * ``shape_part``: S(t), smoothstep interpolation between the plan's keyframes (C1 in time).
 * ``relabel_transforms``: for each segment, the transition (M(t), m(t)) that re-expresses the
   maneuver after a role change (MODEL.md section 3) so that no reference jumps, blended to the
-  identity over the mission's ``transition`` time (by angle for a rotation about the vertical,
-  so the shape stays rigid; linearly otherwise).
+  identity (by angle for a rotation about the vertical, so the shape stays rigid; linearly
+  otherwise) as the heading turns by the symmetry's angle (:func:`heading_follow`), and within
+  each switch's ``transitions`` time at the latest.
 
 Agent i's reference in segment k is ``A(t) (M_k(t) r[perm_k[i]] + m_k(t)) + b(t)`` with
 ``A = R(heading) S`` (or ``A = S`` for free maneuvers).
@@ -16,6 +17,7 @@ Agent i's reference in segment k is ``A(t) (M_k(t) r[perm_k[i]] + m_k(t)) + b(t)
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 #: Metres before and after an interior waypoint where the route leaves its straight legs.
@@ -23,6 +25,9 @@ ROUTE_CORNER = 2.0
 #: The same for the heading: the formation turns over a longer stretch than its centre does, so
 #: a sharp corner does not force a sudden rotation of the whole shape.
 HEADING_CORNER = 6.0
+
+#: Seconds over which a heading-following relabelling blend eases in after its switch.
+HEADING_EASE = 0.5
 
 #: Seconds from either end of the route at which the heading at rest is read off db/dt.
 HEADING_LOOKAHEAD = 0.5
@@ -33,11 +38,12 @@ def smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
-def corner_knots(knots, points, corner: float):
+def corner_knots(knots, points, corner: float, apex: bool = True):
     """Split every interior waypoint into three knots: ``corner`` metres before it on the
     incoming leg, the waypoint, and as far after it on the outgoing leg (at most 45% of
     either leg), timed at each leg's mean speed. Between corners the route is then exactly
-    straight; only the short corner is curved (no overshoot of long legs)."""
+    straight; only the short corner is curved (no overshoot of long legs). ``apex=False``
+    leaves the waypoint itself out (the corner cuts inside it)."""
     legs = points[1:] - points[:-1]
     length = jnp.sqrt(jnp.sum(legs**2, -1))
     unit = legs / length[:, None]
@@ -46,23 +52,32 @@ def corner_knots(knots, points, corner: float):
         return knots, points
     delta = jnp.minimum(corner, 0.45 * jnp.minimum(length[:-1], length[1:]))
     mid_p = points[1:-1]
-    p3 = jnp.stack([mid_p - delta[:, None] * unit[:-1], mid_p, mid_p + delta[:, None] * unit[1:]], 1)
-    t3 = jnp.stack([knots[1:-1] - delta * dur[:-1] / length[:-1], knots[1:-1], knots[1:-1] + delta * dur[1:] / length[1:]], 1)
+    p3 = [mid_p - delta[:, None] * unit[:-1], mid_p, mid_p + delta[:, None] * unit[1:]]
+    t3 = [knots[1:-1] - delta * dur[:-1] / length[:-1], knots[1:-1], knots[1:-1] + delta * dur[1:] / length[1:]]
+    keep = [0, 1, 2] if apex else [0, 2]
+    p3, t3 = jnp.stack([p3[i] for i in keep], 1), jnp.stack([t3[i] for i in keep], 1)
     d = points.shape[1]
     return (jnp.concatenate([knots[:1], t3.reshape(-1), knots[-1:]]),
             jnp.concatenate([points[:1], p3.reshape(-1, d), points[-1:]]))
 
 
-def route(t, knots, points, corner: float = None):
+def route(t, knots, points, corner: float = None, apex: bool = True):
     """b(t) (T, d) and db/dt (T, d) of the route through ``points`` at times ``knots``.
 
     A cubic Hermite spline through the corner knots (:func:`corner_knots`, default
     ``ROUTE_CORNER``) with finite-difference tangents (the mean of the adjacent sections'
-    velocities), at rest at both ends."""
-    knots, points = corner_knots(knots, points, ROUTE_CORNER if corner is None else corner)
+    velocities), at rest at both ends. With ``apex=False`` (the heading's route) each corner is
+    one Hermite section from the incoming to the outgoing leg with the legs' velocities as its
+    tangents: the direction of travel then turns monotonically, with no dip before the corner
+    and no overshoot after it (a knot at the waypoint itself makes both)."""
+    knots, points = corner_knots(knots, points, ROUTE_CORNER if corner is None else corner, apex)
     w = points.shape[0]
     leg_v = (points[1:] - points[:-1]) / (knots[1:] - knots[:-1])[:, None]
-    inner = 0.5 * (leg_v[1:] + leg_v[:-1])
+    if apex or w < 3:
+        inner = 0.5 * (leg_v[1:] + leg_v[:-1])
+    else:  # knots alternate corner start (odd index: the leg before), corner end (the leg after)
+        i = jnp.arange(1, w - 1)
+        inner = leg_v[i - (i % 2)]
     tangents = jnp.concatenate([jnp.zeros_like(points[:1]), inner, jnp.zeros_like(points[:1])])
     tc = jnp.clip(t, knots[0], knots[-1])
     j = jnp.clip(jnp.searchsorted(knots, tc, side="right", method="compare_all") - 1, 0, w - 2)
@@ -115,30 +130,59 @@ def relabel_maps(nominal, perms):
     return jnp.swapaxes(x[:, :d], 1, 2), x[:, d]
 
 
+def _rotation_angle(g):
+    """The angle of ``g`` (d, d) about the vertical, and whether ``g`` is such a rotation."""
+    d = g.shape[0]
+    theta = jnp.arctan2(g[1, 0], g[0, 0])
+    reference = jnp.zeros((d, d), g.dtype).at[:2, :2].set(
+        jnp.array([[jnp.cos(theta), -jnp.sin(theta)], [jnp.sin(theta), jnp.cos(theta)]], g.dtype))
+    if d == 3:
+        reference = reference.at[2, 2].set(1.0)
+    return theta, jnp.sum((g - reference) ** 2) < 1e-12
+
+
 def _blend(g, sig):
     """Path from the carry matrix ``g`` (d, d) at sig = 0 to the identity at sig = 1.
 
     A rotation about the vertical axis (the symmetries that absorb a turn) is interpolated by its
     angle, so the shape stays rigid; any other matrix linearly."""
     d = g.shape[0]
-    theta = jnp.arctan2(g[1, 0], g[0, 0])
+    theta, is_rotation = _rotation_angle(g)
     c, s = jnp.cos((1 - sig) * theta), jnp.sin((1 - sig) * theta)
     rot = jnp.zeros(sig.shape + (d, d), g.dtype).at[..., 0, 0].set(c).at[..., 0, 1].set(-s)
     rot = rot.at[..., 1, 0].set(s).at[..., 1, 1].set(c)
     if d == 3:
         rot = rot.at[..., 2, 2].set(1.0)
-    eye = jnp.eye(d, dtype=g.dtype)
-    reference = jnp.zeros((d, d), g.dtype).at[:2, :2].set(
-        jnp.array([[jnp.cos(theta), -jnp.sin(theta)], [jnp.sin(theta), jnp.cos(theta)]], g.dtype))
-    if d == 3:
-        reference = reference.at[2, 2].set(1.0)
-    is_rotation = jnp.sum((g - reference) ** 2) < 1e-12
-    linear = (1 - sig)[..., None, None] * g + sig[..., None, None] * eye
+    linear = (1 - sig)[..., None, None] * g + sig[..., None, None] * jnp.eye(d, dtype=g.dtype)
     return jnp.where(is_rotation, rot, linear)
 
 
-def relabel_transforms(t, switch_times, nominal, perms, transition: float):
-    """M_k(t) (K, T, d, d) and m_k(t) (K, T, d) for every segment k (segment 0: identity)."""
+def heading_follow(t, u, tau, g):
+    """(T,) blend of the carry ``g`` that holds the shape still in the world while the heading
+    turns: the signed angle the heading ``u`` (T, 2) has turned since ``tau``, over the angle of
+    ``g`` about the vertical, clipped to [0, 1] and kept monotone (a running maximum). 0 before
+    ``tau`` (so the references do not jump there), eased in over ``HEADING_EASE`` seconds, and 0
+    throughout when ``g`` is not such a rotation."""
+    theta, is_rotation = _rotation_angle(g)
+    u0 = jnp.stack([jnp.interp(tau, t, u[:, 0]), jnp.interp(tau, t, u[:, 1])])
+    turned = jnp.arctan2(u0[0] * u[:, 1] - u0[1] * u[:, 0], u @ u0)
+    usable = is_rotation & (jnp.abs(theta) > 1e-3)
+    frac = jnp.clip(turned / jnp.where(usable, theta, 1.0), 0.0, 1.0)
+    # eased in over HEADING_EASE so the blend is C1 in the switch time (a grid point crossing
+    # tau would otherwise be a kink of the references)
+    frac = frac * smoothstep((t - tau) / HEADING_EASE)
+    return jax.lax.cummax(jnp.where(usable, frac, 0.0))
+
+
+def relabel_transforms(t, switch_times, nominal, perms, transitions, heading=None):
+    """M_k(t) (K, T, d, d) and m_k(t) (K, T, d) for every segment k (segment 0: identity).
+
+    The relabelling at ``switch_times[k-1]`` is blended to the identity within
+    ``transitions[k-1]`` seconds (a smoothstep in time), and sooner where the heading (T, 2), if
+    given, turns faster: a rotation symmetry is undone exactly as the heading turns by its angle
+    (:func:`heading_follow`), so a relabelling that matches a turn keeps the shape still in the
+    world while the formation's heading rotates and no drone swings round the outside of the
+    corner."""
     k_count, d = perms.shape[0], nominal.shape[1]
     eye = jnp.eye(d, dtype=t.dtype)
     ms = [jnp.broadcast_to(eye, t.shape + (d, d))]
@@ -150,10 +194,12 @@ def relabel_transforms(t, switch_times, nominal, perms, transition: float):
     for k in range(1, k_count):
         tau = switch_times[k - 1]
         g_m, g_v = carry_m @ tk[k - 1], carry_m @ ck[k - 1] + carry_v
-        sig = smoothstep((t - tau) / transition)
+        sig = smoothstep((t - tau) / transitions[k - 1])
+        if heading is not None:
+            sig = jnp.maximum(sig, heading_follow(t, heading, tau, g_m))
         ms.append(_blend(g_m, sig))
         vs.append((1 - sig[:, None]) * g_v)
         if k + 1 < k_count:
-            s_next = smoothstep((switch_times[k] - tau) / transition)
+            s_next = jnp.interp(switch_times[k], t, sig)
             carry_m, carry_v = _blend(g_m, s_next[None])[0], (1 - s_next) * g_v
     return jnp.stack(ms), jnp.stack(vs)

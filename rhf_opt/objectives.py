@@ -80,8 +80,13 @@ def speed_spread(ctx, plan, traj):
 
 
 def waypoints(ctx, plan, traj):
-    idx = jnp.clip(jnp.round(plan.waypoint_times / ctx.cfg.dt).astype(jnp.int32), 0, ctx.cfg.steps)
-    centre = jnp.mean(traj.positions[idx], axis=1)
+    # the centre at each arrival time, linearly interpolated between grid samples: a rounded
+    # sample index would make the term piecewise in the waypoint times, its gradient blind to
+    # the sampling instant moving along the path (it sees only the path being delayed)
+    s = jnp.clip(plan.waypoint_times / ctx.cfg.dt, 0, ctx.cfg.steps)
+    i0 = jnp.minimum(jnp.floor(s).astype(jnp.int32), ctx.cfg.steps - 1)
+    frac = (s - i0)[:, None, None]
+    centre = jnp.mean(traj.positions[i0] * (1 - frac) + traj.positions[i0 + 1] * frac, axis=1)
     late = jax.nn.relu(plan.waypoint_times[-1] - ctx.horizon + 1.0)
     return jnp.mean(jnp.sum((centre - ctx.scene.waypoints) ** 2, -1)) + late**2
 

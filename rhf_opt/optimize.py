@@ -10,11 +10,11 @@ comparison is fair:
   roles are not relabelled.
 * ``optimized``: a beam search over role permutations (the shape's affine symmetries) and leader
   sets at each turn, candidates scored together in one batched rollout, seeded with the other two
-  methods' schedules; then the switch times join the continuous variables.
+  methods' schedules; then the switch times and blend times join the continuous variables.
 
 Every discrete candidate is a viable leader set and a symmetry of the shape, so det(Omega_FF) > 0
 (it is 1 in the power-centric topology) and r in A(r_o) hold by construction; both are checked
-again on the result. Continuous variables (leg durations, shape keyframes, switch times) are fitted
+again on the result. Continuous variables (leg durations, shape keyframes, switch times, blend times) are fitted
 by Adam through the rollout with smoothed switches (width ``SWITCH_SMOOTHING``), under a penalty
 continuation: the constraint terms (clearance, separation, vehicle limits, waypoints) are
 multiplied by 1, 10 and 100 over three phases; then an L-BFGS polish. The plan kept is the one
@@ -31,6 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+import scipy.optimize
+from jax.flatten_util import ravel_pytree
 
 from .affine import fit_affine
 from .batch import evaluate_batch
@@ -49,6 +51,8 @@ SWITCH_SMOOTHING = 0.2
 #: Constraint terms scaled by the penalty continuation.
 CONSTRAINTS = ("clearance", "separation", "limits", "waypoints")
 PENALTY_SCALES = (1.0, 10.0, 100.0)
+#: L-BFGS iterations of the final polish.
+POLISH_ITERATIONS = 20
 
 
 @dataclasses.dataclass
@@ -91,6 +95,14 @@ def _switch_times(mission: Mission, times: np.ndarray, turns: list[int]) -> np.n
     return np.array([times[k] - 0.5 * mission.transition for k in turns])
 
 
+def _scheduled(mission: Mission, base: Plan, switch, leaders, perms) -> Plan:
+    """``base`` with these switches (blended over the mission's transition), leader sets and roles."""
+    return dataclasses.replace(base, switch_times=np.asarray(switch, dtype=np.float64),
+                               transitions=np.full(len(switch), mission.transition),
+                               leaders=np.sort(np.asarray(leaders, dtype=np.int32), axis=1),
+                               perms=np.asarray(perms, dtype=np.int32))
+
+
 def fixed_plan(mission: Mission) -> Plan:
     """One segment, the mission's initial leaders or the front of the shape, identity roles."""
     return initial_plan(mission, switch_times=[], leaders=[mission.initial_leaders] if mission.initial_leaders else None,
@@ -104,16 +116,15 @@ def heuristic_plan(mission: Mission) -> Plan:
     if not turns:
         return base
     switch = _switch_times(mission, base.waypoint_times, turns)
-    probe = dataclasses.replace(base, switch_times=switch,
-                                leaders=np.repeat(base.leaders, len(turns) + 1, 0),
-                                perms=np.repeat(base.perms, len(turns) + 1, 0))
+    probe = _scheduled(mission, base, switch, np.repeat(base.leaders, len(turns) + 1, 0),
+                       np.repeat(base.perms, len(turns) + 1, 0))
     refs = np.asarray(rollout(mission, probe).references)
     leaders = [base.leaders[0]]
     for k, s in zip(turns, switch):
         pos = refs[int(round(s / mission.dt))]
         leaders.append(greedy_leaders(mission.nominal, mission.n_leaders, pos[:, :2] @ _leg_direction(mission, k)
                                       - 1e-9 * np.arange(mission.n)))
-    return dataclasses.replace(probe, leaders=np.sort(np.array(leaders, dtype=np.int32), axis=1))
+    return _scheduled(mission, base, switch, leaders, probe.perms)
 
 
 def _candidates(mission: Mission, perms: list, per_perm: int = 2):
@@ -166,9 +177,7 @@ def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=Non
 
     def make(schedule):
         sched = list(schedule) + [schedule[-1]] * (k_count - len(schedule))
-        return dataclasses.replace(base, switch_times=switch,
-                                   perms=np.array([s[0] for s in sched], dtype=np.int32),
-                                   leaders=np.sort(np.array([s[1] for s in sched], dtype=np.int32), axis=1))
+        return _scheduled(mission, base, switch, [s[1] for s in sched], [s[0] for s in sched])
 
     seed_scheds = [[(tuple(p), tuple(l)) for p, l in zip(s.perms, s.leaders)] for s in seeds if s.n_segments == k_count]
     beams = [[opt] for opt in dict.fromkeys(start)]
@@ -192,8 +201,13 @@ def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=Non
 # Continuous optimization
 
 
+#: Shortest relabelling blend (s) the optimizer may choose.
+MIN_TRANSITION = 0.5
+
+
 def _unpack(mission: Mission, base: Plan, theta, shape_free: bool, switch_legs):
-    """Plan from parameters: leg durations by softplus, switch times within their legs by tanh."""
+    """Plan from parameters: leg durations and blend times by softplus, switch times within
+    their legs by tanh."""
     dur = jax.nn.softplus(theta["legs"]) + 0.05
     times = jnp.concatenate([jnp.zeros(1, dur.dtype), jnp.cumsum(dur)])
     plan = dataclasses.replace(base, waypoint_times=times)
@@ -202,7 +216,8 @@ def _unpack(mission: Mission, base: Plan, theta, shape_free: bool, switch_legs):
     if switch_legs:
         w = jnp.asarray(switch_legs)
         half = 0.45 * jnp.minimum(dur[w - 1], dur[jnp.minimum(w, dur.shape[0] - 1)])
-        plan = dataclasses.replace(plan, switch_times=times[w] + half * jnp.tanh(theta["switch"]))
+        plan = dataclasses.replace(plan, switch_times=times[w] + half * jnp.tanh(theta["switch"]),
+                                   transitions=MIN_TRANSITION + jax.nn.softplus(theta["blend"]))
     return plan
 
 
@@ -210,9 +225,10 @@ def _inv_softplus(x):
     return np.log(np.expm1(np.maximum(x, 1e-6)))
 
 
-def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = 150, seed: int = 0,
+def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = 150, seed: int = 0, learning_rate: float = 0.05,
                    optimize_switches: bool = True, progress=None, history=None, deadline=None) -> tuple[Plan, bool]:
-    """Adam (penalty continuation) then L-BFGS on leg durations, shape keyframes and switch times.
+    """Adam (penalty continuation) then L-BFGS on leg durations, shape keyframes, switch times and
+    the relabelling blend time of each switch.
 
     Returns the best plan by the hard-switch objective and whether the run was interrupted.
     """
@@ -234,6 +250,7 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = 150, seed:
         half = 0.45 * np.minimum(legs[w - 1], legs[np.minimum(w, len(legs) - 1)])
         u = np.clip((np.asarray(plan.switch_times) - times[w]) / half, -0.99, 0.99)
         theta["switch"] = jnp.asarray(np.arctanh(u))
+        theta["blend"] = jnp.asarray(_inv_softplus(np.asarray(plan.transitions) - MIN_TRANSITION))
 
     def loss(theta, scale, smoothing):
         p = _unpack(mission, dplan, theta, shape_free, switch_legs)
@@ -246,7 +263,7 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = 150, seed:
     vg = jax.jit(jax.value_and_grad(lambda th, s: loss(th, s, SWITCH_SMOOTHING)))
     best = (float(hard(theta)), theta)
     interrupted = False
-    adam = optax.adam(optax.cosine_decay_schedule(0.05, iterations))
+    adam = optax.adam(optax.cosine_decay_schedule(learning_rate, iterations))
     state = adam.init(theta)
     step = jax.jit(lambda th, st, g: _apply(adam, th, st, g))
     per_phase = max(1, iterations // len(PENALTY_SCALES))
@@ -265,29 +282,31 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = 150, seed:
                                 "smoothed_objective": float(value), "objective": h})
                 if progress is not None:
                     progress(f"adam {it + 1}/{iterations}: objective {h:.4f}")
-        # L-BFGS polish on the final penalty, from the best point so far
+        # L-BFGS polish on the final penalty from the best point so far: SciPy's L-BFGS-B on the
+        # value-and-gradient already compiled for Adam (an optax L-BFGS would compile its line
+        # search around a second copy of the rollout's gradient, about 15 s)
         scale = PENALTY_SCALES[-1]
-        fun = lambda th: loss(th, scale, SWITCH_SMOOTHING)  # noqa: E731
-        lbfgs = optax.lbfgs()
-        theta = best[1]
-        lstate = lbfgs.init(theta)
-        vgs = optax.value_and_grad_from_state(fun)
+        flat, unravel = ravel_pytree(best[1])
+        first = len(history)
 
-        @jax.jit
-        def lstep(th, st):
-            value, grad = vgs(th, state=st)
-            updates, st = lbfgs.update(grad, st, th, value=value, grad=grad, value_fn=fun)
-            return optax.apply_updates(th, updates), st, value
+        def fun(x):
+            value, grad = vg(unravel(jnp.asarray(x)), scale)
+            return float(value), np.asarray(ravel_pytree(grad)[0], dtype=np.float64)
 
-        for it in range(20):
-            if deadline is not None and time.perf_counter() > deadline:
-                break
-            theta, lstate, value = lstep(theta, lstate)
+        def polish_step(intermediate_result):  # scipy passes the OptimizeResult by this name
+            nonlocal best
+            res = intermediate_result
+            theta = unravel(jnp.asarray(res.x))
             h = float(hard(theta))
             if np.isfinite(h) and h < best[0]:
                 best = (h, theta)
-            history.append({"iteration": iterations + it + 1, "phase": "lbfgs", "penalty_scale": scale,
-                            "smoothed_objective": float(value), "objective": h})
+            history.append({"iteration": iterations + len(history) - first + 1, "phase": "lbfgs", "penalty_scale": scale,
+                            "smoothed_objective": float(res.fun), "objective": h})
+            if deadline is not None and time.perf_counter() > deadline:
+                raise StopIteration
+
+        scipy.optimize.minimize(fun, np.asarray(flat, dtype=np.float64), jac=True, method="L-BFGS-B",
+                                callback=polish_step, options={"maxiter": POLISH_ITERATIONS})
     except KeyboardInterrupt:
         interrupted = True
     final = _unpack(mission, dplan, best[1], shape_free, switch_legs)

@@ -2,7 +2,7 @@
 
 A plan has K segments. Segment k has a leader set ``leaders[k]`` (agents) and a role assignment
 ``perms[k]`` (agent i holds slot ``perms[k][i]``); it starts at ``switch_times[k-1]`` (segment 0
-at t = 0). The maneuver is the route timing ``waypoint_times`` (arrival at each waypoint, the
+at t = 0) and its relabelling is blended over ``transitions[k-1]`` seconds. The maneuver is the route timing ``waypoint_times`` (arrival at each waypoint, the
 first is 0) and the shape keyframes ``shape_keys`` at ``shape_times``. Every leaf is an array,
 the discrete ones integer arrays, so plans can be stacked and ``vmap``-ed.
 """
@@ -26,6 +26,7 @@ class Plan:
     shape_times: np.ndarray  # (Q,), increasing
     shape_keys: np.ndarray  # (Q, d, d): S (heading maneuver) or A (free maneuver)
     switch_times: np.ndarray  # (K-1,), increasing
+    transitions: np.ndarray  # (K-1,) > 0: seconds over which each relabelling is blended
     leaders: np.ndarray  # (K, n_l) int, each row ascending
     perms: np.ndarray  # (K, n) int
 
@@ -36,36 +37,44 @@ class Plan:
     def to_dict(self) -> dict:
         """JSON-ready description: segments with leaders, permutations and start times."""
         starts = [0.0, *np.asarray(self.switch_times).tolist()]
+        blends = [None, *np.asarray(self.transitions).tolist()]
         return {
             "waypoint_times": np.asarray(self.waypoint_times).tolist(),
             "keyframes": [
                 {"t": float(t), "A": np.asarray(a).tolist()} for t, a in zip(self.shape_times, self.shape_keys)
             ],
             "segments": [
-                {"start_time": float(s), "leaders": [int(i) for i in l], "permutation": [int(i) for i in p]}
-                for s, l, p in zip(starts, np.asarray(self.leaders), np.asarray(self.perms))
+                {"start_time": float(s), "leaders": [int(i) for i in l], "permutation": [int(i) for i in p],
+                 **({} if b is None else {"transition": float(b)})}
+                for s, b, l, p in zip(starts, blends, np.asarray(self.leaders), np.asarray(self.perms))
             ],
         }
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Plan":
+    def from_dict(cls, data: dict, transition: float | None = None) -> "Plan":
+        """Inverse of :meth:`to_dict`. A segment without a ``"transition"`` (plans written before
+        it was a decision variable) takes ``transition``, the mission's default."""
         try:
             segs = data["segments"]
+            blends = [s.get("transition", transition) for s in segs[1:]]
+            if any(b is None for b in blends):
+                raise ValueError("a segment has no 'transition' and no default was given")
             return cls(
                 np.asarray(data["waypoint_times"], dtype=np.float64),
                 np.asarray([k["t"] for k in data["keyframes"]], dtype=np.float64),
                 np.asarray([k["A"] for k in data["keyframes"]], dtype=np.float64),
                 np.asarray([s["start_time"] for s in segs[1:]], dtype=np.float64),
+                np.asarray(blends, dtype=np.float64),
                 np.asarray([s["leaders"] for s in segs], dtype=np.int32),
                 np.asarray([s["permutation"] for s in segs], dtype=np.int32),
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise MissionError(f"plan: malformed plan data ({exc!r}); expected the layout written by plan.json") from None
 
 
 jax.tree_util.register_dataclass(
     Plan,
-    data_fields=["waypoint_times", "shape_times", "shape_keys", "switch_times", "leaders", "perms"],
+    data_fields=["waypoint_times", "shape_times", "shape_keys", "switch_times", "transitions", "leaders", "perms"],
     meta_fields=[],
 )
 
@@ -110,7 +119,7 @@ def initial_plan(mission: Mission, *, leaders=None, perms=None, switch_times=Non
         else:
             leaders = [front_leaders(mission, p, np.eye(d)[0]) for p in perms]
     leaders = np.sort(np.asarray(leaders, dtype=np.int32).reshape(k_count, mission.n_leaders), axis=1)
-    return Plan(wt, st, keys, switch, leaders, perms)
+    return Plan(wt, st, keys, switch, np.full(len(switch), mission.transition), leaders, perms)
 
 
 def validate_plan(mission: Mission, plan: Plan) -> Plan:
@@ -124,11 +133,12 @@ def validate_plan(mission: Mission, plan: Plan) -> Plan:
         ("leaders", (p.leaders.shape[0] if p.leaders.ndim == 2 else -1, n_l)),
         ("perms", (p.leaders.shape[0] if p.leaders.ndim == 2 else -1, n)),
         ("switch_times", (p.leaders.shape[0] - 1 if p.leaders.ndim == 2 else -1,)),
+        ("transitions", (p.leaders.shape[0] - 1 if p.leaders.ndim == 2 else -1,)),
     ]
     for name, shape in checks:
         if getattr(p, name).shape != shape:
             raise MissionError(f"plan.{name}: expected shape {shape}, got {getattr(p, name).shape}")
-    for name in ("waypoint_times", "shape_times", "shape_keys", "switch_times"):
+    for name in ("waypoint_times", "shape_times", "shape_keys", "switch_times", "transitions"):
         arr = getattr(p, name)
         if not np.all(np.isfinite(arr)):
             raise MissionError(f"plan.{name}: contains a non-finite value ({arr.tolist()})")
@@ -137,6 +147,9 @@ def validate_plan(mission: Mission, plan: Plan) -> Plan:
         if np.any(np.diff(arr) <= 0):
             k = int(np.argmax(np.diff(arr) <= 0))
             raise MissionError(f"plan.{name}: must increase strictly, but entry {k + 1} = {arr[k + 1]} follows {arr[k]}")
+    if np.any(p.transitions <= 0):
+        k = int(np.argmax(p.transitions <= 0))
+        raise MissionError(f"plan.transitions[{k}] = {p.transitions[k]}: a relabelling blend must last a positive time")
     if p.waypoint_times[0] != 0:
         raise MissionError(f"plan.waypoint_times[0] = {p.waypoint_times[0]}: the route starts at t = 0")
     if len(p.switch_times) and not (0 < p.switch_times[0] and p.switch_times[-1] < mission.horizon):

@@ -86,7 +86,9 @@ def with_failure(mission: Mission, plan: Plan, failure: Failure, leaders_after=N
             leaders[k] = np.sort(leaders_after)
         elif failure.agent in leaders[k]:
             leaders[k] = np.sort(survivor_leader_sets(mission, perms[k], failure.agent, 1)[0])
-    return dataclasses.replace(plan, switch_times=switch, leaders=leaders.astype(np.int32), perms=perms.astype(np.int32))
+    blends = np.insert(np.asarray(plan.transitions, dtype=np.float64), seg, mission.transition)
+    return dataclasses.replace(plan, switch_times=switch, transitions=blends, leaders=leaders.astype(np.int32),
+                               perms=perms.astype(np.int32))
 
 
 def events_for(mission: Mission, failure: Failure | None) -> tuple[np.ndarray, np.ndarray]:
@@ -210,6 +212,7 @@ def _same_segments(mission, plan, failure):
     return dataclasses.replace(
         plan,
         switch_times=np.insert(np.asarray(plan.switch_times, dtype=np.float64), seg, t),
+        transitions=np.insert(np.asarray(plan.transitions, dtype=np.float64), seg, mission.transition),
         leaders=np.insert(np.asarray(plan.leaders), seg, plan.leaders[src], axis=0).astype(np.int32),
         perms=np.insert(np.asarray(plan.perms), seg, plan.perms[src], axis=0).astype(np.int32),
     )

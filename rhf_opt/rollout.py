@@ -44,7 +44,6 @@ class Config(NamedTuple):
     max_speed: float
     max_accel: float
     maneuver: str
-    transition: float
     unroll: int = 2
 
 
@@ -87,7 +86,7 @@ def config(mission: Mission, unroll: int = 2) -> Config:
     g, v = mission.gains, mission.vehicle
     return Config(
         mission.n, mission.d, mission.steps, mission.dt, g.kp_leader, g.kv_leader, g.kp_follower,
-        g.kv_follower, v.max_speed, v.max_accel, mission.maneuver, mission.transition, unroll,
+        g.kv_follower, v.max_speed, v.max_accel, mission.maneuver, unroll,
     )
 
 
@@ -134,12 +133,13 @@ def references(cfg: Config, sc: Scene, plan: Plan):
     t = jnp.arange(cfg.steps + 1, dtype=sc.nominal.dtype) * cfg.dt
     b, _ = maneuver.route(t, plan.waypoint_times, sc.waypoints)
     wt, ahead, wide = plan.waypoint_times, maneuver.HEADING_LOOKAHEAD, maneuver.HEADING_CORNER
-    _, db = maneuver.route(t, wt, sc.waypoints, wide)
-    _, db_ahead = maneuver.route(jnp.clip(t, wt[0] + ahead, wt[-1] - ahead), wt, sc.waypoints, wide)
+    _, db = maneuver.route(t, wt, sc.waypoints, wide, apex=False)
+    _, db_ahead = maneuver.route(jnp.clip(t, wt[0] + ahead, wt[-1] - ahead), wt, sc.waypoints, wide, apex=False)
     u = maneuver.heading(db, db_ahead)
     shape = maneuver.shape_part(t, plan.shape_times, plan.shape_keys)
     a = maneuver.rotation(u, cfg.d) @ shape if cfg.maneuver == "heading" else shape
-    mk, vk = maneuver.relabel_transforms(t, plan.switch_times, sc.nominal, plan.perms, cfg.transition)
+    mk, vk = maneuver.relabel_transforms(t, plan.switch_times, sc.nominal, plan.perms, plan.transitions,
+                                         u if cfg.maneuver == "heading" else None)
     seg = jnp.searchsorted(plan.switch_times, t, side="right", method="compare_all")
     idx = jnp.arange(t.shape[0])
     slots = sc.nominal[plan.perms][seg]  # (T, n, d)
@@ -376,7 +376,7 @@ def as_device_plan(plan: Plan, dtype=None) -> Plan:
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     i = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
     return Plan(f(plan.waypoint_times), f(plan.shape_times), f(plan.shape_keys), f(plan.switch_times),
-                i(plan.leaders), i(plan.perms))
+                f(plan.transitions), i(plan.leaders), i(plan.perms))
 
 
 def rollout(mission: Mission, plan: Plan, *, switch_smoothing: float | None = None,

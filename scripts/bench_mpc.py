@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=20)
     args = parser.parse_args()
     mission = load_mission(ROOT / "problems" / "paper_sim3d.toml")
-    plan = read_plan(args.plan) if args.plan else optimize(mission, "optimized", iterations=30 if args.quick else 100).plan
+    plan = read_plan(args.plan, mission) if args.plan else optimize(mission, "optimized", iterations=30 if args.quick else 100).plan
     casadi_steps = 300 if args.quick else None
     runs = {}
     for name in ("osqp", "casadi", "casadi_rti"):
