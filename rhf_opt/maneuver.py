@@ -158,7 +158,7 @@ def _blend(g, sig):
 
 
 def heading_follow(t, u, tau, g):
-    """(T,) blend of the carry ``g`` that holds the shape still in the world while the heading
+    """(T,) blend, and whether it applies, of the carry ``g`` that holds the shape still in the world while the heading
     turns: the signed angle the heading ``u`` (T, 2) has turned since ``tau``, over the angle of
     ``g`` about the vertical, clipped to [0, 1] and kept monotone (a running maximum). 0 before
     ``tau`` (so the references do not jump there), eased in over ``HEADING_EASE`` seconds, and 0
@@ -171,18 +171,18 @@ def heading_follow(t, u, tau, g):
     # eased in over HEADING_EASE so the blend is C1 in the switch time (a grid point crossing
     # tau would otherwise be a kink of the references)
     frac = frac * smoothstep((t - tau) / HEADING_EASE)
-    return jax.lax.cummax(jnp.where(usable, frac, 0.0))
+    return jax.lax.cummax(jnp.where(usable, frac, 0.0)), usable
 
 
 def relabel_transforms(t, switch_times, nominal, perms, transitions, heading=None):
     """M_k(t) (K, T, d, d) and m_k(t) (K, T, d) for every segment k (segment 0: identity).
 
-    The relabelling at ``switch_times[k-1]`` is blended to the identity within
-    ``transitions[k-1]`` seconds (a smoothstep in time), and sooner where the heading (T, 2), if
-    given, turns faster: a rotation symmetry is undone exactly as the heading turns by its angle
-    (:func:`heading_follow`), so a relabelling that matches a turn keeps the shape still in the
-    world while the formation's heading rotates and no drone swings round the outside of the
-    corner."""
+    The relabelling at ``switch_times[k-1]`` is blended to the identity over ``transitions[k-1]``
+    seconds (a smoothstep in time). Given the heading (T, 2), a rotation symmetry is instead
+    undone exactly as the heading turns by its angle (:func:`heading_follow`), so a relabelling
+    that matches a turn keeps the shape still in the world while the formation's heading rotates
+    and no drone swings round the outside of the corner; whatever the heading has not done one
+    transition time after the switch is completed, timed, over the next."""
     k_count, d = perms.shape[0], nominal.shape[1]
     eye = jnp.eye(d, dtype=t.dtype)
     ms = [jnp.broadcast_to(eye, t.shape + (d, d))]
@@ -194,9 +194,14 @@ def relabel_transforms(t, switch_times, nominal, perms, transitions, heading=Non
     for k in range(1, k_count):
         tau = switch_times[k - 1]
         g_m, g_v = carry_m @ tk[k - 1], carry_m @ ck[k - 1] + carry_v
-        sig = smoothstep((t - tau) / transitions[k - 1])
-        if heading is not None:
-            sig = jnp.maximum(sig, heading_follow(t, heading, tau, g_m))
+        if heading is None:
+            sig = smoothstep((t - tau) / transitions[k - 1])
+        else:
+            follow, usable = heading_follow(t, heading, tau, g_m)
+            # a blend the heading can carry gets its transition time to do so before the timed
+            # completion starts (a timed blend running alongside would turn the shape early)
+            late = jnp.where(usable, transitions[k - 1], 0.0)
+            sig = jnp.maximum(follow, smoothstep((t - tau - late) / transitions[k - 1]))
         ms.append(_blend(g_m, sig))
         vs.append((1 - sig[:, None]) * g_v)
         if k + 1 < k_count:
