@@ -132,28 +132,19 @@ def relabel_maps(nominal, perms):
 
 def _rotation_angle(g):
     """The angle of ``g`` (d, d) about the vertical, and whether ``g`` is such a rotation."""
-    d = g.shape[0]
     theta = jnp.arctan2(g[1, 0], g[0, 0])
-    reference = jnp.zeros((d, d), g.dtype).at[:2, :2].set(
-        jnp.array([[jnp.cos(theta), -jnp.sin(theta)], [jnp.sin(theta), jnp.cos(theta)]], g.dtype))
-    if d == 3:
-        reference = reference.at[2, 2].set(1.0)
+    reference = rotation(jnp.stack([jnp.cos(theta), jnp.sin(theta)])[None], g.shape[0])[0]
     return theta, jnp.sum((g - reference) ** 2) < 1e-12
 
 
 def _blend(g, sig):
-    """Path from the carry matrix ``g`` (d, d) at sig = 0 to the identity at sig = 1.
+    """Path (T, d, d) from the carry matrix ``g`` (d, d) at sig = 0 to the identity at sig = 1.
 
     A rotation about the vertical axis (the symmetries that absorb a turn) is interpolated by its
     angle, so the shape stays rigid; any other matrix linearly."""
-    d = g.shape[0]
     theta, is_rotation = _rotation_angle(g)
-    c, s = jnp.cos((1 - sig) * theta), jnp.sin((1 - sig) * theta)
-    rot = jnp.zeros(sig.shape + (d, d), g.dtype).at[..., 0, 0].set(c).at[..., 0, 1].set(-s)
-    rot = rot.at[..., 1, 0].set(s).at[..., 1, 1].set(c)
-    if d == 3:
-        rot = rot.at[..., 2, 2].set(1.0)
-    linear = (1 - sig)[..., None, None] * g + sig[..., None, None] * jnp.eye(d, dtype=g.dtype)
+    rot = rotation(jnp.stack([jnp.cos((1 - sig) * theta), jnp.sin((1 - sig) * theta)], -1), g.shape[0])
+    linear = (1 - sig)[:, None, None] * g + sig[:, None, None] * jnp.eye(g.shape[0], dtype=g.dtype)
     return jnp.where(is_rotation, rot, linear)
 
 
@@ -174,8 +165,9 @@ def heading_follow(t, u, tau, g):
     return jax.lax.cummax(jnp.where(usable, frac, 0.0)), usable
 
 
-def relabel_transforms(t, switch_times, nominal, perms, transitions, heading=None):
-    """M_k(t) (K, T, d, d) and m_k(t) (K, T, d) for every segment k (segment 0: identity).
+def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, heading=None):
+    """M(t) (T, d, d) and m(t) (T, d) of the segment ``seg`` (T,) active at each time (the
+    identity in segment 0).
 
     The relabelling at ``switch_times[k-1]`` is blended to the identity over ``transitions[k-1]``
     seconds (a smoothstep in time). Given the heading (T, 2), a rotation symmetry is instead
@@ -185,10 +177,10 @@ def relabel_transforms(t, switch_times, nominal, perms, transitions, heading=Non
     transition time after the switch is completed, timed, over the next."""
     k_count, d = perms.shape[0], nominal.shape[1]
     eye = jnp.eye(d, dtype=t.dtype)
-    ms = [jnp.broadcast_to(eye, t.shape + (d, d))]
-    vs = [jnp.zeros(t.shape + (d,), t.dtype)]
+    m_t = jnp.broadcast_to(eye, t.shape + (d, d))
+    v_t = jnp.zeros(t.shape + (d,), t.dtype)
     if k_count == 1:
-        return jnp.stack(ms), jnp.stack(vs)
+        return m_t, v_t
     tk, ck = relabel_maps(nominal, perms)
     carry_m, carry_v = eye, jnp.zeros(d, t.dtype)  # M_{k-1}, m_{k-1} evaluated at tau_k
     for k in range(1, k_count):
@@ -202,9 +194,10 @@ def relabel_transforms(t, switch_times, nominal, perms, transitions, heading=Non
             # completion starts (a timed blend running alongside would turn the shape early)
             late = jnp.where(usable, transitions[k - 1], 0.0)
             sig = jnp.maximum(follow, smoothstep((t - tau - late) / transitions[k - 1]))
-        ms.append(_blend(g_m, sig))
-        vs.append((1 - sig[:, None]) * g_v)
+        active = seg == k
+        m_t = jnp.where(active[:, None, None], _blend(g_m, sig), m_t)
+        v_t = jnp.where(active[:, None], (1 - sig[:, None]) * g_v, v_t)
         if k + 1 < k_count:
             s_next = jnp.interp(switch_times[k], t, sig)
             carry_m, carry_v = _blend(g_m, s_next[None])[0], (1 - s_next) * g_v
-    return jnp.stack(ms), jnp.stack(vs)
+    return m_t, v_t

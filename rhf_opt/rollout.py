@@ -137,15 +137,22 @@ def references(cfg: Config, sc: Scene, plan: Plan):
     _, db_ahead = maneuver.route(jnp.clip(t, wt[0] + ahead, wt[-1] - ahead), wt, sc.waypoints, wide, apex=False)
     u = maneuver.heading(db, db_ahead)
     shape = maneuver.shape_part(t, plan.shape_times, plan.shape_keys)
-    a = maneuver.rotation(u, cfg.d) @ shape if cfg.maneuver == "heading" else shape
-    mk, vk = maneuver.relabel_transforms(t, plan.switch_times, sc.nominal, plan.perms, plan.transitions,
-                                         u if cfg.maneuver == "heading" else None)
+    a = _bmm(maneuver.rotation(u, cfg.d), shape) if cfg.maneuver == "heading" else shape
     seg = jnp.searchsorted(plan.switch_times, t, side="right", method="compare_all")
-    idx = jnp.arange(t.shape[0])
-    slots = sc.nominal[plan.perms][seg]  # (T, n, d)
-    inner = jnp.einsum("tij,tnj->tni", mk[seg, idx], slots) + vk[seg, idx][:, None, :]
-    p_ref = jnp.einsum("tij,tnj->tni", a, inner) + b[:, None, :]
+    mk, vk = maneuver.relabel_transforms(t, seg, plan.switch_times, sc.nominal, plan.perms, plan.transitions,
+                                         u if cfg.maneuver == "heading" else None)
+    on = jax.nn.one_hot(seg, plan.perms.shape[0], dtype=t.dtype)  # (T, K)
+    slots = jnp.sum(on[:, :, None, None] * sc.nominal[plan.perms][None], axis=1)  # (T, n, d)
+    # p_ref = A (M r + m) + b as broadcast-and-sums: on CPU far cheaper than T tiny batched dots
+    c = _bmm(a, mk)
+    offset = jnp.sum(a * vk[:, None, :], -1) + b
+    p_ref = jnp.sum(c[:, None, :, :] * slots[:, :, None, :], -1) + offset[:, None, :]
     return t, p_ref, seg, u, shape
+
+
+def _bmm(x, y):
+    """Batched (T, d, d) @ (T, d, d) as a broadcast-and-sum."""
+    return jnp.sum(x[:, :, :, None] * y[:, None, :, :], axis=2)
 
 
 def _derivative(x, dt):
