@@ -148,14 +148,14 @@ def _blend(g, sig):
     return jnp.where(is_rotation, rot, linear)
 
 
-def heading_follow(t, u, tau, g):
-    """(T,) blend, and whether it applies, of the carry ``g`` that holds the shape still in the world while the heading
-    turns: the signed angle the heading ``u`` (T, 2) has turned since ``tau``, over the angle of
+def heading_follow(t, u, tau, u0, g):
+    """(T,) blend, and whether it applies, of the carry ``g`` that holds the shape still in the
+    world while the heading turns: the signed angle the heading ``u`` (T, 2) has turned since ``tau`` (when it was
+    ``u0`` (2,), evaluated there rather than interpolated: smooth in ``tau``), over the angle of
     ``g`` about the vertical, clipped to [0, 1] and kept monotone (a running maximum). 0 before
     ``tau`` (so the references do not jump there), eased in over ``HEADING_EASE`` seconds, and 0
     throughout when ``g`` is not such a rotation."""
     theta, is_rotation = _rotation_angle(g)
-    u0 = jnp.stack([jnp.interp(tau, t, u[:, 0]), jnp.interp(tau, t, u[:, 1])])
     turned = jnp.arctan2(u0[0] * u[:, 1] - u0[1] * u[:, 0], u @ u0)
     usable = is_rotation & (jnp.abs(theta) > 1e-3)
     frac = jnp.clip(turned / jnp.where(usable, theta, 1.0), 0.0, 1.0)
@@ -170,7 +170,8 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
     identity in segment 0).
 
     The relabelling at ``switch_times[k-1]`` is blended to the identity over ``transitions[k-1]``
-    seconds (a smoothstep in time). Given the heading (T, 2), a rotation symmetry is instead
+    seconds (a smoothstep in time). Given ``heading`` = (u (T, 2), u at the switch times
+    (K-1, 2)), a rotation symmetry is instead
     undone exactly as the heading turns by its angle (:func:`heading_follow`), so a relabelling
     that matches a turn keeps the shape still in the world while the formation's heading rotates
     and no drone swings round the outside of the corner; whatever the heading has not done one
@@ -189,7 +190,7 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
         if heading is None:
             sig = smoothstep((t - tau) / transitions[k - 1])
         else:
-            follow, usable = heading_follow(t, heading, tau, g_m)
+            follow, usable = heading_follow(t, heading[0], tau, heading[1][k - 1], g_m)
             # a blend the heading can carry gets its transition time to do so before the timed
             # completion starts (a timed blend running alongside would turn the shape early)
             late = jnp.where(usable, transitions[k - 1], 0.0)

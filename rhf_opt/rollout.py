@@ -74,7 +74,7 @@ class Trajectory:
     segment: jax.Array  # (T,) int: active segment
     heading: jax.Array  # (T, 2): unit horizontal direction of travel
     shape: jax.Array  # (T, d, d): the plan's shape part S(t) (or A(t) for free maneuvers)
-    formation_error: jax.Array  # (T, n): |p_i - sum_j w_ij p_j| (0 for leaders)
+    formation_error: jax.Array  # (T, n): |p_i - sum_j w_ij p_j| (0 for leaders); the last sample repeats
 
 
 jax.tree_util.register_dataclass(
@@ -96,8 +96,8 @@ def scene(mission: Mission, dtype=None) -> Scene:
     return Scene(cast(mission.nominal), cast(mission.waypoints), jax.tree_util.tree_map(cast, mission.environment))
 
 
-def _safe_norm(x):
-    return jnp.sqrt(jnp.sum(x * x, -1, keepdims=True) + 1e-12)
+def _safe_norm(x, axis: int = -1):
+    return jnp.sqrt(jnp.sum(x * x, axis, keepdims=True) + 1e-12)
 
 
 def saturate(x, limit, axis: int = -1):
@@ -132,15 +132,19 @@ def references(cfg: Config, sc: Scene, plan: Plan):
     """Reference positions (T, n, d) of every agent, plus what the objective needs about them."""
     t = jnp.arange(cfg.steps + 1, dtype=sc.nominal.dtype) * cfg.dt
     b, _ = maneuver.route(t, plan.waypoint_times, sc.waypoints)
-    wt, ahead, wide = plan.waypoint_times, maneuver.HEADING_LOOKAHEAD, maneuver.HEADING_CORNER
-    _, db = maneuver.route(t, wt, sc.waypoints, wide, apex=False)
-    _, db_ahead = maneuver.route(jnp.clip(t, wt[0] + ahead, wt[-1] - ahead), wt, sc.waypoints, wide, apex=False)
-    u = maneuver.heading(db, db_ahead)
+
+    def heading_at(times):
+        wt, ahead, wide = plan.waypoint_times, maneuver.HEADING_LOOKAHEAD, maneuver.HEADING_CORNER
+        _, db = maneuver.route(times, wt, sc.waypoints, wide, apex=False)
+        _, db_ahead = maneuver.route(jnp.clip(times, wt[0] + ahead, wt[-1] - ahead), wt, sc.waypoints, wide, apex=False)
+        return maneuver.heading(db, db_ahead)
+
+    u = heading_at(t)
     shape = maneuver.shape_part(t, plan.shape_times, plan.shape_keys)
     a = _bmm(maneuver.rotation(u, cfg.d), shape) if cfg.maneuver == "heading" else shape
     seg = jnp.searchsorted(plan.switch_times, t, side="right", method="compare_all")
     mk, vk = maneuver.relabel_transforms(t, seg, plan.switch_times, sc.nominal, plan.perms, plan.transitions,
-                                         u if cfg.maneuver == "heading" else None)
+                                         (u, heading_at(plan.switch_times)) if cfg.maneuver == "heading" else None)
     on = jax.nn.one_hot(seg, plan.perms.shape[0], dtype=t.dtype)  # (T, K)
     slots = jnp.sum(on[:, :, None, None] * sc.nominal[plan.perms][None], axis=1)  # (T, n, d)
     # p_ref = A (M r + m) + b as broadcast-and-sums: on CPU far cheaper than T tiny batched dots
@@ -168,7 +172,8 @@ def _leader_mix(wn, select_t, x):
 
 
 def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, select_t, mask, heard=None):
-    """Commanded accelerations (n, d[, B]) of all agents under one segment's roles.
+    """Commanded accelerations (n, d[, B]) of all agents under one segment's roles, and the
+    followers' targets (n, 3d[, B]) as heard.
 
     Batch-last layout: states are (n, d) or (n, d, B), and role arrays carry the same trailing
     batch axis or none (broadcast). ``select_t`` (n, n_l[, B]) is the transposed one-hot
@@ -187,7 +192,7 @@ def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, select_t, mask, heard=None
         + cfg.kv_follower * (target[:, d : 2 * d] - v)
         + target[:, 2 * d :]
     )
-    return jnp.where(jnp.expand_dims(mask, 1) > 0, a_lead, saturate(a_fol, cfg.max_accel, axis=1))
+    return jnp.where(jnp.expand_dims(mask, 1) > 0, a_lead, saturate(a_fol, cfg.max_accel, axis=1)), target
 
 
 class Prepared(NamedTuple):
@@ -259,7 +264,9 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
         events: failures and communication dropouts (:class:`Events`), or None.
 
     Returns:
-        (steps, n, 2d[, B]): positions and velocities after each step.
+        (steps, n, 2d + 1[, B]): positions and velocities after each step, and the formation
+        error |p_i - sum_l w_il p_l| at the step's start (the roles in force then, blended with
+        smoothed switches; 0 for a leader).
     """
     d, n_l = cfg.d, prep.wn.shape[-1]
     b, sb = plan_batched, p0.ndim == 3
@@ -292,15 +299,17 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
                 stale = jnp.where(jnp.all(listen, axis=0, keepdims=True), held, stale)
                 return jnp.where(listen, live, old)
 
-        a = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask,
-                           hear if events is not None else None)
+        a, target = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask,
+                                   hear if events is not None else None)
+        # formation error against the leaders' actual positions (not what a follower heard)
+        err = _safe_norm(p - (target[:, :d] if events is None else _leader_mix(wn, sel, p)), axis=1)
         if events is not None:
             a = jnp.where(alive > 0, a, saturate(-cfg.kv_leader * v, cfg.max_accel, axis=1))  # brake to a hover
         if dist is not None:
             a = a + dist
         v1 = saturate(v + a * cfg.dt, cfg.max_speed, axis=1)
         p1 = p + 0.5 * (v + v1) * cfg.dt
-        return (p1, v1, held, stale), jnp.concatenate([p1, v1], 1)
+        return (p1, v1, held, stale), jnp.concatenate([p1, v1, err], 1)
 
     # Recompute each step in the backward pass instead of stacking every intermediate: fewer,
     # larger kernels per step (measured faster for value-and-gradient on CPU).
@@ -312,18 +321,14 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
 
 
 def trajectory(cfg: Config, prep: Prepared, plan: Plan, p0, out) -> Trajectory:
-    """Assemble one item's :class:`Trajectory` from its (steps, n, 2d) integration output."""
+    """Assemble one item's :class:`Trajectory` from its (steps, n, 2d + 1) integration output."""
     d = cfg.d
     pos = jnp.concatenate([p0[None], out[:, :, :d]])
-    vel = jnp.concatenate([jnp.zeros_like(p0)[None], out[:, :, d:]])
+    vel = jnp.concatenate([jnp.zeros_like(p0)[None], out[:, :, d : 2 * d]])
     acc = jnp.diff(vel, axis=0) / cfg.dt
     acc = jnp.concatenate([acc, acc[-1:]])
+    ferr = jnp.concatenate([out[:, :, 2 * d], out[-1:, :, 2 * d]])  # the last sample repeats
     seg = prep.seg
-    # Each segment's formation error and leader mask, weighted like its roles: the hard values
-    # with hard switches, smooth in the switch times with smoothed ones.
-    lead_pos = pos[:, plan.leaders]  # (T, K, n_l, d)
-    errs = _safe_norm(pos[:, None] - jnp.einsum("knl,tkld->tknd", prep.wn, lead_pos))[..., 0]  # (T, K, n)
-    ferr = jnp.einsum("tk,tkn->tn", prep.weights, errs)
     mask = prep.weights @ prep.masks
     return Trajectory(prep.t, pos, vel, acc, prep.p_ref, prep.v_ref, mask, plan.perms[seg], seg,
                       prep.heading, prep.shape, ferr)
