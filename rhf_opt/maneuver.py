@@ -150,11 +150,13 @@ def _blend(g, sig):
 
 def heading_follow(t, u, tau, u0, g):
     """(T,) blend, and whether it applies, of the carry ``g`` that holds the shape still in the
-    world while the heading turns: the signed angle the heading ``u`` (T, 2) has turned since ``tau`` (when it was
-    ``u0`` (2,), evaluated there rather than interpolated: smooth in ``tau``), over the angle of
-    ``g`` about the vertical, clipped to [0, 1] and kept monotone (a running maximum). 0 before
-    ``tau`` (so the references do not jump there), eased in over ``HEADING_EASE`` seconds, and 0
-    throughout when ``g`` is not such a rotation."""
+    world while the heading turns.
+
+    The blend is the signed angle the heading ``u`` (T, 2) has turned since ``tau`` (when it was
+    ``u0`` (2,), evaluated on the route rather than interpolated, so smooth in ``tau``) over the
+    angle of ``g`` about the vertical, clipped to [0, 1] and kept monotone (a running maximum):
+    0 before ``tau`` (so the references do not jump there), eased in over ``HEADING_EASE``
+    seconds, and 0 throughout when ``g`` is not such a rotation."""
     theta, is_rotation = _rotation_angle(g)
     turned = jnp.arctan2(u0[0] * u[:, 1] - u0[1] * u[:, 0], u @ u0)
     usable = is_rotation & (jnp.abs(theta) > 1e-3)
@@ -170,12 +172,12 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
     identity in segment 0).
 
     The relabelling at ``switch_times[k-1]`` is blended to the identity over ``transitions[k-1]``
-    seconds (a smoothstep in time). Given ``heading`` = (u (T, 2), u at the switch times
-    (K-1, 2)), a rotation symmetry is instead
-    undone exactly as the heading turns by its angle (:func:`heading_follow`), so a relabelling
-    that matches a turn keeps the shape still in the world while the formation's heading rotates
-    and no drone swings round the outside of the corner; whatever the heading has not done one
-    transition time after the switch is completed, timed, over the next."""
+    seconds (a smoothstep in time). Given ``heading`` = (u (T, 2), u at the switch times (K-1, 2)),
+    a rotation symmetry is instead undone exactly as the heading turns by its angle
+    (:func:`heading_follow`), so a relabelling that matches a turn keeps the shape still in the
+    world while the formation's heading rotates and no drone swings round the outside of the
+    corner; whatever the heading has not done one transition time after the switch is
+    completed, timed, over the next."""
     k_count, d = perms.shape[0], nominal.shape[1]
     eye = jnp.eye(d, dtype=t.dtype)
     m_t = jnp.broadcast_to(eye, t.shape + (d, d))
