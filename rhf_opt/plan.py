@@ -2,9 +2,10 @@
 
 A plan has K segments. Segment k has a leader set ``leaders[k]`` (agents) and a role assignment
 ``perms[k]`` (agent i holds slot ``perms[k][i]``); it starts at ``switch_times[k-1]`` (segment 0
-at t = 0) and its relabelling is blended over ``transitions[k-1]`` seconds. The maneuver is the route timing ``waypoint_times`` (arrival at each waypoint, the
-first is 0) and the shape keyframes ``shape_keys`` at ``shape_times``. Every leaf is an array,
-the discrete ones integer arrays, so plans can be stacked and ``vmap``-ed.
+at t = 0) and its relabelling is blended over ``transitions[k-1]`` seconds (see
+maneuver.relabel_transforms). The maneuver is the route timing ``waypoint_times`` (arrival at
+each waypoint, the first is 0) and the shape keyframes ``shape_keys`` at ``shape_times``. Every
+leaf is an array, the discrete ones integer arrays, so plans can be stacked and ``vmap``-ed.
 """
 
 from __future__ import annotations
