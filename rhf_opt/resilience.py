@@ -74,21 +74,17 @@ def survivor_leader_sets(mission: Mission, perm, lost: int, n_candidates: int = 
 def with_failure(mission: Mission, plan: Plan, failure: Failure, leaders_after=None) -> Plan:
     """The plan with a reorganization inserted at ``time + heartbeat`` (leader/follower loss):
     the lost agent is dropped from every later leader set (replaced by ``leaders_after`` in the
-    first new segment, by the front-most survivor set later)."""
-    t_detect = failure.time + mission.heartbeat_timeout
-    seg = _segment_at(plan, t_detect)
-    switch = np.insert(np.asarray(plan.switch_times, dtype=np.float64), seg, t_detect)
-    src = max(seg - 1, 0)  # the segment active at detection
-    leaders = np.insert(np.asarray(plan.leaders), seg, plan.leaders[src], axis=0)
-    perms = np.insert(np.asarray(plan.perms), seg, plan.perms[src], axis=0)
-    for k in range(seg, len(leaders)):
-        if k == seg and leaders_after is not None:
+    first new segment, by the front-most survivor set later). Before detection the plan is
+    unchanged."""
+    out = _same_segments(mission, plan, failure)
+    first = _segment_at(plan, failure.time + mission.heartbeat_timeout) + 1  # starts at detection
+    leaders = np.array(out.leaders)
+    for k in range(first, len(leaders)):
+        if k == first and leaders_after is not None:
             leaders[k] = np.sort(leaders_after)
         elif failure.agent in leaders[k]:
-            leaders[k] = np.sort(survivor_leader_sets(mission, perms[k], failure.agent, 1)[0])
-    blends = np.insert(np.asarray(plan.transitions, dtype=np.float64), seg, mission.transition)
-    return dataclasses.replace(plan, switch_times=switch, transitions=blends, leaders=leaders.astype(np.int32),
-                               perms=perms.astype(np.int32))
+            leaders[k] = np.sort(survivor_leader_sets(mission, out.perms[k], failure.agent, 1)[0])
+    return dataclasses.replace(out, leaders=leaders.astype(np.int32))
 
 
 def events_for(mission: Mission, failure: Failure | None) -> tuple[np.ndarray, np.ndarray]:
@@ -205,16 +201,16 @@ def montecarlo(mission: Mission, plan: Plan, runs: int, kind: str = "leader", se
 
 
 def _same_segments(mission, plan, failure):
-    """The plan with a no-op switch at the detection time, so every scenario has the same shape."""
+    """The plan with a no-op switch at the detection time (a copy of the segment active then), so
+    every scenario has the same shape."""
     t = failure.time + mission.heartbeat_timeout
-    seg = _segment_at(plan, t)
-    src = max(seg - 1, 0)
+    seg = _segment_at(plan, t)  # active at detection; its copy starts at t
     return dataclasses.replace(
         plan,
         switch_times=np.insert(np.asarray(plan.switch_times, dtype=np.float64), seg, t),
         transitions=np.insert(np.asarray(plan.transitions, dtype=np.float64), seg, mission.transition),
-        leaders=np.insert(np.asarray(plan.leaders), seg, plan.leaders[src], axis=0).astype(np.int32),
-        perms=np.insert(np.asarray(plan.perms), seg, plan.perms[src], axis=0).astype(np.int32),
+        leaders=np.insert(np.asarray(plan.leaders), seg + 1, plan.leaders[seg], axis=0).astype(np.int32),
+        perms=np.insert(np.asarray(plan.perms), seg + 1, plan.perms[seg], axis=0).astype(np.int32),
     )
 
 

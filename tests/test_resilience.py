@@ -10,6 +10,8 @@ from rhf_opt import FormationError
 from rhf_opt.errors import MissionError
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.optimize import fixed_plan
+from rhf_opt.plan import initial_plan
+from rhf_opt.topology import viable_leader_sets
 from rhf_opt.resilience import Failure, montecarlo, survivor_leader_sets, with_failure
 from rhf_opt.simulate import simulate
 
@@ -46,7 +48,21 @@ def test_with_failure_inserts_reorganization():
     f = Failure("leader", lead[0], 8.0)
     p = with_failure(m, plan, f, survivor_leader_sets(m, plan.perms[0], lead[0], 1)[0])
     assert p.n_segments == 2 and np.isclose(p.switch_times[0], 8.0 + m.heartbeat_timeout)
+    assert p.leaders[0].tolist() == lead  # the plan before detection is untouched
     assert lead[0] not in p.leaders[1]
+
+
+def test_with_failure_keeps_the_segment_active_at_detection_until_then():
+    m = mission_from_dict(SMALL_3D)
+    base = fixed_plan(m)
+    lead0 = [int(i) for i in base.leaders[0]]
+    lead1 = next(list(s) for s in viable_leader_sets(m.nominal, m.n_leaders) if list(s) != lead0)
+    plan = initial_plan(m, switch_times=[4.0], leaders=[lead0, lead1], perms=[base.perms[0]] * 2)
+    f = Failure("leader", lead1[0], 8.0)
+    p = with_failure(m, plan, f)
+    np.testing.assert_allclose(p.switch_times, [4.0, 8.0 + m.heartbeat_timeout])
+    assert p.leaders[0].tolist() == lead0 and p.leaders[1].tolist() == sorted(lead1)
+    assert lead1[0] not in p.leaders[2]
 
 
 def test_montecarlo_reorganization_beats_fixed_leaders():
