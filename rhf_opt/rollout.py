@@ -242,7 +242,8 @@ def _last(x, batched: bool, state_batched: bool):
 class Events(NamedTuple):
     """Per-step agent events (T-1, n[, B]): ``alive`` 0 once an agent has failed (it brakes to a
     hover and falls silent: what it last broadcast is held), ``listening`` 0 while a follower's
-    link to its leaders is down (it keeps what it last heard)."""
+    link to its leaders is down (it dead-reckons what it last heard: the leaders' positions
+    carried on at their last heard velocities)."""
 
     alive: jax.Array
     listening: jax.Array
@@ -281,7 +282,7 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
     slab = jnp.concatenate(columns, axis=2)
 
     def body(state, x):
-        p, v, held, stale = state
+        p, v, held, stale, age = state
         x, dist = x
         c = 3 * d
         wn, sel, mask = x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l]
@@ -289,14 +290,18 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
             alive, listening = x[:, c + 2 * n_l + 1 : c + 2 * n_l + 2], x[:, c + 2 * n_l + 2]
 
             def hear(xb):
-                # a failed agent's last broadcast is held; a follower whose link is down keeps
-                # the leader states it last heard
-                nonlocal held, stale
+                # a failed agent's last broadcast is held; a follower whose link is down
+                # dead-reckons the leader states it last heard (age + dt old) at constant velocity
+                nonlocal held, stale, age
                 held = jnp.where(alive > 0, xb, held)
                 live = _leader_mix(wn, sel, held)
-                old = _leader_mix(wn, sel, stale)
+                vel = stale[:, d : 2 * d]
+                reckoned = jnp.concatenate([stale[:, :d] + vel * (age + cfg.dt), vel, jnp.zeros_like(vel)], 1)
+                old = _leader_mix(wn, sel, reckoned)
                 listen = jnp.expand_dims(listening, 1) > 0
-                stale = jnp.where(jnp.all(listen, axis=0, keepdims=True), held, stale)
+                everyone = jnp.all(listen, axis=0, keepdims=True)
+                stale = jnp.where(everyone, held, stale)
+                age = jnp.where(everyone, 0.0, age + cfg.dt)
                 return jnp.where(listen, live, old)
 
         a, target = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask,
@@ -309,14 +314,15 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
             a = a + dist
         v1 = saturate(v + a * cfg.dt, cfg.max_speed, axis=1)
         p1 = p + 0.5 * (v + v1) * cfg.dt
-        return (p1, v1, held, stale), jnp.concatenate([p1, v1, err], 1)
+        return (p1, v1, held, stale, age), jnp.concatenate([p1, v1, err], 1)
 
     # Recompute each step in the backward pass instead of stacking every intermediate: fewer,
     # larger kernels per step (measured faster for value-and-gradient on CPU).
     body = jax.checkpoint(body, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
     zeros = jnp.zeros_like(p0)
     broadcast0 = jnp.concatenate([p0, zeros, zeros], axis=1)
-    _, out = jax.lax.scan(body, (p0, zeros, broadcast0, broadcast0), (slab, disturbance), unroll=cfg.unroll)
+    state0 = (p0, zeros, broadcast0, broadcast0, jnp.zeros_like(p0[:1, :1]))
+    _, out = jax.lax.scan(body, state0, (slab, disturbance), unroll=cfg.unroll)
     return out
 
 

@@ -74,7 +74,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     drone (median, p95, max, ms) and solver failures.
 
     ``failure`` (:class:`rhf_opt.resilience.Failure`) injects a lost agent (it brakes to a hover,
-    its last broadcast is held) or a follower's dropout (it keeps its last leader data). With
+    its last broadcast is held) or a follower's dropout (it dead-reckons its leaders). With
     ``reorganize`` the survivors switch to their best leader set after the heartbeat timeout
     (:func:`rhf_opt.resilience.with_failure`); otherwise they keep their leaders (Zhao 2018)."""
     plan = validate_plan(mission, plan)
@@ -103,7 +103,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     last = p_ref.shape[0] - 1
     alive_t = [np.ones(n, bool)]
     held_p, held_v = p.copy(), v.copy()  # what the followers last heard from each agent
-    stale_p, stale_v = p.copy(), v.copy()  # what a follower in dropout last heard
+    stale_p, stale_v, stale_t = p.copy(), v.copy(), 0.0  # what a follower in dropout last heard, when
     for k in range(total):
         t = k * dt
         f = forms[seg[k]]
@@ -117,11 +117,11 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         held_p[alive], held_v[alive] = meas_p[alive], v[alive]
         window = np.minimum(np.arange(k, k + horizon + 1), last)
         pr, vr = follower_references(f, held_p, held_v, p_ref[window], v_ref[window])
-        if dropped:
-            spr, svr = follower_references(f, stale_p, stale_v, p_ref[window], v_ref[window])
+        if dropped:  # dead-reckoned: the positions last heard carried on at their velocities
+            spr, svr = follower_references(f, stale_p + stale_v * (t - stale_t), stale_v, p_ref[window], v_ref[window])
             pr[:, failure.agent], vr[:, failure.agent] = spr[:, failure.agent], svr[:, failure.agent]
         else:
-            stale_p, stale_v = held_p.copy(), held_v.copy()
+            stale_p, stale_v, stale_t = held_p.copy(), held_v.copy(), t
         ar = np.gradient(vr, dt, axis=0) if len(window) > 1 else np.zeros_like(vr)
         t0 = time.perf_counter()
         a, ok = ctrl(meas_p, v, pr, vr, ar)

@@ -3,6 +3,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -12,7 +13,9 @@ from rhf_opt.mission import mission_from_dict
 from rhf_opt.optimize import fixed_plan
 from rhf_opt.plan import initial_plan
 from rhf_opt.topology import viable_leader_sets
-from rhf_opt.resilience import Failure, montecarlo, survivor_leader_sets, with_failure
+from rhf_opt.resilience import Failure, events_for, montecarlo, survivor_leader_sets, with_failure
+from rhf_opt.rollout import Events, as_device_plan, config, scene
+from rhf_opt.rollout import simulate as simulate_rollout
 from rhf_opt.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,3 +119,17 @@ def test_montecarlo_bad_input():
         montecarlo(m, fixed_plan(m), 4, "meteor")
     with pytest.raises(MissionError, match="runs = 0"):
         montecarlo(m, fixed_plan(m), 0, "leader")
+
+
+def test_follower_in_dropout_dead_reckons_its_leaders():
+    m = mission_from_dict(SMALL_3D)
+    plan = fixed_plan(m)
+    follower = next(i for i in range(m.n) if i not in plan.leaders[0])
+    f = Failure("dropout", follower, 5.0, 2.0)
+    alive, listening = events_for(m, f)
+    traj = simulate_rollout(config(m), scene(m), as_device_plan(plan),
+                            events=Events(jnp.asarray(alive), jnp.asarray(listening)))
+    during = (np.asarray(traj.t) >= 5.0) & (np.asarray(traj.t) < 7.0)
+    err = np.asarray(traj.formation_error)[during, follower]
+    # holding the last heard positions instead leaves it 1.35 m behind
+    assert err.max() < 0.25, err.max()
