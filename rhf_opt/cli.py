@@ -12,6 +12,7 @@ import numpy as np
 
 from . import __version__, runtime
 from .errors import FormationError, MissionError
+from .export import PIECES_MAX, YAW_MODES, export_crazyswarm2
 from .io import clean_metrics, prepare_output, read_plan, read_trajectories, write_json, write_run
 from .mission import load_mission
 from .optimize import METHODS, fixed_plan, optimize
@@ -20,6 +21,7 @@ from .resilience import montecarlo, montecarlo_closed_loop
 from .shapes import SHAPES, named_shape
 from .simulate import Disturbance, simulate
 from .topology import viable_leader_sets, viable_role_permutations
+from .validate import DRONES, SIMULATORS, validate
 
 
 def _cmd_info(args) -> int:
@@ -161,6 +163,25 @@ def _cmd_montecarlo(args) -> int:
     return 0
 
 
+def _cmd_export(args) -> int:
+    res = export_crazyswarm2(args.dir, args.out, pieces=args.pieces, tolerance=args.tolerance,
+                             altitude=args.altitude, yaw=args.yaw, force=args.force)
+    print(json.dumps({k: res[k] for k in ("format", "max_position_error_m", "max_velocity_error_mps", "wall_time_s")}
+                     | {"pieces": [d["pieces"] for d in res["drones"]]}))
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    res = validate(args.dir, args.out, sim=args.sim, drone=args.drone, worlds=args.worlds, wind=args.wind,
+                   initial_error=args.initial_error, altitude=args.altitude, seed=args.seed,
+                   python=args.python, force=args.force)
+    print(json.dumps(res))
+    if res["crashed"]:
+        print(f"rhf-opt: {res['crashed_worlds']} of {res['worlds']} simulated worlds crashed", file=sys.stderr)
+        return 3
+    return 0
+
+
 def _cmd_plot(args) -> int:
     run = Path(args.dir)
     mission = _run_dir_mission(run)
@@ -233,6 +254,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print montecarlo.json to stdout")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_montecarlo)
+    p = sub.add_parser("export", help="Crazyswarm2 piecewise-polynomial trajectories of a run folder")
+    p.add_argument("dir", help="a run folder written by optimize or simulate")
+    p.add_argument("--format", choices=["crazyswarm2"], default="crazyswarm2")
+    p.add_argument("--out", required=True)
+    p.add_argument("--pieces", type=int, default=PIECES_MAX, help=f"pieces per drone, 2 to {PIECES_MAX}")
+    p.add_argument("--tolerance", type=float, default=0.03, help="largest position error allowed (m)")
+    p.add_argument("--altitude", type=float, default=1.0, help="flight height of a 2D mission (m)")
+    p.add_argument("--yaw", choices=YAW_MODES, default="zero", help="zero, or the direction of flight")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_export)
+    p = sub.add_parser("validate", help="fly a run folder in an independent quadrotor simulator (crazyflow)")
+    p.add_argument("dir", help="a run folder written by optimize or simulate")
+    p.add_argument("--sim", choices=SIMULATORS, default="crazyflow")
+    p.add_argument("--out", required=True)
+    p.add_argument("--drone", choices=DRONES, default="cf2x_L250")
+    p.add_argument("--worlds", type=int, default=1, help="independent worlds (own noise and gusts) in one batch")
+    p.add_argument("--wind", type=float, default=0.0, help="gust strength (m/s^2, seeded)")
+    p.add_argument("--initial-error", type=float, default=0.02, help="initial position error per axis (m)")
+    p.add_argument("--altitude", type=float, default=1.0, help="flight height of a 2D mission (m)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--python", default=None, help="an interpreter with crazyflow installed (default: this one)")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_validate)
     p = sub.add_parser("plot", help="figures of a run folder (trajectories.png, speeds.png)")
     p.add_argument("dir")
     p.set_defaults(func=_cmd_plot)

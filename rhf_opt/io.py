@@ -6,13 +6,17 @@ Output folders are never overwritten without ``force=True`` (``--force`` on the 
 from __future__ import annotations
 
 import csv
+import io
 import json
+import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import MissionError
+from .mission import load_mission
 from .plan import Plan
 
 CSV_COLUMNS = ["t", "agent", "role", "slot", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
@@ -30,8 +34,22 @@ def prepare_output(out, force: bool = False, files=("plan.json", "metrics.json",
     return path
 
 
+def atomic_write_text(path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, then rename it over ``path``: a reader
+    (or a run killed mid-write) sees the old file or the new one, never half of one."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def write_json(path, data) -> None:
-    Path(path).write_text(json.dumps(data, indent=2, allow_nan=False, default=_jsonable) + "\n")
+    atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False, default=_jsonable) + "\n")
 
 
 def _jsonable(x):
@@ -73,13 +91,14 @@ def write_trajectories(path, traj) -> None:
     steps, n, d = pos.shape
     pad = lambda x: np.concatenate([x, np.zeros((steps, n, 3 - d))], -1) if d == 2 else x  # noqa: E731
     pos, vel, acc = pad(pos), pad(vel), pad(acc)
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(CSV_COLUMNS)
-        for k in range(steps):
-            for i in range(n):
-                w.writerow([f"{t[k]:.4f}", i, "leader" if lead[k, i] else "follower", int(slots[k, i]),
-                            *(f"{v:.5f}" for v in (*pos[k, i], *vel[k, i], *acc[k, i]))])
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(CSV_COLUMNS)
+    for k in range(steps):
+        for i in range(n):
+            w.writerow([f"{t[k]:.4f}", i, "leader" if lead[k, i] else "follower", int(slots[k, i]),
+                        *(f"{v:.5f}" for v in (*pos[k, i], *vel[k, i], *acc[k, i]))])
+    atomic_write_text(path, buf.getvalue())
 
 
 def read_trajectories(path) -> dict:
@@ -115,3 +134,23 @@ def read_plan(path, mission=None) -> Plan:
         return Plan.from_dict(data, None if mission is None else mission.transition)
     except MissionError as exc:
         raise MissionError(f"{path}: {exc}") from None
+
+
+def read_run(run_dir) -> tuple:
+    """(mission, trajectories) of a run folder written by ``optimize`` or ``simulate``: its copy
+    of the mission and :func:`read_trajectories` of its ``trajectories.csv``."""
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise MissionError(f"{run}: not a run folder (expected plan.json, trajectories.csv, mission.toml)")
+    missing = [f for f in ("plan.json", "trajectories.csv", "mission.toml") if not (run / f).is_file()]
+    if missing:
+        raise MissionError(f"{run}: not a complete run folder, missing {', '.join(missing)}")
+    return load_mission(run / "mission.toml"), read_trajectories(run / "trajectories.csv")
+
+
+def flight_samples(mission, data: dict, altitude: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Planned positions, velocities, accelerations (T, n, 3) as flown: a 2D mission at ``altitude``."""
+    pos, vel, acc = (np.array(data[k], dtype=np.float64) for k in ("positions", "velocities", "accelerations"))
+    if mission.d == 2:
+        pos[..., 2], vel[..., 2], acc[..., 2] = altitude, 0.0, 0.0
+    return pos, vel, acc

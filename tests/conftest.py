@@ -41,3 +41,51 @@ def small_mission():
     from rhf_opt.mission import mission_from_dict
 
     return mission_from_dict(SMALL_MISSION)
+
+
+RUN_MISSION_TOML = """
+name = "run_small"
+description = "a 2D pentagon with two switches, for tests that read a run folder"
+
+[formation]
+shape = "pentagon"
+size = 1.2
+rotate_deg = 90.0
+leaders = 3
+
+[time]
+dt = 0.02
+horizon = 12.0
+
+[route]
+waypoints = [[0.0, 0.0], [4.0, 0.0], [6.0, 3.0]]
+speed = 1.0
+
+[maneuver]
+transition = 0.8
+
+[reorganization]
+max = 2
+switch_times = [3.0, 6.0]
+"""
+
+
+@pytest.fixture(scope="session")
+def run_folder(tmp_path_factory):
+    """A run folder (plan.json, metrics.json, trajectories.csv, mission.toml) of the initial plan
+    of a small 2D mission, as ``rhf-opt optimize`` writes it."""
+    from rhf_opt.io import write_run
+    from rhf_opt.metrics import metrics
+    from rhf_opt.mission import load_mission
+    from rhf_opt.plan import initial_plan
+    from rhf_opt.rollout import rollout
+
+    root = tmp_path_factory.mktemp("run")
+    (root / "src.toml").write_text(RUN_MISSION_TOML)
+    mission = load_mission(root / "src.toml")
+    plan = initial_plan(mission)
+    traj = rollout(mission, plan)
+    out = root / "run"
+    out.mkdir()
+    write_run(out, mission, plan, traj, metrics(mission, plan, traj))
+    return out

@@ -1,0 +1,78 @@
+"""Validation in crazyflow: flown.csv against validate.json, batched worlds, clear errors."""
+
+import csv
+import importlib.util
+import json
+import os
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rhf_opt.errors import MissionError
+from rhf_opt.io import read_trajectories
+from rhf_opt.validate import SimulatorError, _affine_residual, validate
+
+needs_crazyflow = pytest.mark.skipif(importlib.util.find_spec("crazyflow") is None,
+                                     reason="crazyflow is not installed (pip install -e '.[sim]')")
+
+
+@given(st.integers(0, 2**31 - 1))
+def test_affine_residual_is_zero_on_affine_images_only(seed):
+    rng = np.random.default_rng(seed)
+    planned = rng.normal(size=(6, 7, 3))
+    a, b = rng.normal(size=(3, 3)), rng.normal(size=3)
+    image = planned @ a.T + b
+    assert _affine_residual(planned, image[None]).max() < 1e-8
+    bumped = image.copy()
+    bumped[:, 0] += 0.1 * rng.normal(size=(6, 3))
+    assert _affine_residual(planned, bumped[None]).max() > 1e-4
+
+
+def read_flown(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["t", "agent", "x", "y", "z", "vx", "vy", "vz"]
+    n = max(int(r["agent"]) for r in rows) + 1
+    return np.array([[float(r[k]) for k in ("x", "y", "z")] for r in rows]).reshape(-1, n, 3)
+
+
+@needs_crazyflow
+def test_flown_csv_agrees_with_validate_json(run_folder, tmp_path):
+    res = validate(run_folder, tmp_path / "v1")
+    assert json.loads((tmp_path / "v1" / "validate.json").read_text()) == res
+    assert (tmp_path / "v1" / "validate.png").stat().st_size > 0
+    assert res["simulator"] == "crazyflow" and res["simulator_version"].startswith("0.4")
+    flown = read_flown(tmp_path / "v1" / "flown.csv")
+    planned = read_trajectories(run_folder / "trajectories.csv")["positions"]
+    planned[..., 2] = 1.0
+    err = np.linalg.norm(flown - planned, axis=-1)
+    assert np.isclose(err.mean(), res["tracking_error_mean_m"], atol=1e-4)
+    assert np.isclose(err.max(), res["tracking_error_max_m"], atol=1e-4)
+    assert np.isclose((flown[..., 2] - 1.0).mean(), res["vertical_bias_m"], atol=1e-4)
+    # a real flight: close to the plan, never exactly on it, nobody on the ground
+    assert 1e-4 < res["tracking_error_mean_m"] < 0.10
+    assert res["formation_error_max_m"] < 0.05 and res["min_separation_m"] > 0 and not res["crashed"]
+
+
+@needs_crazyflow
+def test_worlds_are_batched_with_their_own_noise(run_folder, tmp_path):
+    one = validate(run_folder, tmp_path / "one", wind=1.0, seed=3)
+    many = validate(run_folder, tmp_path / "many", worlds=3, wind=1.0, seed=3)
+    assert many["worlds"] == 3
+    assert many["tracking_error_max_m"] >= one["tracking_error_max_m"] - 1e-9  # world 0 is the same draw
+    assert many["tracking_error_mean_m"] != one["tracking_error_mean_m"]
+
+
+def test_bad_input_and_missing_simulator(run_folder, tmp_path):
+    for kwargs, match in [({"worlds": 0}, "worlds"), ({"wind": -1.0}, "wind"), ({"drone": "x"}, "drone"),
+                          ({"sim": "gazebo"}, "sim"), ({"initial_error": float("nan")}, "initial_error"),
+                          ({"seed": -1}, "seed")]:
+        with pytest.raises(MissionError, match=match):
+            validate(run_folder, tmp_path / "bad", **kwargs)
+    fake = tmp_path / "python-without-crazyflow"
+    fake.write_text("#!/bin/sh\necho \"ModuleNotFoundError: No module named 'crazyflow'\" >&2\nexit 1\n")
+    os.chmod(fake, 0o755)
+    with pytest.raises(SimulatorError, match=r"crazyflow is not installed.*pip install -e '\.\[sim\]'"):
+        validate(run_folder, tmp_path / "nosim", python=str(fake))
