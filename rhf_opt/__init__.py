@@ -28,10 +28,12 @@ from .metrics import metrics
 from .mission import Mission, load_mission, mission_from_dict
 from .optimize import Result, optimize
 from .plan import Plan, initial_plan
-from .resilience import Failure, montecarlo
+from .failures import Failure
+from .montecarlo import montecarlo
 from .rollout import Trajectory, rollout
 from .shapes import SHAPES, named_shape, regular_polygon
-from .simulate import Disturbance, simulate
+from .disturbance import Disturbance
+from .simulate import simulate
 from .stress import follower_map, stability_margin, stress_matrix
 from .topology import (
     best_leader_set,

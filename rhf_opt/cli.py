@@ -17,9 +17,10 @@ from .io import clean_metrics, prepare_output, read_plan, read_trajectories, wri
 from .mission import load_mission
 from .optimize import METHODS, fixed_plan, optimize
 from .plotting import animate_run, plot_run, recovery_histogram
-from .resilience import montecarlo, montecarlo_closed_loop
+from .montecarlo import montecarlo
 from .shapes import SHAPES, named_shape
-from .simulate import Disturbance, simulate
+from .disturbance import Disturbance
+from .simulate import simulate
 from .topology import viable_leader_sets, viable_role_permutations
 from .validate import DRONES, SIMULATORS, validate
 
@@ -145,10 +146,7 @@ def _cmd_montecarlo(args) -> int:
     kind = args.failure or (mission.failure[0] if mission.failure else "leader")
     out = prepare_output(args.out, args.force, files=("montecarlo.json",))
     plan = read_plan(args.plan, mission) if args.plan else fixed_plan(mission)
-    if args.controller:
-        res = montecarlo_closed_loop(mission, plan, args.runs, kind, args.controller, seed=args.seed)
-    else:
-        res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=min(args.runs, args.batch))
+    res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
     hist = {m: res[m].pop("recovery_times_s") for m in ("reorganize", "fixed")}
     write_json(out / "montecarlo.json", res)
     recovery_histogram(hist, out / "recovery_times.png", kind)

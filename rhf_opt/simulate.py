@@ -17,24 +17,15 @@ import numpy as np
 
 from .control import LinearMPC, PDTracker
 from .control.pd import clip_norm
+from .disturbance import Disturbance, gusts as ou_gusts
 from .errors import MissionError
+from .failures import best_survivor_set, with_failure
 from .metrics import metrics as hard_metrics
 from .mission import Mission
 from .plan import Plan, segment_formations, validate_plan
-from .resilience import survivor_leader_sets, with_failure
 from .rollout import Trajectory, rollout
 
 CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
-
-
-@dataclasses.dataclass(frozen=True)
-class Disturbance:
-    """Seeded disturbances: Ornstein-Uhlenbeck wind gusts (m/s^2), position noise (m), initial error (m)."""
-
-    wind: float = 0.0
-    wind_time: float = 2.0
-    noise: float = 0.0
-    initial_error: float = 0.0
 
 
 def follower_references(formation, p_meas, v_meas, p_ref, v_ref):
@@ -68,25 +59,23 @@ def make_controller(name: str, mission: Mission, horizon: int = 20):
 
 def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance: Disturbance | None = None,
              seed: int = 0, horizon: int = 20, steps: int | None = None, failure=None,
-             reorganize: bool = True) -> tuple[Trajectory, dict]:
+             reorganize: bool = True, initial_offset=None, gusts=None) -> tuple[Trajectory, dict]:
     """Fly ``plan`` in closed loop. Returns the trajectory and metrics: everything
     :func:`rhf_opt.metrics` reports plus tracking and formation errors, solver time per step per
     drone (median, p95, max, ms) and solver failures.
 
-    ``failure`` (:class:`rhf_opt.resilience.Failure`) injects a lost agent (it brakes to a hover,
+    ``failure`` (:class:`rhf_opt.failures.Failure`) injects a lost agent (it brakes to a hover,
     its last broadcast is held) or a follower's dropout (it dead-reckons its leaders). With
     ``reorganize`` the survivors switch to their best leader set after the heartbeat timeout
-    (:func:`rhf_opt.resilience.with_failure`); otherwise they keep their leaders (Zhao 2018)."""
+    (:func:`rhf_opt.failures.best_survivor_set`); otherwise they keep their leaders (Zhao 2018).
+
+    The disturbance is drawn from ``seed`` (initial error, then gusts, then noise per step)
+    unless ``initial_offset`` (n, d) and ``gusts`` (steps, n, d) are given (a Monte Carlo
+    scenario's own draws)."""
     plan = validate_plan(mission, plan)
-    if failure is not None:
-        if failure.kind != "dropout" and reorganize:
-            seg = min(int(np.searchsorted(plan.switch_times, failure.time, side="right")), len(plan.perms) - 1)
-            plan = with_failure(mission, plan, failure, survivor_leader_sets(mission, plan.perms[seg], failure.agent, 1)[0])
+    if failure is not None and failure.loses_agent and reorganize:
+        plan = with_failure(mission, plan, failure, best_survivor_set(mission, plan, failure))
     dist = disturbance or Disturbance()
-    for f in dataclasses.fields(Disturbance):
-        val = getattr(dist, f.name)
-        if not (np.isfinite(val) and val >= 0):
-            raise MissionError(f"disturbance.{f.name} = {val!r} must be a finite non-negative number")
     ctrl = make_controller(controller, mission, horizon)
     ref = rollout(mission, plan)  # references and the planned roles
     p_ref, v_ref = np.asarray(ref.references), np.asarray(ref.reference_velocities)
@@ -95,9 +84,11 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     total = mission.steps if steps is None else min(steps, mission.steps)
     n, d, dt = mission.n, mission.d, mission.dt
     rng = np.random.default_rng(seed)
-    p = p_ref[0] + dist.initial_error * rng.standard_normal((n, d))
+    offset = dist.initial_error * rng.standard_normal((n, d)) if initial_offset is None else np.asarray(initial_offset)
+    if gusts is None:
+        gusts = ou_gusts(rng, (total, n, d), dt, dist.wind, dist.wind_time)
+    p = p_ref[0] + offset
     v = np.zeros((n, d))
-    wind = np.zeros((n, d))
     pos, vel, acc, times, ferr = [p.copy()], [v.copy()], [], [], [np.zeros(n)]
     failures = 0
     last = p_ref.shape[0] - 1
@@ -131,8 +122,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         if lost:
             a[failure.agent] = -mission.gains.kv_leader * v[failure.agent]  # brake to a hover
         a = clip_norm(a, mission.vehicle.max_accel)
-        wind += (-wind / dist.wind_time) * dt + dist.wind * np.sqrt(2 * dt / dist.wind_time) * rng.standard_normal((n, d))
-        v1 = clip_norm(v + (a + wind) * dt, mission.vehicle.max_speed)
+        v1 = clip_norm(v + (a + gusts[k]) * dt, mission.vehicle.max_speed)
         p = p + 0.5 * (v + v1) * dt
         acc.append((v1 - v) / dt)
         v = v1

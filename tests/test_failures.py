@@ -1,24 +1,18 @@
-import json
-import subprocess
-import sys
-from pathlib import Path
+"""Failures: survivors' leader sets, inserted reorganizations, events, the closed loop's failures."""
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from rhf_opt import FormationError
-from rhf_opt.errors import MissionError
+from rhf_opt.failures import Failure, events_for, survivor_leader_sets, with_failure
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.optimize import fixed_plan
 from rhf_opt.plan import initial_plan
-from rhf_opt.topology import viable_leader_sets
-from rhf_opt.resilience import Failure, events_for, montecarlo, survivor_leader_sets, with_failure
 from rhf_opt.rollout import Events, as_device_plan, config, scene
 from rhf_opt.rollout import simulate as simulate_rollout
 from rhf_opt.simulate import simulate
-
-ROOT = Path(__file__).resolve().parents[1]
+from rhf_opt.topology import viable_leader_sets
 
 SMALL_3D = {
     "name": "small3d",
@@ -68,25 +62,6 @@ def test_with_failure_keeps_the_segment_active_at_detection_until_then():
     assert lead1[0] not in p.leaders[2]
 
 
-def test_montecarlo_reorganization_beats_fixed_leaders():
-    m = mission_from_dict(SMALL_3D)
-    out = montecarlo(m, fixed_plan(m), 24, "leader", seed=3, batch=24)
-    assert set(out) >= {"runs", "failure", "reorganize", "fixed"}
-    for stats in (out["reorganize"], out["fixed"]):
-        assert {"success_rate", "ci95", "median_recovery_time_s", "collisions", "median_reorganization_ms"} <= set(stats)
-        assert 0 <= stats["ci95"][0] <= stats["success_rate"] <= stats["ci95"][1] <= 1
-    assert out["reorganize"]["success_rate"] >= 0.9
-    assert out["fixed"]["success_rate"] <= 0.2
-    assert out["reorganize"]["median_recovery_time_s"] >= m.heartbeat_timeout - 1e-9
-
-
-def test_follower_loss_and_dropout_keep_flying():
-    m = mission_from_dict(SMALL_3D)
-    for kind in ("follower", "dropout"):
-        out = montecarlo(m, fixed_plan(m), 8, kind, seed=1, batch=8)
-        assert out["reorganize"]["success_rate"] >= 0.75, (kind, out)
-
-
 def test_closed_loop_leader_failure():
     m = mission_from_dict(SMALL_3D)
     plan = fixed_plan(m)
@@ -97,28 +72,6 @@ def test_closed_loop_leader_failure():
     assert met_re["solver_failures"] == 0
     # reorganized survivors stay in formation; followers of the lost leader do not
     assert met_re["max_formation_error_m"] < met_fx["max_formation_error_m"]
-
-
-def test_montecarlo_cli_on_bundled_failure_mission(tmp_path):
-    out = tmp_path / "mc"
-    res = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "montecarlo", str(ROOT / "problems" / "leader_failure.toml"),
-                          "--runs", "40", "--out", str(out), "--json"], capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr[-3000:]
-    data = json.loads((out / "montecarlo.json").read_text())
-    assert data["runs"] == 40 and data["failure"] == "leader"
-    assert data["reorganize"]["success_rate"] > data["fixed"]["success_rate"]
-    assert (out / "recovery_times.png").exists()
-    again = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "montecarlo", str(ROOT / "problems" / "leader_failure.toml"),
-                            "--runs", "4", "--out", str(out)], capture_output=True, text=True, timeout=600)
-    assert again.returncode == 2 and "--force" in again.stderr
-
-
-def test_montecarlo_bad_input():
-    m = mission_from_dict(SMALL_3D)
-    with pytest.raises(MissionError, match="failure = 'meteor'"):
-        montecarlo(m, fixed_plan(m), 4, "meteor")
-    with pytest.raises(MissionError, match="runs = 0"):
-        montecarlo(m, fixed_plan(m), 0, "leader")
 
 
 def test_follower_in_dropout_dead_reckons_its_leaders():

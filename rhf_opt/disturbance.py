@@ -1,0 +1,54 @@
+"""Disturbances shared by every flight model: seeded wind gusts, position noise, initial errors.
+
+Gusts are an Ornstein-Uhlenbeck acceleration per agent and axis, ``dg = -g / tau dt + sigma dW``
+with ``sigma = strength * sqrt(2 / tau)``: stationary standard deviation ``strength`` (m/s^2),
+correlation time ``tau``, starting calm. The JAX rollout, the closed loop, the Monte Carlo and
+the crazyflow validation all draw them here, so one seed gives one wind.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.signal
+
+from .errors import MissionError
+
+#: Upper bounds on physical magnitudes: larger values are refused, not silently flown.
+MAX_WIND = 50.0  # m/s^2, five times gravity
+MAX_NOISE = 1.0  # m
+MAX_INITIAL_ERROR = 10.0  # m
+
+
+@dataclasses.dataclass(frozen=True)
+class Disturbance:
+    """Seeded disturbances: Ornstein-Uhlenbeck wind gusts (m/s^2), position noise (m), initial error (m)."""
+
+    wind: float = 0.0
+    wind_time: float = 2.0
+    noise: float = 0.0
+    initial_error: float = 0.0
+
+    def __post_init__(self):
+        for name, top in (("wind", MAX_WIND), ("noise", MAX_NOISE), ("initial_error", MAX_INITIAL_ERROR),
+                          ("wind_time", np.inf)):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)) or \
+                    not (np.isfinite(val) and 0 <= val <= top) or (name == "wind_time" and val <= 0):
+                bound = "a positive number" if name == "wind_time" else f"a number from 0 to {top:g}"
+                raise MissionError(f"disturbance.{name} = {val!r} must be {bound}")
+
+
+def gusts(rng: np.random.Generator, shape: tuple[int, ...], dt: float, strength: float,
+          tau: float = 2.0) -> np.ndarray:
+    """Ornstein-Uhlenbeck gusts of ``shape`` = (steps, ...), time along axis 0, starting at 0.
+
+    The Euler-Maruyama recursion ``g_k = (1 - dt / tau) g_{k-1} + strength sqrt(2 dt / tau) e_k``
+    is run as one linear filter over the time axis.
+    """
+    noise = rng.standard_normal(shape)
+    if strength <= 0:
+        return np.zeros(shape)
+    b = strength * np.sqrt(2 * dt / tau)
+    return scipy.signal.lfilter([b], [1.0, -(1.0 - dt / tau)], noise, axis=0)

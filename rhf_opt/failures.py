@@ -1,0 +1,208 @@
+"""Failures: what can go wrong in flight, and the survivors' reorganization.
+
+A failed agent (a leader or a follower) brakes to a hover and falls silent at ``time``: what it
+last broadcast is held by its followers. The survivors notice after the mission's heartbeat
+timeout and reorganize: the lost agent is dropped from every later leader set, the topology is
+reset to power-centric and the maneuver continues. A follower's communication dropout loses no
+agent: it dead-reckons its leaders until the link is back. A formation with fixed leaders
+(Zhao 2018) has no such move: its followers keep listening to the lost leader. With fewer than
+d+1 survivors that affinely span R^d no leader set remains and the formation must land.
+
+The survivors' new leader set is chosen by :func:`best_survivor_set`: the candidate sets are
+scored together in one batched rollout of the nominal scenario, so the choice depends only on
+(lost agent, segment), whoever flies it (the rollout, the closed loop, a Monte Carlo).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .affine import affine_rank
+from .errors import FormationError
+from .mission import Mission
+from .objectives import context, objective_terms, total
+from .plan import Plan
+from .rollout import Events, as_device_plan, simulate_batch
+from .topology import greedy_leaders
+
+KINDS = ("leader", "follower", "dropout")
+
+
+@dataclasses.dataclass(frozen=True)
+class Failure:
+    kind: str  # "leader", "follower" (the agent stops) or "dropout" (its link is down)
+    agent: int
+    time: float
+    duration: float = 0.0  # dropout length (s)
+
+    @property
+    def loses_agent(self) -> bool:
+        return self.kind != "dropout"
+
+
+def segment_at(plan: Plan, t: float) -> int:
+    """Index of the plan segment in force at time ``t``."""
+    return int(np.searchsorted(np.asarray(plan.switch_times), t, side="right"))
+
+
+def detection_time(mission: Mission, failure: Failure) -> float:
+    """When the survivors notice: after the heartbeat timeout for a lost agent, at once for a dropout."""
+    return failure.time + (mission.heartbeat_timeout if failure.loses_agent else 0.0)
+
+
+def survivor_leader_sets(mission: Mission, perm, lost: int, n_candidates: int = 4) -> list[tuple[int, ...]]:
+    """Candidate leader sets among the survivors for roles ``perm``: the best front sets."""
+    r = mission.nominal[list(perm)]
+    keep = [i for i in range(mission.n) if i != lost]
+    d = mission.d
+    if len(keep) < d + 1 or affine_rank(r[keep]) < d + 1:
+        raise FormationError(
+            f"after losing agent {lost} the {len(keep)} survivors do not affinely span R^{d}: "
+            "no viable leader set remains, the formation must land"
+        )
+    k = min(mission.n_leaders, len(keep))
+    score = r[:, 0].copy()
+    out = []
+    for _ in range(n_candidates):
+        s = np.where(np.isin(np.arange(mission.n), keep), score, -1e9) - 1e-9 * np.arange(mission.n)
+        try:
+            cand = greedy_leaders(r, k, s)
+        except FormationError:
+            break
+        if lost in cand or cand in out:
+            break
+        out.append(cand)
+        score[min(cand, key=lambda i: score[i])] -= 1e3  # next: swap out the weakest leader
+    return out
+
+
+def with_noop_switch(mission: Mission, plan: Plan, failure: Failure) -> Plan:
+    """The plan with a no-op switch at the detection time (a copy of the segment active then), so
+    that every scenario of a batch has the same number of segments."""
+    t = failure.time + mission.heartbeat_timeout
+    seg = segment_at(plan, t)  # active at detection; its copy starts at t
+    return dataclasses.replace(
+        plan,
+        switch_times=np.insert(np.asarray(plan.switch_times, dtype=np.float64), seg, t),
+        transitions=np.insert(np.asarray(plan.transitions, dtype=np.float64), seg, mission.transition),
+        leaders=np.insert(np.asarray(plan.leaders), seg + 1, plan.leaders[seg], axis=0).astype(np.int32),
+        perms=np.insert(np.asarray(plan.perms), seg + 1, plan.perms[seg], axis=0).astype(np.int32),
+    )
+
+
+def with_failure(mission: Mission, plan: Plan, failure: Failure, leaders_after=None) -> Plan:
+    """The plan with a reorganization inserted at ``time + heartbeat`` (leader/follower loss):
+    the lost agent is dropped from every later leader set (replaced by ``leaders_after`` in the
+    first new segment, by the front-most survivor set later). Before detection the plan is
+    unchanged."""
+    out = with_noop_switch(mission, plan, failure)
+    first = segment_at(plan, failure.time + mission.heartbeat_timeout) + 1  # starts at detection
+    leaders = np.array(out.leaders)
+    for k in range(first, len(leaders)):
+        if k == first and leaders_after is not None:
+            leaders[k] = np.sort(leaders_after)
+        elif failure.agent in leaders[k]:
+            leaders[k] = np.sort(survivor_leader_sets(mission, out.perms[k], failure.agent, 1)[0])
+    return dataclasses.replace(out, leaders=leaders.astype(np.int32))
+
+
+def events_for(mission: Mission, failure: Failure | None) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, n) alive and listening masks of one scenario."""
+    steps, n = mission.steps, mission.n
+    t = np.arange(steps) * mission.dt
+    alive, listening = np.ones((steps, n)), np.ones((steps, n))
+    if failure is not None:
+        if failure.kind == "dropout":
+            listening[(t >= failure.time) & (t < failure.time + failure.duration), failure.agent] = 0
+        else:
+            alive[t >= failure.time, failure.agent] = 0
+    return alive, listening
+
+
+#: Candidate leader sets scored per reorganization (padded to this many: one compilation).
+N_CANDIDATES = 4
+
+
+@functools.lru_cache(maxsize=8)
+def evaluator(mission: Mission):
+    """The jit-compiled batch evaluator of failure scenarios for this mission (compiled once per
+    batch shape, reused by every Monte Carlo of the mission in this process)."""
+    ctx = context(mission)
+    w = dict(mission.weights)
+
+    @jax.jit
+    def go(plans, errors, gusts, alive, listening, t_fail, t_detect):
+        trajs = simulate_batch(ctx.cfg, ctx.scene, plans, True, None, errors, gusts, events=Events(alive, listening))
+
+        def one(plan, traj, alive_i, tf, td):
+            o = outcome(mission, plan, traj, alive_i[-1], tf, td)
+            o["objective"] = total(w, objective_terms(ctx, w, plan, traj))
+            return o
+
+        return jax.vmap(one)(plans, trajs, alive, t_fail, t_detect)
+
+    return go
+
+
+def outcome(mission: Mission, plan, traj, alive_final, t_fail, t_detect) -> dict:
+    """Per-scenario numbers (traceable): collisions, waypoints, the survivors' formation error
+    and the recovery time (detection, then back under the threshold)."""
+    pos, t = traj.positions, traj.t  # (T, n, d)
+    surv = alive_final  # (n,) 1 for survivors
+    ferr = traj.formation_error * surv  # leaders are 0
+    after = t >= t_fail
+    bad = (jnp.max(ferr, axis=1) > mission.formation_error_threshold) & after
+    last_bad = jnp.max(jnp.where(bad, t, -1.0))
+    recovery = jnp.maximum(t_detect - t_fail, jnp.where(last_bad < 0, 0.0, last_bad + mission.dt - t_fail))
+    settled = last_bad < t[-1] - 2.0  # error back under the threshold for the last 2 s at least
+    iu = jnp.triu_indices(mission.n, 1)
+    both = surv[iu[0]] * surv[iu[1]]
+    dist = jnp.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)
+    collide = jnp.any((dist < 2 * mission.vehicle.radius) & (both > 0))
+    centre = jnp.sum(pos * surv[None, :, None], 1) / jnp.sum(surv)
+    near = jnp.linalg.norm(centre[:, None, :] - jnp.asarray(mission.waypoints)[None], axis=-1) <= mission.waypoint_tolerance
+    needed = plan.waypoint_times >= t_fail  # waypoints still ahead at the failure are reached after it
+    reached = jnp.any(near & after[:, None], axis=0)
+    all_wp = jnp.all(jnp.where(needed, reached, True))
+    return {
+        "success": (~collide) & all_wp & settled,
+        "recovery_time_s": recovery,
+        "collision": collide,
+        "waypoints": all_wp,
+        "settled": settled,
+        "max_formation_error_m": jnp.max(ferr),
+    }
+
+
+def score_batch(fn, mission: Mission, plans: list[Plan], failures: list, errors: np.ndarray, gusts_, pad_to: int) -> dict:
+    """One padded batch through the evaluator; results for the unpadded items."""
+    m = len(plans)
+    pad = pad_to - m
+    plans = plans + [plans[0]] * pad
+    failures = failures + [failures[0]] * pad
+    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *[as_device_plan(p) for p in plans])
+    masks = [events_for(mission, f) for f in failures]
+    e = np.concatenate([errors, np.repeat(errors[:1], pad, 0)])
+    g = None if gusts_ is None else np.concatenate([gusts_, np.repeat(gusts_[:1], pad, 0)])
+    t_fail = np.array([0.0 if f is None else f.time for f in failures])
+    t_detect = np.array([0.0 if f is None else detection_time(mission, f) for f in failures])
+    out = fn(stacked, jnp.asarray(e), None if g is None else jnp.asarray(g), jnp.asarray(np.stack([a for a, _ in masks])),
+             jnp.asarray(np.stack([b for _, b in masks])), jnp.asarray(t_fail), jnp.asarray(t_detect))
+    return {k: np.asarray(v)[:m] for k, v in out.items()}
+
+
+def best_survivor_set(mission: Mission, plan: Plan, failure: Failure) -> tuple[int, ...]:
+    """The survivors' leader set with the best nominal outcome, candidates scored in one batch.
+    Raises :class:`FormationError` when the survivors cannot form (the formation must land)."""
+    perm = plan.perms[min(segment_at(plan, failure.time), len(plan.perms) - 1)]
+    cands = survivor_leader_sets(mission, perm, failure.agent, N_CANDIDATES)
+    plans = [with_failure(mission, plan, failure, c) for c in cands]
+    res = score_batch(evaluator(mission), mission, plans, [failure] * len(plans),
+                 np.zeros((len(plans), mission.n, mission.d)), None, N_CANDIDATES)
+    score = np.where(res["success"], 0.0, 1e6) + res["objective"]
+    return cands[int(np.argmin(score))]
