@@ -21,6 +21,7 @@ from .montecarlo import montecarlo
 from .shapes import SHAPES, named_shape
 from .disturbance import Disturbance
 from .simulate import simulate
+from .sweep import load_sweep, summary_table, sweep
 from .topology import viable_leader_sets, viable_role_permutations
 from .validate import DRONES, SIMULATORS, validate
 
@@ -161,6 +162,31 @@ def _cmd_montecarlo(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    spec = load_sweep(args.spec)
+    executor, workers = None, args.workers
+    if args.address:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise MissionError("--address needs Dask: pip install -e '.[dask]'") from None
+        try:
+            client = Client(args.address, timeout="20s")
+        except OSError as exc:
+            raise MissionError(f"--address {args.address}: cannot reach the Dask scheduler ({exc})") from None
+        executor, workers = client.get_executor(pure=False), sum(client.nthreads().values())
+    try:
+        res = sweep(spec, executor, out=args.out, workers=workers, resume=args.resume, force=args.force,
+                    progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"rhf-opt: interrupted; the finished chunks are kept: rerun with --resume --out {args.out}",
+              file=sys.stderr)
+        return 130
+    print(summary_table(res), end="")
+    print(f"{res['runs']} runs in {res['wall_time_s']:.1f} s on {res['engine']}; wrote {Path(args.out) / 'sweep.json'}")
+    return 0
+
+
 def _cmd_export(args) -> int:
     res = export_crazyswarm2(args.dir, args.out, pieces=args.pieces, tolerance=args.tolerance,
                              altitude=args.altitude, yaw=args.yaw, force=args.force)
@@ -252,6 +278,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print montecarlo.json to stdout")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_montecarlo)
+    p = sub.add_parser("sweep", help="missions x controllers x failures x seeds on a local pool or a Dask cluster")
+    p.add_argument("spec", help="a sweep spec TOML (see the README)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    p.add_argument("--address", default=None, help="a Dask scheduler, e.g. tcp://HOST:8786 (needs '.[dask]')")
+    p.add_argument("--resume", action="store_true", help="skip the chunks already written in --out")
+    p.add_argument("--force", action="store_true", help="overwrite a finished sweep in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("export", help="Crazyswarm2 piecewise-polynomial trajectories of a run folder")
     p.add_argument("dir", help="a run folder written by optimize or simulate")
     p.add_argument("--format", choices=["crazyswarm2"], default="crazyswarm2")

@@ -8,18 +8,18 @@ README ("Mission files").
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import tomllib
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Mapping
 
 import numpy as np
 
 from .affine import affine_rank, rotation
 from .environment import Environment, random_forest, signed_distance
 from .errors import FormationError, MissionError
+from .schema import TableReader
 from .shapes import named_shape
 
 #: Objective terms and their default weights (see objectives.py for each term's definition).
@@ -109,73 +109,7 @@ class Mission:
         return int(round(self.horizon / self.dt))
 
 
-# ----------------------------------------------------------------------------------------------
-# Validation helpers: each names the file and the dotted key.
-
-
-class _Reader:
-    def __init__(self, data: Mapping, source: str, prefix: str = ""):
-        self.data, self.source, self.prefix = data, source, prefix
-        self.used: set[str] = set()
-
-    def key(self, k: str) -> str:
-        return f"{self.prefix}{k}"
-
-    def fail(self, k: str, msg: str) -> MissionError:
-        return MissionError(f"{self.source}: {self.key(k)}: {msg}")
-
-    def get(self, k: str, default: Any = None) -> Any:
-        self.used.add(k)
-        return self.data.get(k, default)
-
-    def number(self, k: str, default=None, *, positive=False, nonneg=False, integer=False) -> Any:
-        v = self.get(k, default)
-        if v is None:
-            raise self.fail(k, "is required")
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.fail(k, f"expected a number, got {v!r}")
-        if not math.isfinite(v):
-            raise self.fail(k, f"= {v!r} is not finite")
-        if integer and float(v) != int(v):
-            raise self.fail(k, f"= {v!r} must be an integer")
-        if positive and v <= 0:
-            raise self.fail(k, f"= {v!r} must be positive")
-        if nonneg and v < 0:
-            raise self.fail(k, f"= {v!r} must not be negative")
-        return int(v) if integer else float(v)
-
-    def array(self, k: str, shape_hint: str, default=None, ndim: int = 2) -> np.ndarray | None:
-        v = self.get(k, default)
-        if v is None:
-            return None
-        try:
-            a = np.asarray(v, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise self.fail(k, f"expected {shape_hint}, got {v!r}") from None
-        if a.ndim != ndim:
-            raise self.fail(k, f"expected {shape_hint}, got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            idx = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
-            raise self.fail(k, f"entry {list(idx)} = {a[idx]} is not finite")
-        return a
-
-    def table(self, k: str) -> "_Reader":
-        v = self.get(k, {})
-        if not isinstance(v, Mapping):
-            raise self.fail(k, f"expected a table, got {v!r}")
-        return _Reader(v, self.source, f"{self.key(k)}.")
-
-    def check_unknown(self, allowed: set[str] | None = None) -> None:
-        allowed = self.used if allowed is None else allowed
-        for k in self.data:
-            if k not in allowed:
-                hint = difflib.get_close_matches(k, sorted(allowed), n=1)
-                raise self.fail(
-                    k, "unknown key" + (f"; did you mean {hint[0]!r}?" if hint else f" (known: {', '.join(sorted(allowed))})")
-                )
-
-
-def _formation(rd: _Reader) -> tuple[np.ndarray, int, tuple[int, ...]]:
+def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
     f = rd.table("formation")
     shape, nominal = f.get("shape"), f.array("nominal", "an (n, d) list of slot coordinates")
     if (shape is None) == (nominal is None):
@@ -212,7 +146,7 @@ def _formation(rd: _Reader) -> tuple[np.ndarray, int, tuple[int, ...]]:
     return nominal, n_l, tuple(init)
 
 
-def _obstacles(rd: _Reader, d: int, waypoints: np.ndarray) -> Environment:
+def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
     env = Environment.empty(d)
     spheres, cylinders, boxes, hoops = [], [], [], []
     items = rd.get("obstacles", [])
@@ -221,7 +155,7 @@ def _obstacles(rd: _Reader, d: int, waypoints: np.ndarray) -> Environment:
     for k, item in enumerate(items):
         if not isinstance(item, Mapping):
             raise rd.fail(f"obstacles[{k}]", f"expected a table, got {item!r}")
-        o = _Reader(item, rd.source, f"obstacles[{k}].")
+        o = TableReader(item, rd.source, f"obstacles[{k}].")
         kind = o.get("type")
         if kind == "sphere":
             c = o.array("center", f"{d} numbers", ndim=1)
@@ -296,7 +230,7 @@ def _obstacles(rd: _Reader, d: int, waypoints: np.ndarray) -> Environment:
 
 def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     """Validate a parsed mission (the TOML document as a dict) and build a :class:`Mission`."""
-    rd = _Reader(data, source)
+    rd = TableReader(data, source)
     name = rd.get("name", Path(source).stem)
     description = rd.get("description", "")
     if not isinstance(name, str) or not isinstance(description, str):
@@ -353,7 +287,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     transition = m.number("transition", 1.0, positive=True)
     keyframes = []
     for k, kf in enumerate(m.get("keyframes", [])):
-        kr = _Reader(kf, source, f"maneuver.keyframes[{k}].")
+        kr = TableReader(kf, source, f"maneuver.keyframes[{k}].")
         mat = kr.array("A", f"a {d}x{d} matrix")
         if mat is None or mat.shape != (d, d):
             raise kr.fail("A", f"expected a {d}x{d} matrix")
