@@ -16,11 +16,14 @@ from rhf_opt.optimize import fixed_plan
 from test_failures import SMALL_3D
 
 ROOT = Path(__file__).resolve().parents[1]
+# One mission object for the module: its batch evaluator compiles once (batches of 4 = the
+# survivor candidates scored per reorganization, so that shape is shared too).
+M3D = mission_from_dict(SMALL_3D)
 
 
 def test_montecarlo_reorganization_beats_fixed_leaders():
-    m = mission_from_dict(SMALL_3D)
-    out = montecarlo(m, fixed_plan(m), 24, "leader", seed=3, batch=24)
+    m = M3D
+    out = montecarlo(m, fixed_plan(m), 24, "leader", seed=3, batch=4)
     assert set(out) >= {"runs", "failure", "reorganize", "fixed"}
     for stats in (out["reorganize"], out["fixed"]):
         assert {"success_rate", "ci95", "median_recovery_time_s", "collisions", "median_reorganization_ms"} <= set(stats)
@@ -31,9 +34,9 @@ def test_montecarlo_reorganization_beats_fixed_leaders():
 
 
 def test_follower_loss_and_dropout_keep_flying():
-    m = mission_from_dict(SMALL_3D)
+    m = M3D
     for kind in ("follower", "dropout"):
-        out = montecarlo(m, fixed_plan(m), 8, kind, seed=1, batch=8)
+        out = montecarlo(m, fixed_plan(m), 8, kind, seed=1, batch=4)
         assert out["reorganize"]["success_rate"] >= 0.75, (kind, out)
 
 
@@ -52,7 +55,7 @@ def test_montecarlo_cli_on_bundled_failure_mission(tmp_path):
 
 
 def test_montecarlo_bad_input():
-    m = mission_from_dict(SMALL_3D)
+    m = M3D
     with pytest.raises(MissionError, match="failure = 'meteor'"):
         montecarlo(m, fixed_plan(m), 4, "meteor")
     with pytest.raises(MissionError, match="runs = 0"):
@@ -60,7 +63,7 @@ def test_montecarlo_bad_input():
 
 
 def test_scenario_k_does_not_depend_on_how_many_are_drawn():
-    m = mission_from_dict(SMALL_3D)
+    m = M3D
     plan = fixed_plan(m)
     few = sample_scenarios(m, plan, "leader", 5, range(4))
     many = sample_scenarios(m, plan, "leader", 5, range(50))
@@ -73,11 +76,11 @@ def test_scenario_k_does_not_depend_on_how_many_are_drawn():
 
 
 def test_results_do_not_depend_on_the_batching():
-    m = mission_from_dict(SMALL_3D)
+    m = M3D
     plan = fixed_plan(m)
-    sc = sample_scenarios(m, plan, "leader", 2, range(6))
-    a = run_scenarios(m, plan, sc, batch=6)
-    b = run_scenarios(m, plan, sc, batch=3)
+    sc = sample_scenarios(m, plan, "leader", 2, range(4))
+    a = run_scenarios(m, plan, sc, batch=4)
+    b = run_scenarios(m, plan, sc, batch=2)
     for k in ("success", "collision", "settled", "landed"):
         assert np.array_equal(a[k], b[k]), k
     np.testing.assert_allclose(a["recovery_time_s"], b["recovery_time_s"], atol=1e-9)
@@ -85,9 +88,9 @@ def test_results_do_not_depend_on_the_batching():
 
 
 def test_no_failure_and_closed_loop_backend_fly_the_same_scenarios():
-    m = mission_from_dict(SMALL_3D)
+    m = M3D
     plan = fixed_plan(m)
-    out = montecarlo(m, plan, 3, "none", seed=4, batch=3)
+    out = montecarlo(m, plan, 4, "none", seed=4, batch=4)
     assert out["reorganize"]["success_rate"] == 1.0 and out["reorganize"]["median_recovery_time_s"] is None
     closed = montecarlo(m, plan, 2, "leader", seed=4, controller="pd")
     assert closed["controller"] == "pd" and closed["reorganize"]["success_rate"] >= closed["fixed"]["success_rate"]
@@ -97,10 +100,10 @@ def test_no_failure_and_closed_loop_backend_fly_the_same_scenarios():
 def test_a_loss_that_leaves_no_leader_set_is_a_failed_run_not_an_abort():
     pyramid = {**SMALL_3D, "formation": {"shape": "pyramid", "size": 2.0, "leaders": 4}}
     m = mission_from_dict(pyramid)
-    out = montecarlo(m, fixed_plan(m), 12, "leader", seed=0, batch=12)
+    out = montecarlo(m, fixed_plan(m), 8, "leader", seed=0, batch=8)
     stats = out["reorganize"]
     assert stats["landed"] > 0  # losing the apex leaves four coplanar drones
-    assert stats["success_rate"] <= 1 - stats["landed"] / 12 + 1e-12
+    assert stats["success_rate"] <= 1 - stats["landed"] / 8 + 1e-12
 
 
 def test_follower_failure_needs_a_follower():

@@ -58,11 +58,15 @@ def test_flown_csv_agrees_with_validate_json(run_folder, tmp_path):
 
 @needs_crazyflow
 def test_worlds_are_batched_with_their_own_noise(run_folder, tmp_path):
-    one = validate(run_folder, tmp_path / "one", wind=1.0, seed=3)
     many = validate(run_folder, tmp_path / "many", worlds=3, wind=1.0, seed=3)
     assert many["worlds"] == 3
-    assert many["tracking_error_max_m"] >= one["tracking_error_max_m"] - 1e-9  # world 0 is the same draw
-    assert many["tracking_error_mean_m"] != one["tracking_error_mean_m"]
+    world0 = read_flown(tmp_path / "many" / "flown.csv")  # flown.csv holds world 0
+    planned = read_trajectories(run_folder / "trajectories.csv")["positions"]
+    planned[..., 2] = 1.0
+    err0 = np.linalg.norm(world0 - planned, axis=-1)
+    assert many["tracking_error_max_m"] >= err0.max() - 1e-4
+    assert not np.isclose(many["tracking_error_mean_m"], err0.mean(), atol=1e-5)  # other worlds differ
+    assert not many["crashed"]
 
 
 def test_bad_input_and_missing_simulator(run_folder, tmp_path):
