@@ -12,9 +12,13 @@ Missions, plans and rollouts (MODEL.md sections 3-5)
     evaluate_batch, Environment, random_forest
 Optimization, closed loop, resilience
     optimize, Result, simulate, Disturbance, montecarlo, Failure
+Leaving the house: real drones, an independent simulator, many machines
+    export_crazyswarm2, validate, sweep, load_sweep, SweepSpec
 
 ``rollout``, ``metrics``, ``optimize``, ``simulate`` name the functions here; their modules stay
-importable as ``rhf_opt.rollout`` etc. through ``from rhf_opt.<module> import ...``.
+importable as ``rhf_opt.rollout`` etc. through ``from rhf_opt.<module> import ...``. The newer
+modules are named apart from their functions: ``monte_carlo`` (``montecarlo``), ``sweeps``
+(``sweep``), ``flight_validation`` (``validate``), ``export`` (``export_crazyswarm2``).
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -23,18 +27,21 @@ from .affine import affinely_spans, fit_affine, heading_aligned, in_affine_image
 from .batch import evaluate_batch
 from .environment import Environment, random_forest
 from .errors import FormationError, MissionError
+from .export import export_crazyswarm2
+from .flight_validation import validate
 from .formation import Formation
 from .metrics import metrics
 from .mission import Mission, load_mission, mission_from_dict
 from .optimize import Result, optimize
 from .plan import Plan, initial_plan
 from .failures import Failure
-from .montecarlo import montecarlo
+from .monte_carlo import montecarlo
 from .rollout import Trajectory, rollout
 from .shapes import SHAPES, named_shape, regular_polygon
 from .disturbance import Disturbance
 from .simulate import simulate
 from .stress import follower_map, stability_margin, stress_matrix
+from .sweeps import SweepSpec, load_sweep, sweep
 from .topology import (
     best_leader_set,
     power_centric_edges,
@@ -59,16 +66,19 @@ __all__ = [
     "Plan",
     "Result",
     "SHAPES",
+    "SweepSpec",
     "Trajectory",
     "affinely_spans",
     "best_leader_set",
     "evaluate_batch",
+    "export_crazyswarm2",
     "fit_affine",
     "follower_map",
     "heading_aligned",
     "in_affine_image",
     "initial_plan",
     "load_mission",
+    "load_sweep",
     "metrics",
     "mission_from_dict",
     "montecarlo",
@@ -82,6 +92,8 @@ __all__ = [
     "simulate",
     "stability_margin",
     "stress_matrix",
+    "sweep",
     "viable_leader_sets",
+    "validate",
     "viable_role_permutations",
 ]

@@ -17,13 +17,13 @@ from .io import clean_metrics, prepare_output, read_plan, read_trajectories, wri
 from .mission import load_mission
 from .optimize import METHODS, fixed_plan, optimize
 from .plotting import animate_run, plot_run, recovery_histogram
-from .montecarlo import montecarlo
+from .monte_carlo import montecarlo
 from .shapes import SHAPES, named_shape
 from .disturbance import Disturbance
 from .simulate import simulate
-from .sweep import load_sweep, summary_table, sweep
+from .sweeps import load_sweep, summary_table, sweep
 from .topology import viable_leader_sets, viable_role_permutations
-from .validate import DRONES, SIMULATORS, validate
+from .flight_validation import DRONES, SIMULATORS, validate
 
 
 def _cmd_info(args) -> int:

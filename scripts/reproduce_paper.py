@@ -26,7 +26,7 @@ from rhf_opt.io import clean_metrics, prepare_output, write_json, write_run  # n
 from rhf_opt.mission import load_mission  # noqa: E402
 from rhf_opt.optimize import METHODS, evaluate, fixed_plan, optimize  # noqa: E402
 from rhf_opt.plan import initial_plan  # noqa: E402
-from rhf_opt.montecarlo import montecarlo  # noqa: E402
+from rhf_opt.monte_carlo import montecarlo  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = {

@@ -3,7 +3,7 @@
 A sweep spec (TOML, validated like a mission file) names the missions, how to plan them, the
 controllers ("rollout" is the batched JAX loop; osqp, casadi, casadi_rti, pd fly in closed loop),
 the failure kinds and how many scenarios each (mission, controller, failure) cell flies. Every
-scenario is drawn by :mod:`rhf_opt.montecarlo` from its own seed sequence, so a cell of a sweep
+scenario is drawn by :mod:`rhf_opt.monte_carlo` from its own seed sequence, so a cell of a sweep
 gives the numbers of ``montecarlo`` with the same seed, and ``sweep.json`` is the same for one
 worker, many workers or a cluster (apart from its timings).
 
@@ -34,7 +34,7 @@ import numpy as np
 from .errors import MissionError
 from .io import atomic_write_text, prepare_output, write_json
 from .mission import load_mission
-from .montecarlo import BACKENDS, FAILURE_KINDS, sample_scenarios, run_scenarios, wilson_interval
+from .monte_carlo import BACKENDS, FAILURE_KINDS, sample_scenarios, run_scenarios, wilson_interval
 from .schema import TableReader
 
 PLAN_METHODS = ("optimized", "heuristic", "fixed")

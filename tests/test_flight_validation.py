@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from rhf_opt.errors import MissionError
 from rhf_opt.io import read_trajectories
-from rhf_opt.validate import SimulatorError, _affine_residual, validate
+from rhf_opt.flight_validation import SimulatorError, _affine_residual, validate
 
 needs_crazyflow = pytest.mark.skipif(importlib.util.find_spec("crazyflow") is None,
                                      reason="crazyflow is not installed (pip install -e '.[sim]')")

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from rhf_opt.errors import MissionError
-from rhf_opt.montecarlo import montecarlo
-from rhf_opt.sweep import load_sweep, sweep
+from rhf_opt.monte_carlo import montecarlo
+from rhf_opt.sweeps import load_sweep, sweep
 
 MISSION = """
 name = "sweep_small"
