@@ -13,7 +13,7 @@ import numpy as np
 from . import __version__, runtime
 from .errors import FormationError, MissionError
 from .export import PIECES_MAX, YAW_MODES, export_crazyswarm2
-from .io import clean_metrics, prepare_output, read_plan, read_trajectories, write_json, write_run
+from .io import atomic_write_text, check_output, clean_metrics, prepare_output, read_plan, read_trajectories, write_json, write_run
 from .mission import load_mission
 from .optimize import METHODS, fixed_plan, optimize
 from .plotting import animate_run, plot_run, recovery_histogram
@@ -24,6 +24,37 @@ from .simulate import simulate
 from .sweeps import load_sweep, summary_table, sweep
 from .topology import viable_leader_sets, viable_role_permutations
 from .flight_validation import DRONES, SIMULATORS, validate
+
+
+def _count(minimum: int):
+    """argparse type: an integer >= minimum (a clean usage error, exit 2, otherwise)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} must be at least {minimum}")
+        return value
+    return parse
+
+
+def _amount(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (np.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number >= 0")
+    return value
+
+
+def _positive(text: str) -> float:
+    value = _amount(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} must be positive")
+    return value
 
 
 def _cmd_info(args) -> int:
@@ -81,10 +112,13 @@ def _cmd_optimize(args) -> int:
     mission = load_mission(args.mission)
     out = prepare_output(args.out, args.force)
     res = optimize(mission, args.method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
-    _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
-    if res.interrupted:
-        print("rhf-opt: interrupted; wrote the best plan found so far", file=sys.stderr)
+    with runtime.deferred_interrupts() as held:  # the best plan is written whole, whatever the keyboard does
+        _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
     print(_summary(res.metrics))
+    if res.interrupted or held:
+        what = "the fixed baseline" if res.interrupted_in == "search" else "the best plan found so far"
+        print(f"rhf-opt: interrupted; wrote {what} to {out}", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -116,16 +150,26 @@ def compare_table(results: dict) -> str:
 
 def _cmd_compare(args) -> int:
     mission = load_mission(args.mission)
+    for method in METHODS:  # every folder is checked before the first optimization
+        check_output(Path(args.out) / method, args.force)
     out = prepare_output(args.out, args.force, files=("compare.json", "compare.md"))
-    results = {}
+    results, stopped = {}, False
     for method in METHODS:
         res = optimize(mission, method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
-        sub = prepare_output(out / method, args.force)
-        _write_outputs(sub, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+        with runtime.deferred_interrupts() as held:
+            sub = prepare_output(out / method, args.force)
+            _write_outputs(sub, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
         results[method] = clean_metrics(res.metrics)
         print(_summary(res.metrics))
-    write_json(out / "compare.json", {"mission": mission.name, "methods": results})
-    (out / "compare.md").write_text(f"# {mission.name}: fixed vs heuristic vs optimized\n\n{compare_table(results)}")
+        if res.interrupted or held:
+            stopped = True
+            break
+    with runtime.deferred_interrupts():
+        write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
+        atomic_write_text(out / "compare.md", f"# {mission.name}: fixed vs heuristic vs optimized\n\n{compare_table(results)}")
+    if stopped:
+        print(f"rhf-opt: interrupted; compared {', '.join(results)} only", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -135,17 +179,21 @@ def _cmd_simulate(args) -> int:
     out = prepare_output(args.out, args.force)
     dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
     traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
-    _write_outputs(out, mission, plan, traj, met, not args.no_figures)
+    with runtime.deferred_interrupts() as held:
+        _write_outputs(out, mission, plan, traj, met, not args.no_figures)
     print(json.dumps({k: met[k] for k in ("controller", "tracking_err_mean_m", "tracking_err_max_m",
                                           "formation_err_mean_m", "solver_ms_per_drone_median",
-                                          "solver_failures", "collisions")}))
+                                          "solver_failures", "collisions", "interrupted")}))
+    if met["interrupted"] or held:
+        print(f"rhf-opt: interrupted; wrote the flight so far ({met['mission_time_s']:.1f} s) to {out}", file=sys.stderr)
+        return 130
     return 0
 
 
 def _cmd_montecarlo(args) -> int:
     mission = load_mission(args.mission)
     kind = args.failure or (mission.failure[0] if mission.failure else "leader")
-    out = prepare_output(args.out, args.force, files=("montecarlo.json",))
+    out = prepare_output(args.out, args.force, files=("montecarlo.json", "recovery_times.png"))
     plan = read_plan(args.plan, mission) if args.plan else fixed_plan(mission)
     res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
     hist = {m: res[m].pop("recovery_times_s") for m in ("reorganize", "fixed")}
@@ -230,16 +278,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("info", help="viable leader sets and role permutations of a bundled shape")
     p.add_argument("shape", help="a bundled shape: triangle, square, pentagon, hexagon, zhao7, pyramid")
-    p.add_argument("--size", type=float, default=None, help="side length (default: the shape's own)")
-    p.add_argument("--leaders", type=int, default=None, help="leader-set size (default d+1)")
+    p.add_argument("--size", type=_positive, default=None, help="side length (default: the shape's own)")
+    p.add_argument("--leaders", type=_count(1), default=None, help="leader-set size (default d+1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_info)
 
     def common(p):
         p.add_argument("mission", help="a mission TOML file (see problems/)")
         p.add_argument("--out", required=True, help="output folder")
-        p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--iterations", type=int, default=100, help="Adam iterations (then an L-BFGS polish)")
+        p.add_argument("--seed", type=_count(0), default=0)
+        p.add_argument("--iterations", type=_count(1), default=100, help="Adam iterations (then an L-BFGS polish)")
         p.add_argument("--force", action="store_true", help="overwrite results already in --out")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
         p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -256,32 +304,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", required=True, help="a plan.json written by optimize")
     p.add_argument("--controller", choices=["osqp", "casadi", "casadi_rti", "pd"], default="osqp")
     p.add_argument("--out", required=True)
-    p.add_argument("--horizon", type=int, default=20, help="MPC horizon (steps)")
-    p.add_argument("--wind", type=float, default=0.0, help="gust strength (m/s^2, seeded)")
-    p.add_argument("--noise", type=float, default=0.0, help="position measurement noise (m)")
-    p.add_argument("--initial-error", type=float, default=0.0, help="initial position error (m)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--horizon", type=_count(1), default=20, help="MPC horizon (steps)")
+    p.add_argument("--wind", type=_amount, default=0.0, help="gust strength (m/s^2, seeded)")
+    p.add_argument("--noise", type=_amount, default=0.0, help="position measurement noise (m)")
+    p.add_argument("--initial-error", type=_amount, default=0.0, help="initial position error (m)")
+    p.add_argument("--seed", type=_count(0), default=0)
     p.add_argument("--force", action="store_true")
     p.add_argument("--no-figures", action="store_true")
     p.set_defaults(func=_cmd_simulate)
     p = sub.add_parser("montecarlo", help="seeded failures with and without reorganization: montecarlo.json")
     p.add_argument("mission")
-    p.add_argument("--runs", type=int, default=1000)
+    p.add_argument("--runs", type=_count(1), default=1000)
     p.add_argument("--failure", choices=["leader", "follower", "dropout"], default=None,
                    help="default: the mission's [failure] kind, else leader")
     p.add_argument("--out", required=True)
     p.add_argument("--plan", default=None, help="a plan.json (default: the fixed schedule)")
     p.add_argument("--controller", choices=["osqp", "casadi", "casadi_rti", "pd"], default=None,
                    help="fly each run in closed loop with this controller (slower)")
-    p.add_argument("--batch", type=int, default=250, help="scenarios per vmapped batch")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch", type=_count(1), default=250, help="scenarios per vmapped batch")
+    p.add_argument("--seed", type=_count(0), default=0)
     p.add_argument("--json", action="store_true", help="print montecarlo.json to stdout")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_montecarlo)
     p = sub.add_parser("sweep", help="missions x controllers x failures x seeds on a local pool or a Dask cluster")
     p.add_argument("spec", help="a sweep spec TOML (see the README)")
     p.add_argument("--out", required=True)
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    p.add_argument("--workers", type=_count(1), default=None, help="local worker processes (default: the cores)")
     p.add_argument("--address", default=None, help="a Dask scheduler, e.g. tcp://HOST:8786 (needs '.[dask]')")
     p.add_argument("--resume", action="store_true", help="skip the chunks already written in --out")
     p.add_argument("--force", action="store_true", help="overwrite a finished sweep in --out")
@@ -291,9 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", help="a run folder written by optimize or simulate")
     p.add_argument("--format", choices=["crazyswarm2"], default="crazyswarm2")
     p.add_argument("--out", required=True)
-    p.add_argument("--pieces", type=int, default=PIECES_MAX, help=f"pieces per drone, 2 to {PIECES_MAX}")
-    p.add_argument("--tolerance", type=float, default=0.03, help="largest position error allowed (m)")
-    p.add_argument("--altitude", type=float, default=1.0, help="flight height of a 2D mission (m)")
+    p.add_argument("--pieces", type=_count(2), default=PIECES_MAX, help=f"pieces per drone, 2 to {PIECES_MAX}")
+    p.add_argument("--tolerance", type=_positive, default=0.03, help="largest position error allowed (m)")
+    p.add_argument("--altitude", type=_positive, default=1.0, help="flight height of a 2D mission (m)")
     p.add_argument("--yaw", choices=YAW_MODES, default="zero", help="zero, or the direction of flight")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_export)
@@ -302,11 +350,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", choices=SIMULATORS, default="crazyflow")
     p.add_argument("--out", required=True)
     p.add_argument("--drone", choices=DRONES, default="cf2x_L250")
-    p.add_argument("--worlds", type=int, default=1, help="independent worlds (own noise and gusts) in one batch")
-    p.add_argument("--wind", type=float, default=0.0, help="gust strength (m/s^2, seeded)")
-    p.add_argument("--initial-error", type=float, default=0.02, help="initial position error per axis (m)")
-    p.add_argument("--altitude", type=float, default=1.0, help="flight height of a 2D mission (m)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--worlds", type=_count(1), default=1, help="independent worlds (own noise and gusts) in one batch")
+    p.add_argument("--wind", type=_amount, default=0.0, help="gust strength (m/s^2, seeded)")
+    p.add_argument("--initial-error", type=_amount, default=0.02, help="initial position error per axis (m)")
+    p.add_argument("--altitude", type=_positive, default=1.0, help="flight height of a 2D mission (m)")
+    p.add_argument("--seed", type=_count(0), default=0)
     p.add_argument("--python", default=None, help="an interpreter with crazyflow installed (default: this one)")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_validate)
@@ -315,7 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_plot)
     p = sub.add_parser("animate", help="animation.gif of a run folder")
     p.add_argument("dir")
-    p.add_argument("--frames", type=int, default=80)
+    p.add_argument("--frames", type=_count(2), default=80)
     p.set_defaults(func=_cmd_animate)
     return parser
 

@@ -24,6 +24,10 @@ from .stress import localization_map, stress_on_edges
 from .topology import SYMMETRY_RTOL, best_leader_set, greedy_leaders
 
 
+#: Largest follower-map gain accepted: a leader error of 1 mm may move a follower by at most 1 m.
+MAX_FOLLOWER_GAIN = 1e3
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Formation:
     """A formation at one instant of its hierarchy. Build it with :meth:`Formation.create`."""
@@ -84,7 +88,15 @@ class Formation:
         )
         # With every agent leading there is nothing to localize: the stress is zero.
         omega = stress_on_edges(agents_r, e, kind) if e else np.zeros((n, n))
-        return cls(r, omega, localization_map(omega, lead), lead, perm, e, ids, kind)
+        fmap = localization_map(omega, lead)
+        gain = float(np.linalg.norm(fmap, 2)) if fmap.size else 0.0
+        if gain > MAX_FOLLOWER_GAIN:
+            raise FormationError(
+                f"leaders {list(lead)}: their slots are nearly degenerate: the follower map's gain is {gain:.3g} "
+                f"(> {MAX_FOLLOWER_GAIN:g}), so 1 mm of leader error moves a follower by up to {gain / 1e3:.3g} m; "
+                "choose leaders that span the shape"
+            )
+        return cls(r, omega, fmap, lead, perm, e, ids, kind)
 
     @property
     def n(self) -> int:

@@ -17,20 +17,41 @@ import numpy as np
 
 from .errors import MissionError
 from .mission import load_mission
-from .plan import Plan
+from .plan import Plan, validate_plan
 
 CSV_COLUMNS = ["t", "agent", "role", "slot", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
 
 
-def prepare_output(out, force: bool = False, files=("plan.json", "metrics.json", "trajectories.csv")) -> Path:
-    """Create ``out`` or refuse if it already holds results (unless ``force``)."""
+#: Every file a run folder gets (``optimize``, ``simulate``, each method of ``compare``).
+RUN_FILES = ("plan.json", "metrics.json", "trajectories.csv", "mission.toml", "trajectories.png", "speeds.png")
+
+
+def check_output(out, force: bool = False, files=RUN_FILES) -> Path:
+    """Refuse ``out`` before any work is done: it is a file, lies under a file, cannot be
+    written, or already holds one of ``files`` (unless ``force``)."""
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise MissionError(f"--out {path}: exists and is not a folder")
     clash = [f for f in files if (path / f).exists()]
     if clash and not force:
         raise MissionError(f"--out {path}: already holds {', '.join(clash)}; pass --force to overwrite")
-    path.mkdir(parents=True, exist_ok=True)
+    base = path
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise MissionError(f"--out {path}: {base} is a file, not a folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise MissionError(f"--out {path}: {base} is not writable")
+    return path
+
+
+def prepare_output(out, force: bool = False, files=RUN_FILES) -> Path:
+    """:func:`check_output`, then create the folder."""
+    path = check_output(out, force, files)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise MissionError(f"--out {path}: cannot create the folder ({exc.strerror})") from None
     return path
 
 
@@ -130,8 +151,13 @@ def read_plan(path, mission=None) -> Plan:
         raise MissionError(f"{path}: cannot read the plan ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
         raise MissionError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise MissionError(f"{path}: not a plan (expected a JSON object as written to plan.json)")
+    if mission is not None and data.get("mission", mission.name) != mission.name:
+        raise MissionError(f"{path}: a plan for mission {data['mission']!r}, not for {mission.name!r} ({mission.source})")
     try:
-        return Plan.from_dict(data, None if mission is None else mission.transition)
+        plan = Plan.from_dict(data, None if mission is None else mission.transition)
+        return plan if mission is None else validate_plan(mission, plan)
     except MissionError as exc:
         raise MissionError(f"{path}: {exc}") from None
 

@@ -192,6 +192,16 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
         if region is None or region.shape != (2, 2) or np.any(region[1] <= region[0]):
             raise fo.fail("region", "expected [[xmin, ymin], [xmax, ymax]] with max > min")
         rad = fo.array("radius", "[rmin, rmax]", default=[0.2, 0.4], ndim=1)
+        if rad.shape != (2,) or not 0 < rad[0] <= rad[1]:
+            raise fo.fail("radius", f"= {rad.tolist()}: expected [rmin, rmax] with 0 < rmin <= rmax")
+        count = fo.number("count", integer=True, positive=True)
+        # trees need their own disc plus the gap: more than the region can hold is refused, not searched for
+        gap = fo.number("min_gap", 1.0, nonneg=True)
+        area = float(np.prod(region[1] - region[0]))
+        room = int(area / (math.pi * (rad[0] + gap / 2) ** 2)) + 1
+        if count > room:
+            raise fo.fail("count", f"= {count} trees of radius >= {rad[0]} m with min_gap {gap} m cannot fit in the "
+                                   f"{area:.1f} m^2 region (at most about {room})")
         corridor = fo.number("corridor", 0.0, nonneg=True)
         keep = waypoints
         if corridor > 0:  # keep trees off the route itself: sample its legs every 0.25 m
@@ -199,10 +209,10 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
                                    for a, b in zip(waypoints[:-1], waypoints[1:])])
         trees = random_forest(
             fo.number("seed", 0, integer=True, nonneg=True),
-            fo.number("count", integer=True, positive=True),
+            count,
             region,
             tuple(rad),
-            fo.number("min_gap", 1.0, nonneg=True),
+            gap,
             keep,
             max(corridor, fo.number("clear_radius", 2.0, nonneg=True)) if corridor == 0 else corridor,
         )
@@ -245,6 +255,14 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         v.number("radius", Vehicle.radius, positive=True),
     )
     v.check_unknown({"max_speed", "max_accel", "radius"})
+    for key, value, lo, hi in (("max_speed", vehicle.max_speed, 0.01, 100.0), ("max_accel", vehicle.max_accel, 0.01, 100.0),
+                               ("radius", vehicle.radius, 0.005, 10.0)):
+        if not lo <= value <= hi:
+            raise v.fail(key, f"= {value} is not a physical value (expected {lo} to {hi})")
+    spacing = min(np.linalg.norm(nominal[i] - nominal[j]) for i in range(n) for j in range(i))
+    if 2 * vehicle.radius >= spacing:
+        raise v.fail("radius", f"= {vehicle.radius} m: two bodies do not fit between the closest slots "
+                               f"({spacing:.3f} m apart); shrink the radius or grow formation.size")
 
     c = rd.table("control")
     gains = Gains(*(c.number(f.name, f.default, positive=True) for f in dataclasses.fields(Gains)))
@@ -252,8 +270,12 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
 
     t = rd.table("time")
     dt, horizon = t.number("dt", 0.02, positive=True), t.number("horizon", positive=True)
+    if dt > 0.1:
+        raise t.fail("dt", f"= {dt} s is too coarse for the drones' dynamics (at most 0.1 s)")
     if horizon / dt < 10:
         raise t.fail("horizon", f"= {horizon} s is fewer than 10 steps of dt = {dt} s")
+    if abs(horizon / dt - round(horizon / dt)) > 1e-6:
+        raise t.fail("horizon", f"= {horizon} s is not a whole number of dt = {dt} s steps")
     if horizon / dt > 200_000:
         raise t.fail("dt", f"= {dt} s gives {horizon / dt:.0f} steps over {horizon} s; keep it under 200000")
     t.check_unknown({"dt", "horizon"})
@@ -285,12 +307,24 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     if kind not in ("heading", "free"):
         raise m.fail("kind", f"= {kind!r}: expected 'heading' (A = R(psi) S) or 'free'")
     transition = m.number("transition", 1.0, positive=True)
+    if transition > horizon / 2:
+        raise m.fail("transition", f"= {transition} s: a relabelling blend cannot take more than half the "
+                                   f"horizon ({horizon} s)")
     keyframes = []
-    for k, kf in enumerate(m.get("keyframes", [])):
+    frames = m.get("keyframes", [])
+    if not isinstance(frames, list):
+        raise m.fail("keyframes", f"expected an array of tables {{ t = ..., A = [[...]] }}, got {frames!r}")
+    for k, kf in enumerate(frames):
+        if not isinstance(kf, Mapping):
+            raise m.fail(f"keyframes[{k}]", f"= {kf!r}: expected a table {{ t = ..., A = [[...]] }}")
         kr = TableReader(kf, source, f"maneuver.keyframes[{k}].")
         mat = kr.array("A", f"a {d}x{d} matrix")
         if mat is None or mat.shape != (d, d):
             raise kr.fail("A", f"expected a {d}x{d} matrix")
+        sv = np.linalg.svd(mat, compute_uv=False)
+        if sv[0] < 1e-3:  # a line (rank 1, the paper's Exp. 4) is a formation; a point is not
+            raise kr.fail("A", f"= {mat.tolist()} collapses the formation to a point (singular values "
+                               f"{np.round(sv, 4).tolist()})")
         time = kr.number("t", nonneg=True)
         if keyframes and time <= keyframes[-1].time:
             raise kr.fail("t", f"= {time} must be after the previous keyframe's {keyframes[-1].time}")
@@ -311,6 +345,8 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     if len(switch) > max_reorg:
         raise ro.fail("switch_times", f"has {len(switch)} switches, more than reorganization.max = {max_reorg}")
     schedule = ro.get("leaders", [])
+    if not isinstance(schedule, list):
+        raise ro.fail("leaders", f"= {schedule!r}: expected a list of leader sets, one per segment (e.g. [[0, 1, 2]])")
     if schedule:
         if len(schedule) != len(switch) + 1:
             raise ro.fail("leaders", f"expected {len(switch) + 1} leader sets (one per segment), got {len(schedule)}")
@@ -364,9 +400,12 @@ def load_mission(path) -> Mission:
     """Load and validate a mission TOML file (see the README's "Mission files")."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise MissionError(f"{p}: cannot read the mission file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise MissionError(f"{p}: not a UTF-8 text file (byte {exc.start} is {exc.object[exc.start:exc.start + 1]!r}); "
+                           "TOML files are UTF-8") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -34,14 +34,14 @@ import optax
 import scipy.optimize
 from jax.flatten_util import ravel_pytree
 
-from .affine import fit_affine
+from . import runtime
 from .batch import evaluate_batch
 from .errors import FormationError, MissionError
 from .formation import Formation
 from .metrics import metrics as hard_metrics
 from .mission import Mission
 from .objectives import context, objective_terms, total
-from .plan import Plan, initial_plan, validate_plan
+from .plan import Plan, blend_keeps_shape, initial_plan, validate_plan
 from .rollout import as_device_plan, rollout, simulate
 from .topology import greedy_leaders, viable_role_permutations
 
@@ -55,16 +55,22 @@ PENALTY_SCALES = (1.0, 10.0, 100.0)
 POLISH_ITERATIONS = 20
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class Result:
-    """What :func:`optimize` returns. ``history`` has one dict per optimizer iteration."""
+    """What :func:`optimize` returns. ``history`` has one dict per optimizer iteration;
+    ``interrupted_in`` names the phase a Ctrl-C stopped ("search": the plan is the fixed
+    baseline; "continuous": the best plan so far; "evaluation"), or None."""
 
     method: str
     plan: Plan
     trajectory: Any
     metrics: dict
     history: list
-    interrupted: bool = False
+    interrupted_in: str | None = None
+
+    @property
+    def interrupted(self) -> bool:
+        return self.interrupted_in is not None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -148,20 +154,6 @@ def _candidates(mission: Mission, perms: list, per_perm: int = 2):
     return out
 
 
-def _blend_keeps_shape(nominal: np.ndarray, perm) -> bool:
-    """Whether the relabelling blend of this symmetry T stays a non-degenerate shape: rotations
-    about the vertical turn rigidly (maneuver._blend); any other T is blended linearly, which
-    must keep det((1 - s) T + s I) away from 0 (a reflection, or a half-turn about a horizontal
-    axis, would collapse the shape and the agents' paths would cross)."""
-    t, _, _ = fit_affine(nominal[list(perm)], nominal)
-    d = t.shape[0]
-    vertical = d == 2 or (np.allclose(t[2], [0, 0, 1], atol=1e-9) and np.allclose(t[:2, 2], 0, atol=1e-9))
-    if vertical and np.allclose(t[:2, :2].T @ t[:2, :2], np.eye(2), atol=1e-9) and np.linalg.det(t) > 0:
-        return True
-    dets = [np.linalg.det((1 - s) * t + s * np.eye(d)) for s in np.linspace(0, 1, 21)]
-    return bool(min(dets) > 0.1 * min(1.0, np.linalg.det(t)))
-
-
 def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=None) -> tuple[Plan, list]:
     """Choose (permutation, leaders) at each turn by beam search over batched hard rollouts."""
     turns = turn_waypoints(mission)
@@ -171,7 +163,7 @@ def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=Non
     times = base.waypoint_times
     switch = _switch_times(mission, times, turns)
     k_count = len(turns) + 1
-    perms = [p for p in viable_role_permutations(mission.nominal) if _blend_keeps_shape(mission.nominal, p)]
+    perms = [p for p in viable_role_permutations(mission.nominal) if blend_keeps_shape(mission.nominal, p)]
     options = _candidates(mission, perms)
     start = [(tuple(base.perms[0]), tuple(base.leaders[0]))] + [(p, l) for p, l in options if p == tuple(range(mission.n))]
 
@@ -354,6 +346,8 @@ def optimize(mission: Mission, method: str = "optimized", *, seed: int = 0, iter
         raise MissionError(f"method = {method!r}: expected one of {', '.join(METHODS)}")
     if not (isinstance(iterations, int) and iterations >= 1):
         raise MissionError(f"iterations = {iterations!r} must be a positive integer")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise MissionError(f"seed = {seed!r} must be a non-negative integer")
     t0 = time.perf_counter()
     deadline = None if time_limit is None else t0 + time_limit
     bar = None
@@ -363,7 +357,7 @@ def optimize(mission: Mission, method: str = "optimized", *, seed: int = 0, iter
         bar = tqdm(total=None, desc=f"{mission.name} [{method}]", leave=False)
     say = (lambda msg: (bar.set_postfix_str(msg), bar.update(1))) if bar is not None else None
     history: list = []
-    interrupted = False
+    stopped = None
     try:
         if method == "fixed":
             plan = fixed_plan(mission)
@@ -373,14 +367,18 @@ def optimize(mission: Mission, method: str = "optimized", *, seed: int = 0, iter
             plan, log = beam_search(mission, [fixed_plan(mission), heuristic_plan(mission)], beam, say)
             history.extend({"phase": "beam", **entry} for entry in log)
     except KeyboardInterrupt:
-        plan, interrupted = fixed_plan(mission), True
-    if not interrupted:
-        plan, interrupted = fit_continuous(mission, plan, iterations=iterations, seed=seed,
-                                           optimize_switches=method == "optimized", progress=say,
-                                           history=history, deadline=deadline)
+        plan, stopped = fixed_plan(mission), "search"
+    if stopped is None:
+        plan, cut = fit_continuous(mission, plan, iterations=iterations, seed=seed,
+                                   optimize_switches=method == "optimized", progress=say,
+                                   history=history, deadline=deadline)
+        stopped = "continuous" if cut else None
     if bar is not None:
         bar.close()
-    check_constraints(mission, plan)
-    traj, j, met = evaluate(mission, plan)
-    met = {"method": method, **met, "wall_time_s": time.perf_counter() - t0}
-    return Result(method, plan, traj, met, history, interrupted)
+    with runtime.deferred_interrupts() as held:  # a further Ctrl-C waits for the best plan's numbers
+        check_constraints(mission, plan)
+        traj, j, met = evaluate(mission, plan)
+    stopped = stopped or ("evaluation" if held else None)
+    met = {"method": method, **met, "interrupted": stopped is not None, "interrupted_in": stopped,
+           "wall_time_s": time.perf_counter() - t0}
+    return Result(method, plan, traj, met, history, stopped)

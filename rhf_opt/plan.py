@@ -15,6 +15,7 @@ import dataclasses
 import jax
 import numpy as np
 
+from .affine import fit_affine
 from .errors import MissionError
 from .formation import Formation
 from .mission import Mission
@@ -57,6 +58,11 @@ class Plan:
         it was a decision variable) takes ``transition``, the mission's default."""
         try:
             segs = data["segments"]
+            for k, seg in enumerate(segs):
+                for key in ("leaders", "permutation"):
+                    for j, v in enumerate(seg[key]):
+                        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**31:
+                            raise MissionError(f"plan: segments[{k}].{key}[{j}] = {v!r} is not an agent index")
             blends = [s.get("transition", transition) for s in segs[1:]]
             if any(b is None for b in blends):
                 raise ValueError("a segment has no 'transition' and no default was given")
@@ -69,6 +75,8 @@ class Plan:
                 np.asarray([s["leaders"] for s in segs], dtype=np.int32),
                 np.asarray([s["permutation"] for s in segs], dtype=np.int32),
             )
+        except MissionError:
+            raise
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise MissionError(f"plan: malformed plan data ({exc!r}); expected the layout written by plan.json") from None
 
@@ -123,6 +131,28 @@ def initial_plan(mission: Mission, *, leaders=None, perms=None, switch_times=Non
     return Plan(wt, st, keys, switch, np.full(len(switch), mission.transition), leaders, perms)
 
 
+def blend_keeps_shape(nominal: np.ndarray, perm) -> bool:
+    """Whether the relabelling blend of this symmetry T stays a non-degenerate shape: rotations
+    about the vertical turn rigidly (maneuver._blend); any other T is blended linearly, which
+    must keep det((1 - s) T + s I) away from 0 (a reflection, or a half-turn about a horizontal
+    axis, would collapse the shape and the agents' paths would cross)."""
+    t, _, _ = fit_affine(nominal[list(perm)], nominal)
+    d = t.shape[0]
+    vertical = d == 2 or (np.allclose(t[2], [0, 0, 1], atol=1e-9) and np.allclose(t[:2, 2], 0, atol=1e-9))
+    if vertical and np.allclose(t[:2, :2].T @ t[:2, :2], np.eye(2), atol=1e-9) and np.linalg.det(t) > 0:
+        return True
+    dets = [np.linalg.det((1 - s) * t + s * np.eye(d)) for s in np.linspace(0, 1, 21)]
+    return bool(min(dets) > 0.1 * min(1.0, np.linalg.det(t)))
+
+
+def _relabelling(prev, new) -> list[int]:
+    """The slot map of a switch: the slot ``prev[i]`` of agent i goes to ``new[i]``."""
+    q = [0] * len(prev)
+    for a, b in zip(prev, new):
+        q[int(b)] = int(a)
+    return q
+
+
 def validate_plan(mission: Mission, plan: Plan) -> Plan:
     """Check a plan against its mission; returns it as NumPy arrays or raises :class:`MissionError`."""
     n, d, n_l = mission.n, mission.d, mission.n_leaders
@@ -162,6 +192,11 @@ def validate_plan(mission: Mission, plan: Plan) -> Plan:
             raise MissionError(
                 f"plan segment {k}: permutation {list(perm)} is not an affine symmetry of the shape "
                 "(agents would jump); see viable_role_permutations()"
+            )
+        if k and not blend_keeps_shape(mission.nominal, _relabelling(p.perms[k - 1], perm)):
+            raise MissionError(
+                f"plan segment {k}: the relabelling from {p.perms[k - 1].tolist()} to {list(perm)} is a reflection "
+                "(or a half-turn about a horizontal axis): its blend collapses the shape and the drones' paths cross"
             )
         try:
             Formation.create(mission.nominal, p.leaders[k].tolist(), perm)

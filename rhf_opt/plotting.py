@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .errors import MissionError  # noqa: E402
+
 
 def _obstacles(ax, mission):
     if mission is None:
@@ -77,6 +79,8 @@ def animate_run(data: dict, out: Path, mission=None, frames: int = 80) -> Path:
     """animation.gif: the formation flying, leaders as triangles."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 2:
+        raise MissionError(f"frames = {frames!r} must be an integer of at least 2")
     t, pos, lead = data["t"], data["positions"], data["leader"]
     idx = np.linspace(0, len(t) - 1, frames).astype(int)
     fig, ax = plt.subplots(figsize=(5, 5))

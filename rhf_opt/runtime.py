@@ -8,7 +8,10 @@ run before JAX creates its CPU client (i.e. before the first JAX computation).
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import threading
 
 YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
 
@@ -21,3 +24,22 @@ def configure(x64: bool = True) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", x64)
+
+
+@contextlib.contextmanager
+def deferred_interrupts():
+    """Hold Ctrl-C (SIGINT) until the block ends; yields a list that records each one held.
+
+    Used around the last evaluation and the writing of results, so that a second Ctrl-C cannot
+    leave a run folder half-written. Outside the main thread (where no handler can be set) it
+    changes nothing.
+    """
+    held: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield held
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield held
+    finally:
+        signal.signal(signal.SIGINT, previous)

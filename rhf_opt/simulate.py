@@ -76,6 +76,10 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     if failure is not None and failure.loses_agent and reorganize:
         plan = with_failure(mission, plan, failure, best_survivor_set(mission, plan, failure))
     dist = disturbance or Disturbance()
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1):
+        raise MissionError(f"steps = {steps!r} must be a positive number of time steps")
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not 1 <= horizon <= 1000:
+        raise MissionError(f"horizon = {horizon!r}: the MPC horizon must be an integer from 1 to 1000 steps")
     ctrl = make_controller(controller, mission, horizon)
     ref = rollout(mission, plan)  # references and the planned roles
     p_ref, v_ref = np.asarray(ref.references), np.asarray(ref.reference_velocities)
@@ -95,45 +99,52 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     alive_t = [np.ones(n, bool)]
     held_p, held_v = p.copy(), v.copy()  # what the followers last heard from each agent
     stale_p, stale_v, stale_t = p.copy(), v.copy(), 0.0  # what a follower in dropout last heard, when
-    for k in range(total):
-        t = k * dt
-        f = forms[seg[k]]
-        lead, fol = list(f.leaders), list(f.followers)
-        meas_p = p + dist.noise * rng.standard_normal((n, d))
-        lost = failure is not None and failure.kind != "dropout" and t >= failure.time
-        dropped = failure is not None and failure.kind == "dropout" and failure.time <= t < failure.time + failure.duration
-        alive = np.ones(n, bool)
-        if lost:
-            alive[failure.agent] = False
-        held_p[alive], held_v[alive] = meas_p[alive], v[alive]
-        window = np.minimum(np.arange(k, k + horizon + 1), last)
-        pr, vr = follower_references(f, held_p, held_v, p_ref[window], v_ref[window])
-        if dropped:  # dead-reckoned: the positions last heard carried on at their velocities
-            spr, svr = follower_references(f, stale_p + stale_v * (t - stale_t), stale_v, p_ref[window], v_ref[window])
-            pr[:, failure.agent], vr[:, failure.agent] = spr[:, failure.agent], svr[:, failure.agent]
-        else:
-            stale_p, stale_v, stale_t = held_p.copy(), held_v.copy(), t
-        ar = np.gradient(vr, dt, axis=0) if len(window) > 1 else np.zeros_like(vr)
-        t0 = time.perf_counter()
-        a, ok = ctrl(meas_p, v, pr, vr, ar)
-        times.append((time.perf_counter() - t0) / n)
-        failures += not ok
-        a = np.asarray(a, dtype=np.float64)
-        if lost:
-            a[failure.agent] = -mission.gains.kv_leader * v[failure.agent]  # brake to a hover
-        a = clip_norm(a, mission.vehicle.max_accel)
-        v1 = clip_norm(v + (a + gusts[k]) * dt, mission.vehicle.max_speed)
-        p = p + 0.5 * (v + v1) * dt
-        acc.append((v1 - v) / dt)
-        v = v1
-        pos.append(p.copy())
-        vel.append(v.copy())
-        target = np.zeros(n)
-        if fol:
-            target[fol] = np.linalg.norm(p[fol] - f.follower_map @ p[lead], axis=1)
-        ferr.append(np.where(alive, target, 0.0))  # a lost agent is out of the formation
-        alive_t.append(alive)
-    T = len(pos)
+    interrupted = False
+    try:
+        for k in range(total):
+            t = k * dt
+            f = forms[seg[k]]
+            lead, fol = list(f.leaders), list(f.followers)
+            meas_p = p + dist.noise * rng.standard_normal((n, d))
+            lost = failure is not None and failure.kind != "dropout" and t >= failure.time
+            dropped = failure is not None and failure.kind == "dropout" and failure.time <= t < failure.time + failure.duration
+            alive = np.ones(n, bool)
+            if lost:
+                alive[failure.agent] = False
+            held_p[alive], held_v[alive] = meas_p[alive], v[alive]
+            window = np.minimum(np.arange(k, k + horizon + 1), last)
+            pr, vr = follower_references(f, held_p, held_v, p_ref[window], v_ref[window])
+            if dropped:  # dead-reckoned: the positions last heard carried on at their velocities
+                spr, svr = follower_references(f, stale_p + stale_v * (t - stale_t), stale_v, p_ref[window], v_ref[window])
+                pr[:, failure.agent], vr[:, failure.agent] = spr[:, failure.agent], svr[:, failure.agent]
+            else:
+                stale_p, stale_v, stale_t = held_p.copy(), held_v.copy(), t
+            ar = np.gradient(vr, dt, axis=0) if len(window) > 1 else np.zeros_like(vr)
+            t0 = time.perf_counter()
+            a, ok = ctrl(meas_p, v, pr, vr, ar)
+            times.append((time.perf_counter() - t0) / n)
+            failures += not ok
+            a = np.asarray(a, dtype=np.float64)
+            if lost:
+                a[failure.agent] = -mission.gains.kv_leader * v[failure.agent]  # brake to a hover
+            a = clip_norm(a, mission.vehicle.max_accel)
+            v1 = clip_norm(v + (a + gusts[k]) * dt, mission.vehicle.max_speed)
+            p = p + 0.5 * (v + v1) * dt
+            acc.append((v1 - v) / dt)
+            v = v1
+            pos.append(p.copy())
+            vel.append(v.copy())
+            target = np.zeros(n)
+            if fol:
+                target[fol] = np.linalg.norm(p[fol] - f.follower_map @ p[lead], axis=1)
+            ferr.append(np.where(alive, target, 0.0))  # a lost agent is out of the formation
+            alive_t.append(alive)
+    except KeyboardInterrupt:  # Ctrl-C: stop here and report the flight so far
+        interrupted = True
+    T = min(len(pos), len(vel), len(ferr), len(alive_t), len(acc) + 1, len(times) + 1)
+    if T < 2:
+        raise KeyboardInterrupt
+    pos, vel, ferr, alive_t, acc, times = pos[:T], vel[:T], ferr[:T], alive_t[:T], acc[: T - 1], times[: T - 1]
     acc.append(acc[-1])
     traj = Trajectory(
         ref.t[:T], np.array(pos), np.array(vel), np.array(acc), p_ref[:T], v_ref[:T],
@@ -159,5 +170,6 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         solver_ms_per_drone_p95=float(np.percentile(ms, 95)),
         solver_ms_per_drone_max=float(ms.max()),
         solver_failures=int(failures),
+        interrupted=interrupted,
     )
     return traj, met

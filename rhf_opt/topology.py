@@ -79,7 +79,9 @@ def greedy_leaders(r: np.ndarray, k: int, score: np.ndarray) -> tuple[int, ...]:
     order = [int(i) for i in np.argsort(-score, kind="stable")]
     chosen = [order[0]]
     basis = np.zeros((0, d))  # orthonormal basis of span{r_j - r_first}
-    tol = 1e-9 * max(float(np.ptp(r, axis=0).max()), 1e-300)
+    # a direction less than 1e-3 of the shape's extent is no direction: such a leader set would
+    # localize followers with an enormous gain (see formation.MAX_FOLLOWER_GAIN)
+    tol = 1e-3 * max(float(np.ptp(r, axis=0).max()), 1e-300)
     for i in order[1:]:
         v = r[i] - r[chosen[0]]
         v = v - basis.T @ (basis @ v)

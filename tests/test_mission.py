@@ -4,6 +4,7 @@ import copy
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -111,3 +112,44 @@ def test_fuzz_mission_fields_fail_cleanly(path, value):
 def test_fuzz_regressions(path, value):
     with pytest.raises((MissionError, FormationError)):
         mission_from_dict(with_(path, value), "fuzz.toml")
+
+
+FOREST = {"seed": 1, "count": 3, "region": [[1.0, -3.0], [4.0, 3.0]], "radius": [0.1, 0.2]}
+
+
+@pytest.mark.parametrize(
+    "path, value, match",
+    [
+        (("maneuver", "keyframes"), [1, 2], r"maneuver.keyframes\[0\]: = 1: expected a table"),
+        (("maneuver", "keyframes"), [{"t": 0.0, "A": [[0.0, 0.0], [0.0, 0.0]]}], "collapses the formation to a point"),
+        (("maneuver", "transition"), 25.0, "maneuver.transition: = 25.0 s"),
+        (("reorganization", "leaders"), 5, "reorganization.leaders: = 5: expected a list of leader sets"),
+        (("forest",), {**FOREST, "radius": [0.1, 0.2, 0.3]}, r"forest.radius: = \[0.1, 0.2, 0.3\]"),
+        (("forest",), {**FOREST, "radius": [0.3, 0.1]}, "0 < rmin <= rmax"),
+        (("forest",), {**FOREST, "radius": [-0.3, 0.1]}, "0 < rmin <= rmax"),
+        (("forest",), {**FOREST, "count": 100_000_000}, "forest.count: = 100000000 trees .* cannot fit"),
+        (("vehicle", "max_accel"), 1e-9, "vehicle.max_accel: = 1e-09 is not a physical value"),
+        (("vehicle", "radius"), 0.9, "two bodies do not fit between the closest slots"),
+        (("time", "dt"), 1.9, "time.dt: = 1.9 s is too coarse"),
+    ],
+)
+def test_physically_wrong_values_are_refused(path, value, match):
+    with pytest.raises(MissionError, match=match):
+        mission_from_dict(with_(path, value), "t.toml")
+
+
+def test_non_utf8_mission_files_are_refused(tmp_path):
+    (tmp_path / "latin1.toml").write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+    (tmp_path / "binary.toml").write_bytes(bytes(range(256)))
+    for name in ("latin1.toml", "binary.toml"):
+        with pytest.raises(MissionError, match=f"{name}: not a UTF-8 text file"):
+            load_mission(tmp_path / name)
+
+
+def test_nearly_collinear_leaders_are_refused_by_their_gain():
+    from rhf_opt import Formation, FormationError
+
+    r = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 1e-5], [3.0, 0.0], [1.0, 1.0]])
+    with pytest.raises(FormationError, match="follower map's gain is .* 1 mm of leader error"):
+        Formation.create(r, [0, 1, 2])
+    assert np.linalg.norm(Formation.create(r, [0, 3, 4]).follower_map, 2) < 1e3

@@ -1,0 +1,161 @@
+"""The command line as a hostile user meets it: clean errors (exit 2), no overwrites, Ctrl-C."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rhf_opt.cli import main
+from rhf_opt.errors import MissionError
+from rhf_opt.io import read_plan
+
+ROOT = Path(__file__).resolve().parents[1]
+EXP4 = str(ROOT / "problems" / "exp4_pentagon.toml")
+
+
+def run(argv, capsys):
+    rc = main(argv)
+    return rc, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--horizon", "0"], "--horizon: 0 must be at least 1"),
+    (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--horizon", "-1"], "--horizon: -1 must be at least 1"),
+    (["montecarlo", EXP4, "--out", "OUT", "--runs", "0"], "--runs: 0 must be at least 1"),
+    (["montecarlo", EXP4, "--out", "OUT", "--batch", "0"], "--batch: 0 must be at least 1"),
+    (["montecarlo", EXP4, "--out", "OUT", "--seed", "-1"], "--seed: -1 must be at least 0"),
+    (["animate", "DIR", "--frames", "0"], "--frames: 0 must be at least 2"),
+    (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--wind", "nan"], "--wind: nan must be a finite number"),
+    (["optimize", EXP4, "--out", "OUT", "--iterations", "x"], "--iterations: 'x' is not an integer"),
+])
+def test_bad_numbers_are_usage_errors(argv, match, tmp_path, capsys):
+    argv = [a.replace("OUT", str(tmp_path / "o")) for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert match in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def exp4_plan(tmp_path_factory):
+    from rhf_opt.mission import load_mission
+    from rhf_opt.optimize import fixed_plan
+
+    m = load_mission(EXP4)
+    path = tmp_path_factory.mktemp("plan") / "plan.json"
+    path.write_text(json.dumps({"mission": m.name, **fixed_plan(m).to_dict()}))
+    return path
+
+
+def test_out_under_a_file_and_physical_magnitudes(exp4_plan, tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    rc, err = run(["simulate", EXP4, "--plan", str(exp4_plan), "--out", str(tmp_path / "afile" / "sub")], capsys)
+    assert rc == 2 and "is a file, not a folder" in err
+    rc, err = run(["simulate", EXP4, "--plan", str(exp4_plan), "--out", str(tmp_path / "w"), "--wind", "1e308"], capsys)
+    assert rc == 2 and "disturbance.wind = 1e+308 must be a number from 0 to 50" in err
+
+
+def test_every_file_a_command_writes_is_checked_first(exp4_plan, tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "speeds.png").write_text("mine")  # not one of the three result files, still not overwritten
+    rc, err = run(["simulate", EXP4, "--plan", str(exp4_plan), "--out", str(out)], capsys)
+    assert rc == 2 and "already holds speeds.png" in err and (out / "speeds.png").read_text() == "mine"
+    cmp_out = tmp_path / "cmp"
+    (cmp_out / "optimized").mkdir(parents=True)
+    (cmp_out / "optimized" / "plan.json").write_text("{}")
+    t0 = time.perf_counter()
+    rc, err = run(["compare", EXP4, "--out", str(cmp_out), "--quiet"], capsys)
+    assert rc == 2 and "optimized: already holds plan.json" in err
+    assert not (cmp_out / "fixed").exists() and time.perf_counter() - t0 < 30  # refused before any optimization
+
+
+def test_bad_plans_are_refused_with_the_file_named(exp4_plan, tmp_path):
+    from rhf_opt.mission import load_mission
+
+    m = load_mission(EXP4)
+    data = json.loads(exp4_plan.read_text())
+    cases = {
+        "float": (lambda d: d["segments"][0].__setitem__("leaders", [0.5, 1, 2]), r"leaders\[0\] = 0.5 is not an agent index"),
+        "string": (lambda d: d["segments"][0].__setitem__("leaders", ["0", 1, 2]), r"leaders\[0\] = '0' is not an agent index"),
+        "huge": (lambda d: d["segments"][0].__setitem__("leaders", [0, 1, 2**40]), r"leaders\[2\] = 1099511627776"),
+        "mission": (lambda d: d.__setitem__("mission", "other"), "a plan for mission 'other', not for 'exp4_pentagon'"),
+    }
+    for name, (mutate, match) in cases.items():
+        d = json.loads(json.dumps(data))
+        mutate(d)
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps(d))
+        with pytest.raises(MissionError, match=f"{name}.json: .*{match}"):
+            read_plan(path, m)
+
+
+def test_a_reflection_between_segments_is_refused():
+    from rhf_opt.mission import mission_from_dict
+    from rhf_opt.plan import initial_plan, validate_plan
+    from rhf_opt.topology import viable_role_permutations
+
+    m = mission_from_dict({"name": "sq", "formation": {"shape": "square", "size": 1.2, "leaders": 3},
+                           "time": {"dt": 0.05, "horizon": 20.0},
+                           "route": {"waypoints": [[0.0, 0.0], [6.0, 0.0]], "speed": 1.0}})
+    perms = viable_role_permutations(m.nominal)
+    reflection = next(p for p in perms if np.linalg.det(np.linalg.lstsq(
+        np.c_[m.nominal, np.ones(4)], m.nominal[list(p)], rcond=None)[0][:2]) < 0)
+    plan = initial_plan(m, switch_times=[5.0], perms=[list(range(4)), list(reflection)])
+    with pytest.raises(MissionError, match="plan segment 1: the relabelling .* is a reflection"):
+        validate_plan(m, plan)
+
+
+def test_ctrl_c_in_optimize_writes_the_best_plan_and_exits_130(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "rhf_opt.cli", "optimize", EXP4, "--out", str(out),
+                             "--iterations", "400", "--no-figures"], stderr=subprocess.PIPE, text=True)
+    proc.stderr.read(1)  # the progress bar has started: the search is under way
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)  # a second Ctrl-C still leaves the best plan
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err and "interrupted; wrote" in err
+    met = json.loads((out / "metrics.json").read_text())
+    assert met["interrupted"] is True and met["interrupted_in"] in ("search", "continuous", "evaluation")
+    from rhf_opt.mission import load_mission
+
+    read_plan(out / "plan.json", load_mission(EXP4))  # a valid plan for the mission
+    assert (out / "trajectories.csv").stat().st_size > 0
+
+
+def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
+    import importlib
+
+    from rhf_opt.mission import mission_from_dict
+    from rhf_opt.optimize import fixed_plan
+
+    m = mission_from_dict({"name": "s", "formation": {"shape": "triangle", "size": 1.2},
+                           "time": {"dt": 0.05, "horizon": 10.0},
+                           "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0]], "speed": 1.0}})
+    sim = importlib.import_module("rhf_opt.simulate")  # the module (rhf_opt.simulate is the function)
+    real = sim.make_controller
+
+    def interrupting(*args, **kwargs):
+        ctrl, calls = real(*args, **kwargs), []
+
+        def step(*a):
+            calls.append(1)
+            if len(calls) == 40:
+                raise KeyboardInterrupt
+            return ctrl(*a)
+        step.name = ctrl.name
+        return step
+
+    monkeypatch.setattr(sim, "make_controller", interrupting)
+    traj, met = sim.simulate(m, fixed_plan(m), "pd")
+    assert met["interrupted"] is True and np.asarray(traj.positions).shape[0] == 40
+    with pytest.raises(MissionError, match="steps = 0"):
+        sim.simulate(m, fixed_plan(m), "pd", steps=0)
