@@ -89,6 +89,20 @@ def _cmd_info(args) -> int:
     return 0
 
 
+def _cmd_check(args) -> int:
+    mission = load_mission(args.mission)
+    info = {"mission": mission.name, "file": str(args.mission), "agents": mission.n, "dimension": mission.d,
+            "leaders": mission.n_leaders, "waypoints": len(mission.waypoints), "steps": mission.steps,
+            "obstacles": int(sum(len(x) for x in (mission.environment.spheres, mission.environment.cylinders,
+                                                   mission.environment.boxes, mission.environment.hoops)))}
+    if args.plan:
+        plan = read_plan(args.plan, mission)
+        info["plan"] = {"file": str(args.plan), "segments": plan.n_segments,
+                        "switch_times_s": np.asarray(plan.switch_times).round(4).tolist()}
+    print(json.dumps(info))
+    return 0
+
+
 def _run_dir_mission(run_dir: Path):
     """The mission a run folder was made from (its copy of the TOML), or None."""
     path = run_dir / "mission.toml"
@@ -183,7 +197,11 @@ def _cmd_simulate(args) -> int:
         _write_outputs(out, mission, plan, traj, met, not args.no_figures)
     print(json.dumps({k: met[k] for k in ("controller", "tracking_err_mean_m", "tracking_err_max_m",
                                           "formation_err_mean_m", "solver_ms_per_drone_median",
-                                          "solver_failures", "collisions", "interrupted")}))
+                                          "solver_failures", "diverged", "fallbacks", "collisions", "interrupted")}))
+    if met["diverged"]:
+        print(f"rhf-opt: the closed loop left its plan ({met['divergences']} divergences, fallbacks "
+              f"{[f['to'] for f in met['fallbacks']]}, still off at the end); wrote the flight to {out}", file=sys.stderr)
+        return 3
     if met["interrupted"] or held:
         print(f"rhf-opt: interrupted; wrote the flight so far ({met['mission_time_s']:.1f} s) to {out}", file=sys.stderr)
         return 130
@@ -282,6 +300,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--leaders", type=_count(1), default=None, help="leader-set size (default d+1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("check", help="validate a mission file (and a plan for it) without running anything")
+    p.add_argument("mission", help="a mission TOML file")
+    p.add_argument("--plan", default=None, help="a plan.json to check against the mission")
+    p.set_defaults(func=_cmd_check)
 
     def common(p):
         p.add_argument("mission", help="a mission TOML file (see problems/)")

@@ -80,7 +80,9 @@ def _run_worker(python: str, payload: dict) -> dict:
         src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
         np.savez(src, **payload)
         env = {**os.environ, "SCIPY_ARRAY_API": "1"}
-        proc = subprocess.run([python, str(_WORKER), str(src), str(dst)], capture_output=True, text=True, env=env)
+        # in the temporary folder: MuJoCo drops a MUJOCO_LOG.TXT into the working directory
+        proc = subprocess.run([python, str(_WORKER), str(src), str(dst)], capture_output=True, text=True, env=env,
+                              cwd=tmp)
         if proc.returncode != 0:
             err = proc.stderr.strip().splitlines()
             if any("No module named 'crazyflow'" in line for line in err):

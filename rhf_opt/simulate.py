@@ -26,6 +26,12 @@ from .plan import Plan, segment_formations, validate_plan
 from .rollout import Trajectory, rollout
 
 CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
+#: Where a controller that has lost its plan hands over: RTI -> converged solve -> OSQP -> PD.
+FALLBACK = {"casadi_rti": "casadi", "casadi": "osqp", "osqp": "pd", "pd": None}
+#: A drone farther than this (m) from its planned position, beyond its initial error, has left the plan.
+DIVERGENCE_M = 3.0
+#: Solves slower than this (s per drone) are over budget; this many in a row hand over.
+SOLVE_BUDGET_S, OVER_BUDGET_STEPS = 0.25, 5
 
 
 def follower_references(formation, p_meas, v_meas, p_ref, v_ref):
@@ -81,6 +87,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not 1 <= horizon <= 1000:
         raise MissionError(f"horizon = {horizon!r}: the MPC horizon must be an integer from 1 to 1000 steps")
     ctrl = make_controller(controller, mission, horizon)
+    pd = make_controller("pd", mission, horizon)
     ref = rollout(mission, plan)  # references and the planned roles
     p_ref, v_ref = np.asarray(ref.references), np.asarray(ref.reference_velocities)
     seg = np.asarray(ref.segment)
@@ -93,6 +100,10 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         gusts = ou_gusts(rng, (total, n, d), dt, dist.wind, dist.wind_time)
     p = p_ref[0] + offset
     v = np.zeros((n, d))
+    # the loop has left its plan when a drone is this far off (its initial error allowed for)
+    off_plan = DIVERGENCE_M + float(np.linalg.norm(offset, axis=1).max())
+    floor = float(mission.environment.bounds[0]) - mission.vehicle.radius
+    fallbacks, divergences, over_budget, settle_until = [], 0, 0, 0.0
     pos, vel, acc, times, ferr = [p.copy()], [v.copy()], [], [], [np.zeros(n)]
     failures = 0
     last = p_ref.shape[0] - 1
@@ -121,10 +132,17 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
                 stale_p, stale_v, stale_t = held_p.copy(), held_v.copy(), t
             ar = np.gradient(vr, dt, axis=0) if len(window) > 1 else np.zeros_like(vr)
             t0 = time.perf_counter()
-            a, ok = ctrl(meas_p, v, pr, vr, ar)
+            try:
+                a, ok = ctrl(meas_p, v, pr, vr, ar)
+                a = np.asarray(a, dtype=np.float64)
+            except (ArithmeticError, RuntimeError, ValueError):  # a solver that raises has failed this step
+                a, ok = np.full((n, d), np.nan), False
             times.append((time.perf_counter() - t0) / n)
+            over_budget = over_budget + 1 if times[-1] > SOLVE_BUDGET_S else 0
+            if not np.all(np.isfinite(a)):
+                ok = False
+                a = np.asarray(pd(meas_p, v, pr, vr, ar)[0])  # never fly a non-finite command
             failures += not ok
-            a = np.asarray(a, dtype=np.float64)
             if lost:
                 a[failure.agent] = -mission.gains.kv_leader * v[failure.agent]  # brake to a hover
             a = clip_norm(a, mission.vehicle.max_accel)
@@ -138,6 +156,20 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
             if fol:
                 target[fol] = np.linalg.norm(p[fol] - f.follower_map @ p[lead], axis=1)
             ferr.append(np.where(alive, target, 0.0))  # a lost agent is out of the formation
+            # divergence: off the plan, below the floor, non-finite, or too slow; hand over
+            err = np.linalg.norm(p - p_ref[min(k + 1, last)], axis=1)[alive]
+            bad = (not np.all(np.isfinite(p)) or err.max(initial=0.0) > off_plan
+                   or (d == 3 and bool(np.any(p[alive, -1] < floor))))
+            slow = over_budget >= OVER_BUDGET_STEPS
+            if (bad or slow) and t >= settle_until:
+                divergences += 1
+                nxt = FALLBACK[ctrl.name]
+                if nxt is not None:
+                    fallbacks.append({"time_s": round(t + dt, 4), "from": ctrl.name, "to": nxt,
+                                      "reason": "over its time budget" if slow and not bad else "left the plan"})
+                    ctrl = make_controller(nxt, mission, horizon)
+                    over_budget = 0
+                settle_until = t + 1.0  # give the new controller a second before judging again
             alive_t.append(alive)
     except KeyboardInterrupt:  # Ctrl-C: stop here and report the flight so far
         interrupted = True
@@ -151,6 +183,9 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         np.asarray(ref.leader_mask)[:T], np.asarray(ref.slots)[:T], seg[:T], np.asarray(ref.heading)[:T],
         np.asarray(ref.shape)[:T], np.array(ferr),
     )
+    final = np.linalg.norm(np.asarray(pos[-1]) - p_ref[T - 1], axis=1)[np.asarray(alive_t[-1])]
+    below = d == 3 and bool(np.any(np.array(pos)[..., -1] < floor))
+    diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or final.max(initial=0.0) > off_plan)
     sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
     met = hard_metrics(sub, plan, traj)
     lead_mask = np.asarray(ref.leader_mask)[:T] > 0.5
@@ -170,6 +205,10 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         solver_ms_per_drone_p95=float(np.percentile(ms, 95)),
         solver_ms_per_drone_max=float(ms.max()),
         solver_failures=int(failures),
+        diverged=diverged,
+        divergences=int(divergences),
+        fallbacks=fallbacks,
+        final_controller=ctrl.name,
         interrupted=interrupted,
     )
     return traj, met

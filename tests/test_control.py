@@ -83,3 +83,52 @@ def test_simulate_rejects_bad_input(small_mission):
         simulate(small_mission, plan, "lqr")
     with pytest.raises(MissionError, match="disturbance.wind"):
         simulate(small_mission, plan, "pd", Disturbance(wind=-1.0))
+
+
+def _runaway(name):
+    """A controller that flies every drone off at full acceleration, posing as ``name``."""
+    class Runaway:
+        def __init__(self, max_accel):
+            self.name, self.max_accel = name, max_accel
+
+        def __call__(self, p, v, p_ref, v_ref, a_ref):
+            a = np.zeros_like(p)
+            a[:, 0] = self.max_accel
+            return a, True
+    return Runaway
+
+
+def test_divergence_is_detected_and_the_fallback_recovers(small_mission, monkeypatch):
+    import importlib
+
+    sim = importlib.import_module("rhf_opt.simulate")
+    real = sim.make_controller
+
+    def make(name, mission, horizon=20):
+        if name == "osqp":
+            return _runaway("osqp")(mission.vehicle.max_accel)
+        return real(name, mission, horizon)
+
+    monkeypatch.setattr(sim, "make_controller", make)
+    plan = initial_plan(small_mission)
+    _, met = sim.simulate(small_mission, plan, "osqp")
+    assert met["divergences"] >= 1
+    assert met["fallbacks"][0]["from"] == "osqp" and met["fallbacks"][0]["to"] == "pd"
+    assert not met["diverged"] and met["final_controller"] == "pd"  # the PD tracker brought it back
+
+
+def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatch, tmp_path):
+    import importlib
+
+    sim = importlib.import_module("rhf_opt.simulate")
+    monkeypatch.setattr(sim, "make_controller", lambda name, mission, horizon=20: _runaway(name)(mission.vehicle.max_accel))
+    _, met = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
+    assert met["diverged"] and met["final_controller"] == "pd"
+    assert [f["to"] for f in met["fallbacks"]] == ["pd"]
+
+
+def test_osqp_separation_stays_feasible_from_a_bad_start(small_mission):
+    plan = initial_plan(small_mission)
+    # drones start 1 m off their slots (closer than the separation to each other in places)
+    _, met = simulate(small_mission, plan, "osqp", Disturbance(initial_error=1.0), seed=3, steps=150)
+    assert met["solver_failures"] == 0 and not met["diverged"]

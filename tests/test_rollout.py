@@ -15,7 +15,7 @@ from rhf_opt.errors import MissionError
 from rhf_opt.metrics import metrics
 from rhf_opt.mission import load_mission
 from rhf_opt.objectives import context, objective_terms, total
-from rhf_opt.plan import initial_plan
+from rhf_opt.plan import blend_keeps_shape, initial_plan
 from rhf_opt.rollout import as_device_plan, role_maps, rollout, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,8 +75,9 @@ def test_batch_matches_single(small_mission):
         j = total(w, objective_terms(ctx, w, as_device_plan(plan), traj))
         np.testing.assert_allclose(out["objective"][b], float(j), rtol=1e-10)
         np.testing.assert_allclose(out["max_formation_error_m"][b], float(traj.formation_error.max()), rtol=1e-10)
-    perms = viable_role_permutations(m.nominal)
-    plans = [plan, initial_plan(m, perms=[perms[0], perms[2], perms[5]])]
+    # rotations only: a plan may not relabel by a reflection (its blend would collapse the shape)
+    rotations = [q for q in viable_role_permutations(m.nominal) if blend_keeps_shape(m.nominal, q)]
+    plans = [plan, initial_plan(m, perms=[rotations[0], rotations[2], rotations[4]])]
     out = evaluate_batch(m, plans)
     traj = rollout(m, plans[1])
     np.testing.assert_allclose(out["max_formation_error_m"][1], float(traj.formation_error.max()), rtol=1e-10)

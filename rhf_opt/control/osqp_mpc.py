@@ -6,9 +6,12 @@ are per-axis boxes at the limits (the box around the norm ball, so a state the p
 never infeasible; the plant enforces the norm), on x_1 .. x_N and u_0 .. u_{N-1}. The matrices are built
 once with scipy.sparse; a control step only updates the linear cost, the initial-state bounds and,
 when separation is on, the coefficients and bounds of the half-planes
-``n_ij . (p_i - p_j) >= d_min`` linearized along the previous prediction (on the first
-``separation_steps`` steps of the horizon). OSQP warm-starts from
-the previous solution. All drones share one QP: one factorization and one solve per step
+``n_ij . (p_i - p_j) + s_ij >= d_min`` linearized along the previous prediction, or along the
+measured positions carried by the planned motion when there is none (on the first
+``separation_steps`` steps of the horizon). The slacks ``s >= 0`` carry a large linear and
+quadratic cost: the QP is feasible from any start (drones that begin closer than ``d_min``
+separate as fast as their limits allow instead of leaving the solver infeasible). OSQP
+warm-starts from the previous solution. All drones share one QP: one factorization and one solve per step
 (measured faster than one QP per drone for five drones).
 """
 
@@ -26,7 +29,7 @@ class LinearMPC:
 
     def __init__(self, n: int, d: int, dt: float, horizon: int, max_speed: float, max_accel: float,
                  q_pos: float = 100.0, q_vel: float = 10.0, r_acc: float = 0.1, separation: float | None = None,
-                 separation_steps: int = 5):
+                 separation_steps: int = 5, slack_cost: tuple[float, float] = (1e3, 1e4)):
         self.n, self.d, self.dt, self.N = n, d, dt, horizon
         self.separation = separation
         nx, nu = 2 * d * n, d * n
@@ -37,24 +40,28 @@ class LinearMPC:
         ad, bd = sp.kron(sp.eye(n), a1), sp.kron(sp.eye(n), b1)
         qx = sp.kron(sp.eye(n), sp.diags([q_pos] * d + [q_vel] * d))
         self.qx = qx
-        p_mat = sp.block_diag([sp.kron(sp.eye(horizon + 1), qx), r_acc * sp.eye(horizon * nu)], format="csc")
+        self.pairs = list(itertools.combinations(range(n), 2)) if separation else []
+        # separation half-planes on the first steps only: they matter for the next moves, and each
+        # horizon step adds a row per pair
+        self.n_sep = min(horizon, separation_steps)
+        n_slack = self.n_sep * len(self.pairs)
+        self.n_z = (horizon + 1) * nx + horizon * nu + n_slack
+        p_mat = sp.block_diag([sp.kron(sp.eye(horizon + 1), qx), r_acc * sp.eye(horizon * nu),
+                               slack_cost[1] * sp.eye(n_slack)], format="csc")
+        self.q_slack = np.full(n_slack, slack_cost[0])
         # equality: x0 = x_init; x_{k+1} - A x_k - B u_k = 0
         ax = sp.kron(sp.eye(horizon + 1), -sp.eye(nx)) + sp.kron(sp.eye(horizon + 1, k=-1), ad)
         bu = sp.kron(sp.vstack([sp.csc_matrix((1, horizon)), sp.eye(horizon)]), bd)
-        a_eq = sp.hstack([ax, bu])
+        a_eq = sp.hstack([ax, bu, sp.csc_matrix((ax.shape[0], n_slack))])
         # boxes on velocities (x_1 .. x_N: x_0 is the measured state) and accelerations
         vel_sel = sp.kron(sp.eye(n), sp.hstack([sp.csc_matrix((d, d)), sp.eye(d)]))
         skip0 = sp.hstack([sp.csc_matrix((horizon, 1)), sp.eye(horizon)])
-        a_box = sp.block_diag([sp.kron(skip0, vel_sel), sp.eye(horizon * nu)])
+        a_box = sp.block_diag([sp.kron(skip0, vel_sel), sp.eye(horizon * nu), sp.csc_matrix((0, n_slack))])
         vbox, abox = max_speed, max_accel
         lo = np.concatenate([np.full(horizon * n * d, -vbox), np.full(horizon * nu, -abox)])
         rows = [a_eq, a_box]
         lows = [np.zeros(a_eq.shape[0]), lo]
         highs = [np.zeros(a_eq.shape[0]), -lo]
-        self.pairs = list(itertools.combinations(range(n), 2)) if separation else []
-        # separation half-planes on the first steps only: they matter for the next moves, and each
-        # horizon step adds a row per pair
-        self.n_sep = min(horizon, separation_steps)
         self._pi = np.array([i for i, _ in self.pairs], dtype=int)
         self._pj = np.array([j for _, j in self.pairs], dtype=int)
         if self.pairs:
@@ -67,11 +74,15 @@ class LinearMPC:
                         for c in range(d):
                             entries_r.append(row)
                             entries_c.append(k * nx + agent * 2 * d + c)
-            a_sep = sp.csc_matrix((np.ones(len(entries_r)), (entries_r, entries_c)),
-                                  shape=(self.n_sep * len(self.pairs), (horizon + 1) * nx + horizon * nu))
-            rows.append(a_sep)
-            lows.append(np.full(a_sep.shape[0], -np.inf))
-            highs.append(np.full(a_sep.shape[0], np.inf))
+            a_sep = sp.hstack([
+                sp.csc_matrix((np.ones(len(entries_r)), (entries_r, entries_c)),
+                              shape=(n_slack, (horizon + 1) * nx + horizon * nu)),
+                sp.eye(n_slack),  # + s_ij
+            ])
+            a_pos = sp.hstack([sp.csc_matrix((n_slack, (horizon + 1) * nx + horizon * nu)), sp.eye(n_slack)])
+            rows += [a_sep, a_pos]
+            lows += [np.full(n_slack, -np.inf), np.zeros(n_slack)]  # s >= 0
+            highs += [np.full(n_slack, np.inf), np.full(n_slack, np.inf)]
         a_mat = sp.vstack(rows, format="csc")
         self.l, self.u = np.concatenate(lows), np.concatenate(highs)
         self.n_eq, self.n_box = a_eq.shape[0], a_box.shape[0]
@@ -100,17 +111,20 @@ class LinearMPC:
         n, d, N, nx = self.n, self.d, self.N, self.nx
         x0 = self._states(p, v)
         xr = np.concatenate([p_ref, v_ref], axis=-1).reshape(N + 1, nx)
-        q = np.concatenate([-(self.qx @ xr.T).T.reshape(-1), np.zeros(N * self.nu)])
+        q = np.concatenate([-(self.qx @ xr.T).T.reshape(-1), np.zeros(N * self.nu), self.q_slack])
         self.l[:nx] = -x0
         self.u[:nx] = -x0
         update = dict(q=q, l=self.l, u=self.u)
         if self.pairs:
-            pred = self.prev[: (N + 1) * nx].reshape(N + 1, n, 2 * d)[:, :, :d] if self.prev is not None else p_ref
+            if self.prev is not None:
+                pred = self.prev[: (N + 1) * nx].reshape(N + 1, n, 2 * d)[:, :, :d]
+            else:  # the measured positions, carried along the planned motion
+                pred = p[None] + (p_ref - p_ref[:1])
             ks = slice(1, self.n_sep + 1)
             diff = pred[ks, self._pi] - pred[ks, self._pj]  # (n_sep, pairs, d)
             normal = diff / np.maximum(np.linalg.norm(diff, axis=-1, keepdims=True), 1e-9)
             coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
-            self.l[self.n_eq + self.n_box :] = self.separation
+            self.l[self.n_eq + self.n_box : self.n_eq + self.n_box + self.n_sep * len(self.pairs)] = self.separation
             update.update(Ax=coef, Ax_idx=self._sep_idx, l=self.l)
         self.solver.update(**update)
         res = self.solver.solve(raise_error=False)
