@@ -116,28 +116,57 @@ def viable_role_permutations(nominal) -> list[tuple[int, ...]]:
     """Every permutation ``pi`` with ``nominal[list(pi)]`` in the affine image of ``nominal``.
 
     The affine symmetry group of the shape (Theorem 2), identity first, then lexicographic.
-    An affine map is fixed by the images of d+1 affinely independent slots, so only the
-    n!/(n-d-1)! ordered choices of those images are tried, all at once with NumPy; a candidate
-    map is kept if it sends the slot set onto itself. Agent i holding slot ``pi[i]`` means
-    ``r[pi[i]] = T r[i] + c`` for one affine map (T, c).
+    Agent i holding slot ``pi[i]`` means ``r[pi[i]] = T r[i] + c`` for one affine map (T, c).
+
+    An affine map that sends the slot set onto itself fixes its centroid and its covariance, so
+    after whitening (centre, then ``C^(-1/2)``) it is an orthogonal map: it keeps every slot's
+    norm and every inner product. The map is fixed by the images of d linearly independent
+    slots; those are taken from the rarest norm shells, and their images are searched depth
+    first among the slots of the same norm whose inner products agree. Each surviving map is
+    checked on all slots (a k-d tree) in the original coordinates. For a shape without
+    symmetry this is one candidate; for a regular n-gon about 2n: no enumeration of n!/(n-d-1)!
+    tuples, so 100 agents take milliseconds.
     """
     r = _validate.points(nominal, "nominal")
     n, d = r.shape
     if n < d + 1 or affine_rank(r) < d + 1:
         raise FormationError(f"nominal: the slots do not affinely span R^{d}; symmetries are undefined")
-    base = _affine_basis(r)
+    mean = r.mean(axis=0)
+    centred = r - mean
+    w, v = np.linalg.eigh(centred.T @ centred / n)
+    y = centred @ (v / np.sqrt(w)) @ v.T  # whitened: unit covariance
+    norms = np.linalg.norm(y, axis=1)
+    tol = 1e-5 * max(float(norms.max()), 1.0)  # looser than the final check: never prunes a symmetry
+    shell = np.abs(norms[:, None] - norms[None, :]) < tol
+    order = sorted(range(n), key=lambda i: (int(shell[i].sum()), -norms[i]))
+    basis: list[int] = []
+    for i in order:  # d well-conditioned directions, rarest shells first
+        q = np.linalg.qr(y[basis].T)[0] if basis else np.zeros((d, 0))
+        if np.linalg.norm(y[i] - q @ (q.T @ y[i])) > 1e-3 * norms.max():
+            basis.append(i)
+            if len(basis) == d:
+                break
+    gram = y[basis] @ y[basis].T
+    options = [np.flatnonzero(shell[b]) for b in basis]
     pbar = np.hstack([r, np.ones((n, 1))])
-    inv_base = np.linalg.inv(pbar[base])  # (d+1, d+1)
-    tuples = np.array(list(itertools.permutations(range(n), d + 1)))  # (m, d+1)
-    # Affine map sending r[base] -> r[tuple]: X = inv(Pbar_base) @ r[tuple], images = Pbar @ X.
-    x = np.einsum("ab,mbk->mak", inv_base, r[tuples])
-    images = np.einsum("na,mak->mnk", pbar, x)  # (m, n, d)
-    scale = float(np.max(np.linalg.norm(r - r.mean(axis=0), axis=1)))
-    dist, slot = cKDTree(r).query(images.reshape(-1, d))
-    dist, slot = dist.reshape(len(tuples), n), slot.reshape(len(tuples), n)
-    ok = np.all(dist < SYMMETRY_RTOL * scale, axis=1)
-    perms = {tuple(int(v) for v in slot[k]) for k in np.flatnonzero(ok)}
-    perms = {p for p in perms if len(set(p)) == n}
+    frame = np.vstack([pbar[basis], np.append(mean, 1.0)])  # d slots and the (fixed) centroid
+    tree = cKDTree(r)
+    scale = float(np.max(np.linalg.norm(centred, axis=1)))
+    perms: set[tuple[int, ...]] = set()
+
+    def search(chosen: list[int]) -> None:
+        k = len(chosen)
+        if k == d:
+            x = np.linalg.solve(frame, np.vstack([r[chosen], mean]))
+            dist, slot = tree.query(pbar @ x)
+            if np.all(dist < SYMMETRY_RTOL * scale) and len(set(slot.tolist())) == n:
+                perms.add(tuple(int(s) for s in slot))
+            return
+        for j in options[k]:
+            if j not in chosen and all(abs(y[j] @ y[c] - gram[k, m]) < tol for m, c in enumerate(chosen)):
+                search(chosen + [int(j)])
+
+    search([])
     identity = tuple(range(n))
     return [identity] + sorted(perms - {identity})
 

@@ -3,7 +3,7 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from rhf_opt import (
@@ -101,3 +101,29 @@ def test_reexpress_refuses_non_symmetry():
         reexpress(np.eye(2), np.zeros(2), r, (0, 1, 2, 3, 4), (0, 1, 2, 3))
     with pytest.raises(FormationError, match="A: expected"):
         reexpress(np.eye(3), np.zeros(2), r, (0, 1, 2, 3, 4), (0, 1, 2, 3, 4))
+
+
+@given(st.sampled_from(["triangle", "square", "pentagon", "hexagon", "pyramid", "bipyramid"]),
+       st.integers(0, 2**31 - 1))
+def test_symmetries_are_affine_invariant_and_match_the_definition(name, seed):
+    from rhf_opt import in_affine_image, named_shape
+
+    r = named_shape(name)
+    rng = np.random.default_rng(seed)
+    d = r.shape[1]
+    a = rng.normal(size=(d, d)) + 2 * np.eye(d)
+    assume(abs(np.linalg.det(a)) > 0.3 and np.linalg.cond(a) < 20)
+    moved = r @ a.T + rng.normal(size=d)
+    perms = viable_role_permutations(r)
+    assert viable_role_permutations(moved) == perms  # the group of A r + b is the group of r
+    brute = [p for p in itertools.permutations(range(len(r))) if in_affine_image(r, r[list(p)])]
+    assert sorted(perms) == sorted(brute)
+
+
+def test_symmetries_of_large_formations_are_fast():
+    lattice = np.array([[x, y, z] for x in range(5) for y in range(5) for z in range(2)], float)
+    t = time.perf_counter()
+    assert len(viable_role_permutations(lattice)) == 16  # the square's 8, times the flip in z
+    assert len(viable_role_permutations(regular_polygon(100, 1.0))) == 200
+    assert viable_role_permutations(np.random.default_rng(2).normal(size=(100, 3))) == [tuple(range(100))]
+    assert time.perf_counter() - t < 5.0  # generous (measured ~0.2 s); guards against enumeration
