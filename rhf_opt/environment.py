@@ -139,5 +139,6 @@ def random_forest(
             continue
         trees.append(np.array([xy[0], xy[1], rad, height[0], height[1]]))
     if len(trees) < count:
-        raise MissionError(f"forest: could place only {len(trees)} of {count} trees in region {region}; lower the count or the gap")
+        raise MissionError(f"forest: could place only {len(trees)} of {count} trees in region "
+                           f"{np.asarray(region).tolist()}; lower the count or the gap")
     return np.array(trees).reshape(count, 5)

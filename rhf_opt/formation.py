@@ -148,7 +148,11 @@ class Formation:
         r, perm, ids, n_l = self.nominal, self.permutation, self.agent_ids, len(self.leaders)
         old_leaders = set(self.leaders)
         if lost is not None:
-            (gone,) = _validate.indices(lost, self.n, "lost")
+            gone_all = _validate.indices(lost, self.n, "lost")
+            if len(gone_all) != 1:
+                raise FormationError(f"lost = {list(gone_all)}: reorganize after one loss at a time "
+                                     "(call reorganize again for the next agent)")
+            (gone,) = gone_all
             keep = [i for i in range(self.n) if i != gone]
             slots = [perm[i] for i in keep]
             slot_index = {s: k for k, s in enumerate(sorted(slots))}

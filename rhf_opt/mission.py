@@ -207,15 +207,12 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
         if corridor > 0:  # keep trees off the route itself: sample its legs every 0.25 m
             keep = np.concatenate([np.linspace(a, b, max(2, int(np.linalg.norm(b - a) / 0.25)))
                                    for a, b in zip(waypoints[:-1], waypoints[1:])])
-        trees = random_forest(
-            fo.number("seed", 0, integer=True, nonneg=True),
-            count,
-            region,
-            tuple(rad),
-            gap,
-            keep,
-            max(corridor, fo.number("clear_radius", 2.0, nonneg=True)) if corridor == 0 else corridor,
-        )
+        seed = fo.number("seed", 0, integer=True, nonneg=True)
+        clear = max(corridor, fo.number("clear_radius", 2.0, nonneg=True)) if corridor == 0 else corridor
+        try:
+            trees = random_forest(seed, count, region, tuple(rad), gap, keep, clear)
+        except MissionError as exc:
+            raise fo.fail("count", str(exc).removeprefix("forest: ")) from None
         fo.check_unknown({"seed", "count", "region", "radius", "min_gap", "clear_radius", "corridor"})
         cylinders.extend(trees.tolist())
     b = rd.table("bounds")

@@ -156,6 +156,8 @@ def _relabelling(prev, new) -> list[int]:
 def validate_plan(mission: Mission, plan: Plan) -> Plan:
     """Check a plan against its mission; returns it as NumPy arrays or raises :class:`MissionError`."""
     n, d, n_l = mission.n, mission.d, mission.n_leaders
+    if not isinstance(plan, Plan):
+        raise MissionError(f"plan: expected a Plan (see initial_plan, optimize or read_plan), got {type(plan).__name__}")
     p = Plan(*(np.asarray(getattr(plan, f.name)) for f in dataclasses.fields(Plan)))
     w = len(mission.waypoints)
     checks = [

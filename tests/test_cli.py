@@ -159,3 +159,21 @@ def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
     assert met["interrupted"] is True and np.asarray(traj.positions).shape[0] == 40
     with pytest.raises(MissionError, match="steps = 0"):
         sim.simulate(m, fixed_plan(m), "pd", steps=0)
+
+
+def test_library_edge_cases_are_clean_errors():
+    from rhf_opt import Formation, FormationError, named_shape, rollout
+    from rhf_opt.mission import load_mission, mission_from_dict
+
+    f = Formation.create(named_shape("pentagon"), [0, 1, 4])
+    with pytest.raises(FormationError, match="one loss at a time"):
+        f.reorganize(lost=[0, 1])
+    with pytest.raises(MissionError, match="expected a Plan"):
+        rollout(load_mission(EXP4), None)
+    dense = {"name": "t", "formation": {"shape": "pentagon", "size": 1.2, "leaders": 3},
+             "time": {"dt": 0.05, "horizon": 20.0},
+             "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], "speed": 1.0},
+             "forest": {"seed": 1, "count": 12, "region": [[1, -3], [4, 3]], "radius": [0.1, 0.2]}}
+    with pytest.raises(MissionError) as exc:
+        mission_from_dict(dense, "f.toml")
+    assert str(exc.value).startswith("f.toml: forest.count:") and "\n" not in str(exc.value)
