@@ -149,13 +149,7 @@ def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
 def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
     env = Environment.empty(d)
     spheres, cylinders, boxes, hoops = [], [], [], []
-    items = rd.get("obstacles", [])
-    if not isinstance(items, list):
-        raise rd.fail("obstacles", f"expected an array of tables ([[obstacles]]), got {items!r}")
-    for k, item in enumerate(items):
-        if not isinstance(item, Mapping):
-            raise rd.fail(f"obstacles[{k}]", f"expected a table, got {item!r}")
-        o = TableReader(item, rd.source, f"obstacles[{k}].")
+    for o in rd.tables("obstacles", "[[obstacles]]"):
         kind = o.get("type")
         if kind == "sphere":
             c = o.array("center", f"{d} numbers", ndim=1)
@@ -308,13 +302,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         raise m.fail("transition", f"= {transition} s: a relabelling blend cannot take more than half the "
                                    f"horizon ({horizon} s)")
     keyframes = []
-    frames = m.get("keyframes", [])
-    if not isinstance(frames, list):
-        raise m.fail("keyframes", f"expected an array of tables {{ t = ..., A = [[...]] }}, got {frames!r}")
-    for k, kf in enumerate(frames):
-        if not isinstance(kf, Mapping):
-            raise m.fail(f"keyframes[{k}]", f"= {kf!r}: expected a table {{ t = ..., A = [[...]] }}")
-        kr = TableReader(kf, source, f"maneuver.keyframes[{k}].")
+    for kr in m.tables("keyframes", "{ t = ..., A = [[...]] }"):
         mat = kr.array("A", f"a {d}x{d} matrix")
         if mat is None or mat.shape != (d, d):
             raise kr.fail("A", f"expected a {d}x{d} matrix")

@@ -71,3 +71,15 @@ class TableReader:
                 raise self.fail(
                     k, "unknown key" + (f"; did you mean {hint[0]!r}?" if hint else f" (known: {', '.join(sorted(allowed))})")
                 )
+
+    def tables(self, k: str, example: str) -> list["TableReader"]:
+        """The array of tables ``k`` (default empty), each item as a reader prefixed ``k[i].``."""
+        items = self.get(k, [])
+        if not isinstance(items, list):
+            raise self.fail(k, f"expected an array of tables ({example}), got {items!r}")
+        out = []
+        for i, item in enumerate(items):
+            if not isinstance(item, Mapping):
+                raise self.fail(f"{k}[{i}]", f"= {item!r}: expected a table ({example})")
+            out.append(TableReader(item, self.source, f"{self.key(k)}[{i}]."))
+        return out
