@@ -42,6 +42,10 @@ DEFAULT_WEIGHTS: Mapping[str, float] = MappingProxyType(
 )
 
 
+#: Largest coordinate (m) a mission may use: far beyond any flying field, well inside float range.
+MAX_COORDINATE = 1e6
+
+
 @dataclasses.dataclass(frozen=True)
 class Vehicle:
     max_speed: float = 1.9  # m/s, the paper's drones
@@ -185,6 +189,8 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
         region = fo.array("region", "[[xmin, ymin], [xmax, ymax]]")
         if region is None or region.shape != (2, 2) or np.any(region[1] <= region[0]):
             raise fo.fail("region", "expected [[xmin, ymin], [xmax, ymax]] with max > min")
+        if np.abs(region).max() > MAX_COORDINATE:
+            raise fo.fail("region", f"= {region.tolist()} reaches beyond {MAX_COORDINATE:g} m")
         rad = fo.array("radius", "[rmin, rmax]", default=[0.2, 0.4], ndim=1)
         if rad.shape != (2,) or not 0 < rad[0] <= rad[1]:
             raise fo.fail("radius", f"= {rad.tolist()}: expected [rmin, rmax] with 0 < rmin <= rmax")
@@ -192,10 +198,10 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
         # trees need their own disc plus the gap: more than the region can hold is refused, not searched for
         gap = fo.number("min_gap", 1.0, nonneg=True)
         area = float(np.prod(region[1] - region[0]))
-        room = int(area / (math.pi * (rad[0] + gap / 2) ** 2)) + 1
+        room = area / (math.pi * (rad[0] + gap / 2) ** 2) + 1  # float: a huge region is not an overflow
         if count > room:
             raise fo.fail("count", f"= {count} trees of radius >= {rad[0]} m with min_gap {gap} m cannot fit in the "
-                                   f"{area:.1f} m^2 region (at most about {room})")
+                                   f"{area:.1f} m^2 region (at most about {room:.0f})")
         corridor = fo.number("corridor", 0.0, nonneg=True)
         keep = waypoints
         if corridor > 0:  # keep trees off the route itself: sample its legs every 0.25 m
@@ -265,10 +271,10 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         raise t.fail("dt", f"= {dt} s is too coarse for the drones' dynamics (at most 0.1 s)")
     if horizon / dt < 10:
         raise t.fail("horizon", f"= {horizon} s is fewer than 10 steps of dt = {dt} s")
-    if abs(horizon / dt - round(horizon / dt)) > 1e-6:
-        raise t.fail("horizon", f"= {horizon} s is not a whole number of dt = {dt} s steps")
     if horizon / dt > 200_000:
         raise t.fail("dt", f"= {dt} s gives {horizon / dt:.0f} steps over {horizon} s; keep it under 200000")
+    if abs(horizon / dt - round(horizon / dt)) > 1e-6:
+        raise t.fail("horizon", f"= {horizon} s is not a whole number of dt = {dt} s steps")
     t.check_unknown({"dt", "horizon"})
 
     route = rd.table("route")
@@ -277,6 +283,8 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         raise route.fail("waypoints", "is required (the first one is the start)")
     if wps.shape[1] != d or len(wps) < 2:
         raise route.fail("waypoints", f"expected at least 2 points of {d} coordinates (the formation's dimension), got shape {wps.shape}")
+    if np.abs(wps).max() > MAX_COORDINATE:
+        raise route.fail("waypoints", f"a coordinate reaches beyond {MAX_COORDINATE:g} m")
     legs = np.linalg.norm(np.diff(wps, axis=0), axis=1)
     if np.any(legs < 1e-6):
         k = int(np.argmax(legs < 1e-6))
