@@ -135,6 +135,7 @@ def test_a_killed_worker_loses_no_scenario(pooled, tmp_path):
     assert stable(res) == stable(local)  # every scenario flown once, same numbers
 
 
+@pytest.mark.slow  # 30 s: it plans the mission with the optimizer (compilation included)
 def test_planning_once_and_resuming_only_the_missing_chunks(tmp_path):
     spec = write_spec(tmp_path, seeds=8, plan='"fixed"')
     out = tmp_path / "out"
