@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .disturbance import gusts
 from .errors import MissionError
 from .io import atomic_write_text, flight_samples, prepare_output, read_run, write_json
 
@@ -52,18 +53,6 @@ def _references(t: np.ndarray, pos, vel, acc) -> tuple[np.ndarray, np.ndarray]:
             len(ticks), *x.shape[1:])
     ref[..., 12] = 1.0
     return ticks, ref
-
-
-def _gusts(rng, ticks: int, worlds: int, n: int, wind: float) -> np.ndarray:
-    """Ornstein-Uhlenbeck gust accelerations (ticks, worlds, n, 3) of stationary std ``wind``."""
-    out = np.zeros((ticks, worlds, n, 3))
-    if wind > 0:
-        dt = 1.0 / CONTROL_HZ
-        g = wind * rng.standard_normal((worlds, n, 3))
-        for k in range(ticks):
-            g += -g / WIND_TIME_S * dt + wind * np.sqrt(2 * dt / WIND_TIME_S) * rng.standard_normal(g.shape)
-            out[k] = g
-    return out
 
 
 def _affine_residual(planned: np.ndarray, flown: np.ndarray) -> np.ndarray:
@@ -138,7 +127,7 @@ def validate(run_dir, out, *, sim: str = "crazyflow", drone: str = "cf2x_L250", 
     rng = np.random.default_rng(seed)
     start = pos[0][None] + initial_error * rng.standard_normal((worlds, n, 3))
     start[..., 2] = np.maximum(start[..., 2], 0.1)
-    payload = dict(ref=ref, start=start, gust=_gusts(rng, len(ticks), worlds, n, wind), drone=drone,
+    payload = dict(ref=ref, start=start, gust=gusts(rng, (len(ticks), worlds, n, 3), 1.0 / CONTROL_HZ, wind, WIND_TIME_S), drone=drone,
                    control_hz=CONTROL_HZ, physics_hz=PHYSICS_HZ, hover_ticks=int(HOVER_S * CONTROL_HZ))
     res = _run_worker(python or sys.executable, payload)
     # the flight at the plan's sample times: (W, T, n, 3)

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND
 from .errors import MissionError
 from .io import atomic_write_text, prepare_output, write_json
 from .mission import load_mission
@@ -145,8 +146,6 @@ def sweep_from_dict(data, source: str = "<dict>", root: Path | None = None) -> S
     )
     sw.check_unknown()
     pt = top.table("perturb")
-    from .disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND
-
     perturb = {}
     for key, default, top_value in (("initial_error", 0.05, MAX_INITIAL_ERROR), ("wind", 0.1, MAX_WIND),
                                     ("noise", 0.0, MAX_NOISE)):
@@ -169,15 +168,15 @@ def sweep_from_dict(data, source: str = "<dict>", root: Path | None = None) -> S
 
 
 @functools.cache
-def _setup(cache_dir: str | None) -> None:
+def _setup() -> None:
     """Process set-up of a worker (once): the CLI's runtime, and JAX's persistent compilation
-    cache in ``cache_dir`` or ``$RHF_OPT_JAX_CACHE`` when one is given. It is off by default: on
+    cache in ``$RHF_OPT_JAX_CACHE`` when it is set (each machine's own folder: a cluster shares none). It is off by default: on
     XLA:CPU (jax 0.9-0.10) every cached executable is rejected on reload with an error line
     (jax-ml/jax#38445), so it would only add noise there; on GPU workers it saves compilation."""
     from . import runtime
 
     runtime.configure()
-    path = cache_dir or os.environ.get("RHF_OPT_JAX_CACHE")
+    path = os.environ.get("RHF_OPT_JAX_CACHE")
     if path:
         import jax
 
@@ -190,9 +189,9 @@ def _mission(path: str):
     return load_mission(path)
 
 
-def plan_task(path: str, method: str, iterations: int, seed: int, cache_dir: str | None) -> dict:
+def plan_task(path: str, method: str, iterations: int, seed: int) -> dict:
     """Plan one mission; returns ``plan.json``'s content."""
-    _setup(cache_dir)
+    _setup()
     from .optimize import optimize
 
     mission = _mission(path)
@@ -200,10 +199,9 @@ def plan_task(path: str, method: str, iterations: int, seed: int, cache_dir: str
     return {"mission": mission.name, **res.plan.to_dict()}
 
 
-def chunk_task(path: str, plan: dict, controller: str, kind: str, start: int, stop: int, spec: dict,
-               cache_dir: str | None) -> list[dict]:
+def chunk_task(path: str, plan: dict, controller: str, kind: str, start: int, stop: int, spec: dict) -> list[dict]:
     """Fly scenarios ``start:stop`` of one cell; one row per scenario."""
-    _setup(cache_dir)
+    _setup()
     from .plan import Plan
 
     mission = _mission(path)
@@ -258,10 +256,10 @@ def _engine(executor) -> str:
                                                           else type(executor).__name__)
 
 
-def _local_pool(workers: int, cache_dir: str | None) -> cf.ProcessPoolExecutor:
+def _local_pool(workers: int) -> cf.ProcessPoolExecutor:
     # spawn: a forked JAX runtime is not safe to use in the child
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=_setup, initargs=(cache_dir,))
+                                  initializer=_setup)
 
 
 def sweep(spec, executor: cf.Executor | None = None, *, out=None, workers: int | None = None, resume: bool = False,
@@ -299,11 +297,10 @@ def sweep(spec, executor: cf.Executor | None = None, *, out=None, workers: int |
         write_json(out / "spec.json", {"digest": spec.digest(), "source": spec.source, "spec": spec.to_dict()})
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise MissionError(f"workers = {workers!r} must be a positive integer")
-    cache_dir = None  # each worker uses its machine's default cache (a cluster shares no folder)
     own = executor is None
     n_workers = workers or os.cpu_count() or 1
     if own:
-        executor = _local_pool(n_workers, cache_dir)
+        executor = _local_pool(n_workers)
     engine = _engine(executor)
     names = [_mission(m).name for m in spec.missions]
     if len(set(names)) != len(names):
@@ -323,8 +320,8 @@ def sweep(spec, executor: cf.Executor | None = None, *, out=None, workers: int |
 
         bar = tqdm(total=len(chunks), initial=len(results), desc="sweep chunks", unit="chunk")
     try:
-        plans = _plans(spec, executor, names, out, cache_dir)
-        executor = _drain(spec, executor, own, n_workers, cache_dir, chunks, plans, results, chunks_dir,
+        plans = _plans(spec, executor, names, out)
+        executor = _drain(spec, executor, own, n_workers, chunks, plans, results, chunks_dir,
                           lambda: (bar.update(1) if bar else None, on_chunk and on_chunk(len(results), len(chunks))))
     finally:
         if bar is not None:
@@ -334,7 +331,7 @@ def sweep(spec, executor: cf.Executor | None = None, *, out=None, workers: int |
     return _report(spec, names, chunks, results, out, engine, n_workers if own else None, time.perf_counter() - t0)
 
 
-def _plans(spec: SweepSpec, executor, names, out, cache_dir) -> list[dict]:
+def _plans(spec: SweepSpec, executor, names, out) -> list[dict]:
     """One plan per mission: read from a plan.json, reused from ``out/plans`` or planned on a worker."""
     from .io import read_plan
 
@@ -348,7 +345,7 @@ def _plans(spec: SweepSpec, executor, names, out, cache_dir) -> list[dict]:
         elif saved is not None and saved.is_file():
             plans[mi] = json.loads(saved.read_text())
         else:
-            futures[executor.submit(plan_task, spec.missions[mi], how, spec.iterations, spec.seed, cache_dir)] = mi
+            futures[executor.submit(plan_task, spec.missions[mi], how, spec.iterations, spec.seed)] = mi
     for fut in cf.as_completed(futures):
         mi = futures[fut]
         plans[mi] = fut.result()  # a mission that cannot be planned stops the sweep, naming it
@@ -357,7 +354,7 @@ def _plans(spec: SweepSpec, executor, names, out, cache_dir) -> list[dict]:
     return plans
 
 
-def _drain(spec, executor, own, n_workers, cache_dir, chunks, plans, results, chunks_dir, tick):
+def _drain(spec, executor, own, n_workers, chunks, plans, results, chunks_dir, tick):
     """Run the chunks not in ``results``, at most two per worker in flight; retry each once;
     rebuild a broken local pool (every chunk in flight then counts one attempt)."""
     todo = collections.deque(ch for ch in chunks if ch.key not in results)
@@ -382,7 +379,7 @@ def _drain(spec, executor, own, n_workers, cache_dir, chunks, plans, results, ch
         while todo and len(running) < 2 * n_workers:
             ch = todo.popleft()
             running[executor.submit(chunk_task, spec.missions[ch.mission], plans[ch.mission], ch.cell[1],
-                                    ch.cell[2], ch.start, ch.stop, spec_d, cache_dir)] = ch
+                                    ch.cell[2], ch.start, ch.stop, spec_d)] = ch
         done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
         broken = False
         for fut in done:
@@ -401,7 +398,7 @@ def _drain(spec, executor, own, n_workers, cache_dir, chunks, plans, results, ch
                 retry(ch, "its worker process died")
             running = {}
             executor.shutdown(wait=False, cancel_futures=True)
-            executor = _local_pool(n_workers, cache_dir)
+            executor = _local_pool(n_workers)
     return executor
 
 
