@@ -54,14 +54,14 @@ def _summary(ctx: Context, weights: tuple, plan, traj) -> dict:
 
 @functools.partial(jax.jit, static_argnames=("ctx_static", "weights", "axes", "soft"))
 def _batched(ctx_static, weights, axes, soft, scene, plan, initial_error, disturbance, environment, smoothing):
-    cfg, radius, comm, horizon = ctx_static
+    cfg, radius, comm, horizon, margin = ctx_static
 
     plan_axis, _, _, env_axis = axes
     batch = jax.tree_util.tree_leaves(environment)[0].shape[0] if env_axis == 0 else None
     trajs = simulate_batch(cfg, scene, plan, plan_axis == 0, smoothing if soft else None, initial_error, disturbance, batch)
 
     def one(plan, traj, env):
-        ctx = Context(cfg, dataclasses.replace(scene, environment=env), radius, comm, horizon)
+        ctx = Context(cfg, dataclasses.replace(scene, environment=env), radius, comm, horizon, margin)
         return _summary(ctx, weights, plan, traj)
 
     return jax.vmap(one, in_axes=(plan_axis, 0, env_axis))(plan, trajs, environment)
@@ -168,7 +168,7 @@ def evaluate_batch(
     weights = tuple(sorted((k, float(v)) for k, v in mission.weights.items()))
     smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
     out = _batched(
-        (ctx.cfg, ctx.radius, ctx.comm_range, ctx.horizon), weights, axes, switch_smoothing is not None,
+        (ctx.cfg, ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin), weights, axes, switch_smoothing is not None,
         sc, dev_plan, ie, dist, dev_env, smoothing,
     )
     return {k: np.asarray(v)[:batch] for k, v in out.items()}

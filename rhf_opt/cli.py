@@ -15,7 +15,8 @@ from .errors import FormationError, MissionError
 from .export import PIECES_MAX, YAW_MODES, export_crazyswarm2
 from .io import atomic_write_text, check_output, clean_metrics, prepare_output, read_plan, read_trajectories, write_json, write_run
 from .mission import load_mission
-from .optimize import METHODS, fixed_plan, optimize
+from .optimize import DEFAULT_ITERATIONS, METHODS, fixed_plan, optimize, solve
+from .report import compare_table, report_violations
 from .plotting import animate_run, plot_run, recovery_histogram
 from .monte_carlo import montecarlo
 from .shapes import SHAPES, named_shape
@@ -120,7 +121,7 @@ def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True) ->
 def _summary(met: dict) -> str:
     keys = ["method", "objective", "path_length_spread_m", "mean_speed_spread_mps", "mission_time_s",
             "min_clearance_m", "min_separation_m", "collisions", "n_reorganizations", "reached_all_waypoints",
-            "wall_time_s"]
+            "feasible", "n_violations", "wall_time_s"]
     return json.dumps({k: met.get(k) for k in keys if k in met})
 
 
@@ -135,33 +136,11 @@ def _cmd_optimize(args) -> int:
         what = "the fixed baseline" if res.interrupted_in == "search" else "the best plan found so far"
         print(f"rhf-opt: interrupted; wrote {what} to {out}", file=sys.stderr)
         return 130
+    if not res.feasible:
+        report_violations(f"{mission.name} [{args.method}]", res.metrics)
+        print(f"rhf-opt: wrote the best plan found, marked infeasible, to {out}", file=sys.stderr)
+        return 3
     return 0
-
-
-TABLE_ROWS = [
-    ("Path length (m)", "path_length_m"),
-    ("Mean speed (m/s)", "mean_speed_mps"),
-]
-
-
-def compare_table(results: dict) -> str:
-    """Markdown in the layout of the paper's Tables I and II, one row per method."""
-    n = len(next(iter(results.values()))["path_length_m"])
-    lines = []
-    for title, key in TABLE_ROWS:
-        lines.append(f"| {title} | " + " | ".join(f"Drone {i}" for i in range(n)) + " | spread |")
-        lines.append("|---" * (n + 2) + "|")
-        for method, met in results.items():
-            vals = met[key]
-            lines.append(f"| {method} | " + " | ".join(f"{v:.2f}" for v in vals) + f" | {max(vals) - min(vals):.2f} |")
-        lines.append("")
-    lines.append("| method | objective | mission time (s) | collisions | min clearance (m) | min separation (m) | reorganizations | all waypoints |")
-    lines.append("|---|---|---|---|---|---|---|---|")
-    for method, met in results.items():
-        clear = "n/a" if met["min_clearance_m"] is None else f"{met['min_clearance_m']:.2f}"
-        lines.append(f"| {method} | {met['objective']:.4f} | {met['mission_time_s']:.2f} | {met['collisions']} | {clear} | "
-                     f"{met['min_separation_m']:.2f} | {met['n_reorganizations']} | {met['reached_all_waypoints']} |")
-    return "\n".join(lines) + "\n"
 
 
 def _cmd_compare(args) -> int:
@@ -169,23 +148,23 @@ def _cmd_compare(args) -> int:
     for method in METHODS:  # every folder is checked before the first optimization
         check_output(Path(args.out) / method, args.force)
     out = prepare_output(args.out, args.force, files=("compare.json", "compare.md"))
+    solved = solve(mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
     results, stopped = {}, False
-    for method in METHODS:
-        res = optimize(mission, method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
-        with runtime.deferred_interrupts() as held:
+    with runtime.deferred_interrupts() as held:
+        for method, res in solved.items():
             sub = prepare_output(out / method, args.force)
             _write_outputs(sub, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
-        results[method] = clean_metrics(res.metrics)
-        print(_summary(res.metrics))
-        if res.interrupted or held:
-            stopped = True
-            break
-    with runtime.deferred_interrupts():
+            results[method] = clean_metrics(res.metrics)
+            print(_summary(res.metrics))
+            stopped = stopped or res.interrupted
         write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
         atomic_write_text(out / "compare.md", f"# {mission.name}: fixed vs heuristic vs optimized\n\n{compare_table(results)}")
-    if stopped:
-        print(f"rhf-opt: interrupted; compared {', '.join(results)} only", file=sys.stderr)
+    if stopped or held:
+        print("rhf-opt: interrupted; the results are the best found so far", file=sys.stderr)
         return 130
+    if not solved["optimized"].feasible:
+        report_violations(f"{mission.name} [optimized]", solved["optimized"].metrics)
+        return 3
     return 0
 
 
@@ -312,7 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("mission", help="a mission TOML file (see problems/)")
         p.add_argument("--out", required=True, help="output folder")
         p.add_argument("--seed", type=_count(0), default=0)
-        p.add_argument("--iterations", type=_count(1, 100_000), default=100, help="Adam iterations (then an L-BFGS polish)")
+        p.add_argument("--iterations", type=_count(1, 100_000), default=DEFAULT_ITERATIONS,
+                       help="Adam iterations per start (then an L-BFGS polish)")
         p.add_argument("--force", action="store_true", help="overwrite results already in --out")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
         p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

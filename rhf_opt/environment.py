@@ -7,7 +7,8 @@ Every obstacle kind is a fixed-size array, so an Environment is a pytree that ``
 * cylinders (C, 5): vertical axis through (x, y), radius, z_min, z_max (2D: a disc).
 * boxes (B, 2d+1): centre (d), half extents (d), yaw about z (rotated boxes).
 * hoops (H, d+3): centre (d), yaw of the ring's normal, ring radius, tube radius. The formation
-  passes through the ring; in 2D a hoop is a gate whose two posts are discs of the tube radius.
+  passes through the ring; in 2D a hoop is two posts, discs of the tube radius (a mission's
+  ``gate`` is a wall with an opening, built from boxes).
 * bounds: floor and ceiling on the last coordinate in 3D (``-inf``/``inf`` when absent).
 """
 
@@ -58,17 +59,17 @@ def _min_last(x):
 
 def _spheres(p, s):
     d = p.shape[-1]
-    return _min_last(_norm(p[..., None, :] - s[:, :d]) - s[:, d])
+    return _norm(p[..., None, :] - s[:, :d]) - s[:, d]
 
 
 def _cylinders(p, c):
     radial = _norm(p[..., None, :2] - c[:, :2]) - c[:, 2]
     if p.shape[-1] == 2:
-        return _min_last(radial)
+        return radial
     z = p[..., None, 2]
     vertical = jnp.maximum(c[:, 3] - z, z - c[:, 4])
     outside = _norm(jnp.stack([jnp.maximum(radial, 0.0), jnp.maximum(vertical, 0.0)], -1))
-    return _min_last(outside + jnp.minimum(jnp.maximum(radial, vertical), 0.0))
+    return outside + jnp.minimum(jnp.maximum(radial, vertical), 0.0)
 
 
 def _rot_inv(yaw, v):
@@ -83,7 +84,7 @@ def _boxes(p, b):
     d = p.shape[-1]
     q = jnp.abs(_rot_inv(b[:, 2 * d], p[..., None, :] - b[:, :d])) - b[:, d : 2 * d]
     outside = _norm(jnp.maximum(q, 0.0))
-    return _min_last(outside + jnp.minimum(jnp.max(q, -1), 0.0))
+    return outside + jnp.minimum(jnp.max(q, -1), 0.0)
 
 
 def _hoops(p, h):
@@ -93,16 +94,30 @@ def _hoops(p, h):
     if d == 2:
         # the gate's posts at +-ring along the local y axis
         post = jnp.stack([local[..., 0], jnp.abs(local[..., 1]) - ring], -1)
-        return _min_last(_norm(post) - tube)
+        return _norm(post) - tube
     in_plane = _norm(local[..., 1:]) - ring
-    return _min_last(_norm(jnp.stack([local[..., 0], in_plane], -1)) - tube)
+    return _norm(jnp.stack([local[..., 0], in_plane], -1)) - tube
+
+
+_KINDS = ((_spheres, "spheres"), (_cylinders, "cylinders"), (_boxes, "boxes"), (_hoops, "hoops"))
+
+
+def obstacle_distances(env: Environment, p):
+    """Signed distances (..., n_obstacles + 2) from points p (..., d) to each obstacle, in the order
+    spheres, cylinders, boxes, hoops, then the floor and the ceiling (``inf`` in 2D)."""
+    each = [f(p, getattr(env, name)) for f, name in _KINDS]
+    if p.shape[-1] == 3:
+        bounds = [p[..., 2] - env.bounds[0], env.bounds[1] - p[..., 2]]
+    else:
+        bounds = [jnp.full(p.shape[:-1], jnp.inf, p.dtype)] * 2
+    return jnp.concatenate(each + [b[..., None] for b in bounds], axis=-1)
 
 
 def signed_distance(env: Environment, p):
     """Signed distance (...,) from points p (..., d) to the nearest obstacle or bound."""
     dist = jnp.minimum(
-        jnp.minimum(_spheres(p, env.spheres), _cylinders(p, env.cylinders)),
-        jnp.minimum(_boxes(p, env.boxes), _hoops(p, env.hoops)),
+        jnp.minimum(_min_last(_spheres(p, env.spheres)), _min_last(_cylinders(p, env.cylinders))),
+        jnp.minimum(_min_last(_boxes(p, env.boxes)), _min_last(_hoops(p, env.hoops))),
     )
     if p.shape[-1] == 3:
         dist = jnp.minimum(dist, jnp.minimum(p[..., 2] - env.bounds[0], env.bounds[1] - p[..., 2]))

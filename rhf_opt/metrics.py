@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from .constraints import violations, waypoints_reached
 from .environment import signed_distance
 from .mission import Mission
 from .plan import Plan, segment_formations
 from .rollout import Trajectory
+
+#: Violations listed in metrics.json (the most severe; ``n_violations`` counts them all).
+MAX_REPORTED = 50
+
 
 def _arrival_time(t: np.ndarray, centre: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
     """First time after which the centre stays within ``tol`` of ``goal``, or None."""
@@ -20,7 +25,8 @@ def _arrival_time(t: np.ndarray, centre: np.ndarray, goal: np.ndarray, tol: floa
 
 def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: float | None = None) -> dict:
     """Per-drone path length and mean speed, spreads, mission time, clearance, separation,
-    collisions, follower formation error, det(Omega_FF) per segment and waypoints reached.
+    collisions, follower formation error, det(Omega_FF) per segment, waypoints reached and the
+    safety constraints (``feasible``, ``violations``: see :mod:`rhf_opt.constraints`).
 
     Mission time is when the formation centre settles within 0.25 m (or the mission's smaller
     ``waypoint_tolerance``) of the final
@@ -44,15 +50,15 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     gaps = np.asarray(signed_distance(mission.environment, pos)) - mission.vehicle.radius
     iu = np.triu_indices(n, 1)
     pair = np.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)
-    reached, k = [], 0
-    near = np.linalg.norm(centre[:, None, :] - mission.waypoints[None], axis=-1) <= tol
-    for w in range(len(mission.waypoints)):  # in order: each waypoint after the previous one
-        hits = np.flatnonzero(near[k:, w])
-        reached.append(bool(hits.size))
-        k = k + int(hits[0]) if hits.size else k
+    reached = waypoints_reached(mission, centre)
     dets = [float(np.linalg.det(f.stress[np.ix_(f.followers, f.followers)])) if f.followers else 1.0
             for f in segment_formations(mission, plan)]
     switches = np.asarray(plan.switch_times)
+    # a switch that keeps the leader set and the roles changes nothing: not a reorganization
+    leaders, perms = np.asarray(plan.leaders), np.asarray(plan.perms)
+    real = [k for k in range(len(switches))
+            if not (np.array_equal(leaders[k], leaders[k + 1]) and np.array_equal(perms[k], perms[k + 1]))]
+    found = violations(mission, plan, trajectory)
     return {
         "path_length_m": lengths.round(4).tolist(),
         "path_length_spread_m": float(lengths.max() - lengths.min()),
@@ -62,8 +68,8 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
         "min_clearance_m": float(gaps.min()) if np.isfinite(gaps.min()) else None,  # None: nothing to clear
         "min_separation_m": float(pair.min() - 2 * mission.vehicle.radius),
         "collisions": int(np.sum((pair < 2 * mission.vehicle.radius).any(axis=0)) + np.sum((gaps < 0).any(axis=0))),
-        "n_reorganizations": int(len(switches)),
-        "switch_times_s": switches.round(4).tolist(),
+        "n_reorganizations": len(real),
+        "switch_times_s": switches[real].round(4).tolist(),
         "det_omega_ff": dets,
         "det_omega_ff_min": float(min(dets)),
         "max_formation_error_m": float(tr["formation_error"].max()),
@@ -72,4 +78,8 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
         "reached_all_waypoints": bool(all(reached)),
         "waypoints_reached": reached,
         "objective": None if objective is None else float(objective),
+        "feasible": not found,
+        "safety_margin_m": mission.vehicle.safety_margin,
+        "n_violations": len(found),
+        "violations": found[:MAX_REPORTED],
     }

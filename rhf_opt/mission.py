@@ -51,6 +51,7 @@ class Vehicle:
     max_speed: float = 1.9  # m/s, the paper's drones
     max_accel: float = 4.0  # m/s^2
     radius: float = 0.12  # m, half the 23 cm frame
+    safety_margin: float = 0.1  # m: required gap body to body and body to obstacle
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +99,8 @@ class Mission:
     waypoint_tolerance: float = 1.0  # m: the formation's centroid "reaches" a waypoint within it
     optimize_shape: bool = True  # may the optimizer change the shape keyframes?
     failure: tuple = ()  # (kind, time, agent or -1 for any, duration) of a scripted failure
+    scale: tuple[float, float] = (0.5, 1.5)  # bounds on the singular values of optimized keyframes
+    obstacle_names: tuple[str, ...] = ()  # one per obstacle, in Environment order (spheres, cylinders, boxes, hoops)
     source: str = "<dict>"
 
     @property
@@ -111,6 +114,16 @@ class Mission:
     @property
     def steps(self) -> int:
         return int(round(self.horizon / self.dt))
+
+
+def cruise_durations(waypoints: np.ndarray, speed: float) -> np.ndarray:
+    """Leg durations at a cruising speed; the first and last legs allow for starting and stopping
+    at rest (the Hermite route's peak speed on a lone leg is 1.5x its mean). The load-time horizon
+    check and the optimizer's initial timing both use it, so an accepted mission starts on time."""
+    dur = np.linalg.norm(np.diff(waypoints, axis=0), axis=1) / speed
+    dur[0] *= 1.5
+    dur[-1] *= 1.5 if len(dur) > 1 else 1.0
+    return dur
 
 
 def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
@@ -150,27 +163,59 @@ def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
     return nominal, n_l, tuple(init)
 
 
-def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
+def _gate_boxes(o: TableReader, d: int) -> list[list[float]]:
+    """A gate is a wall with an opening: ``width`` (m) wide (and ``height`` tall in 3D), walls
+    ``wall`` m long beside it (and above and below it in 3D), ``thickness`` deep along the gate's
+    normal (``yaw_deg``, the direction of flight through it). Built from boxes, so a formation
+    must really fly through the opening."""
+    c = o.array("center", f"{d} numbers", ndim=1)
+    if c is None or c.shape != (d,):
+        raise o.fail("center", f"expected {d} numbers")
+    width, wall = o.number("width", positive=True), o.number("wall", 2.0, positive=True)
+    depth, yaw = o.number("thickness", 0.1, positive=True), math.radians(o.number("yaw_deg", 0.0))
+    across = np.array([-math.sin(yaw), math.cos(yaw)])
+    half_side = width / 2 + wall / 2
+    if d == 2:
+        return [[*(c + sign * half_side * across), depth / 2, wall / 2, yaw] for sign in (-1, 1)]
+    height = o.number("height", positive=True)
+    span = height / 2 + wall
+    sides = [[*(c + np.r_[sign * half_side * across, 0.0]), depth / 2, wall / 2, span, yaw] for sign in (-1, 1)]
+    lintels = [[*(c + np.r_[0.0, 0.0, sign * (height / 2 + wall / 2)]), depth / 2, width / 2, wall / 2, yaw]
+               for sign in (-1, 1)]
+    return sides + lintels
+
+
+def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> tuple[Environment, tuple[str, ...]]:
+    """The environment and one name per obstacle, in Environment order (for violation reports)."""
     env = Environment.empty(d)
     spheres, cylinders, boxes, hoops = [], [], [], []
-    for o in rd.tables("obstacles", "[[obstacles]]"):
+    names = {"spheres": [], "cylinders": [], "boxes": [], "hoops": []}
+    for i, o in enumerate(rd.tables("obstacles", "[[obstacles]]")):
         kind = o.get("type")
+        label = f"obstacles[{i}] ({kind})"
         if kind == "sphere":
             c = o.array("center", f"{d} numbers", ndim=1)
             if c is None or c.shape != (d,):
                 raise o.fail("center", f"expected {d} numbers")
             spheres.append([*c, o.number("radius", positive=True)])
+            names["spheres"].append(label)
         elif kind == "cylinder":
             c = o.array("center", "2 numbers (x, y)", ndim=1)
             if c is None or c.shape[0] < 2:
                 raise o.fail("center", "expected at least the (x, y) of the axis")
             cylinders.append([c[0], c[1], o.number("radius", positive=True), o.number("z_min", -1e9), o.number("z_max", 1e9)])
+            names["cylinders"].append(label)
         elif kind == "box":
             c = o.array("center", f"{d} numbers", ndim=1)
             s = o.array("size", f"{d} full side lengths", ndim=1)
             if c is None or c.shape != (d,) or s is None or s.shape != (d,) or np.any(s <= 0):
                 raise o.fail("size", f"center and size must be {d} numbers each, sizes positive")
             boxes.append([*c, *(s / 2), math.radians(o.number("yaw_deg", 0.0))])
+            names["boxes"].append(label)
+        elif kind == "gate":
+            parts = _gate_boxes(o, d)
+            boxes.extend(parts)
+            names["boxes"].extend([label] * len(parts))
         elif kind == "hoop":
             c = o.array("center", f"{d} numbers", ndim=1)
             if c is None or c.shape != (d,):
@@ -179,9 +224,10 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
             if tube >= ring:
                 raise o.fail("thickness", f"= {tube} must be smaller than the radius {ring}")
             hoops.append([*c, math.radians(o.number("yaw_deg", 0.0)), ring, tube])
+            names["hoops"].append(label)
         else:
-            raise o.fail("type", f"= {kind!r}: expected one of sphere, cylinder, box, hoop")
-        known = {"type", "center", "radius", "z_min", "z_max", "size", "yaw_deg", "thickness"}
+            raise o.fail("type", f"= {kind!r}: expected one of sphere, cylinder, box, gate, hoop")
+        known = {"type", "center", "radius", "z_min", "z_max", "size", "yaw_deg", "thickness", "width", "wall", "height"}
         o.check_unknown(known)
     forest = rd.get("forest")
     if forest is not None:
@@ -215,6 +261,7 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
             raise fo.fail("count", str(exc).removeprefix("forest: ")) from None
         fo.check_unknown({"seed", "count", "region", "radius", "min_gap", "clear_radius", "corridor"})
         cylinders.extend(trees.tolist())
+        names["cylinders"].extend(f"forest tree {k}" for k in range(len(trees)))
     b = rd.table("bounds")
     floor = -np.inf if b.data.get("floor") is None else b.number("floor")
     ceiling = np.inf if b.data.get("ceiling") is None else b.number("ceiling")
@@ -225,7 +272,7 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
     def arr(rows, width):
         return np.asarray(rows, dtype=np.float64).reshape(-1, width)
 
-    return dataclasses.replace(
+    env = dataclasses.replace(
         env,
         spheres=arr(spheres, d + 1),
         cylinders=arr(cylinders, 5),
@@ -233,6 +280,7 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> Environment:
         hoops=arr(hoops, d + 3),
         bounds=np.array([floor, ceiling]),
     )
+    return env, tuple(names["spheres"] + names["cylinders"] + names["boxes"] + names["hoops"])
 
 
 def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
@@ -250,16 +298,21 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         v.number("max_speed", Vehicle.max_speed, positive=True),
         v.number("max_accel", Vehicle.max_accel, positive=True),
         v.number("radius", Vehicle.radius, positive=True),
+        v.number("safety_margin", Vehicle.safety_margin, nonneg=True),
     )
-    v.check_unknown({"max_speed", "max_accel", "radius"})
+    v.check_unknown({"max_speed", "max_accel", "radius", "safety_margin"})
     for key, value, lo, hi in (("max_speed", vehicle.max_speed, 0.01, 100.0), ("max_accel", vehicle.max_accel, 0.01, 100.0),
-                               ("radius", vehicle.radius, 0.005, 10.0)):
+                               ("radius", vehicle.radius, 0.005, 10.0), ("safety_margin", vehicle.safety_margin, 0.0, 10.0)):
         if not lo <= value <= hi:
             raise v.fail(key, f"= {value} is not a physical value (expected {lo} to {hi})")
     spacing = min(np.linalg.norm(nominal[i] - nominal[j]) for i in range(n) for j in range(i))
     if 2 * vehicle.radius >= spacing:
         raise v.fail("radius", f"= {vehicle.radius} m: two bodies do not fit between the closest slots "
                                f"({spacing:.3f} m apart); shrink the radius or grow formation.size")
+    if 2 * vehicle.radius + vehicle.safety_margin > spacing:
+        raise v.fail("safety_margin", f"= {vehicle.safety_margin} m: the closest slots are {spacing:.3f} m apart, "
+                                      f"less than two radii plus the margin ({2 * vehicle.radius + vehicle.safety_margin:.3f} m): "
+                                      "the nominal formation itself would violate it")
 
     c = rd.table("control")
     gains = Gains(*(c.number(f.name, f.default, positive=True) for f in dataclasses.fields(Gains)))
@@ -292,11 +345,12 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     cruise = route.number("speed", 0.8 * vehicle.max_speed, positive=True)
     if cruise > vehicle.max_speed:
         raise route.fail("speed", f"= {cruise} m/s exceeds vehicle.max_speed = {vehicle.max_speed} m/s")
-    if legs.sum() / cruise > horizon:
+    needed = float(cruise_durations(wps, cruise).sum())
+    if needed > horizon:
         raise route.fail(
             "speed",
-            f"the route is {legs.sum():.1f} m long: at {cruise} m/s it takes {legs.sum() / cruise:.1f} s, "
-            f"more than time.horizon = {horizon} s",
+            f"the route is {legs.sum():.1f} m long: at {cruise} m/s, starting and stopping at rest, it takes "
+            f"{needed:.1f} s, more than time.horizon = {horizon} s",
         )
     tolerance = route.number("tolerance", 1.0, positive=True)
     route.check_unknown({"waypoints", "speed", "tolerance"})
@@ -326,7 +380,17 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     optimize_shape = m.get("optimize_shape", not keyframes)
     if not isinstance(optimize_shape, bool):
         raise m.fail("optimize_shape", f"= {optimize_shape!r}: expected true or false")
-    m.check_unknown({"kind", "transition", "keyframes", "optimize_shape"})
+    scale = m.array("scale", "[min, max] singular values of a shape keyframe", default=[0.5, 1.5], ndim=1)
+    if scale.shape != (2,) or not 0 < scale[0] <= 1 <= scale[1] <= 10:
+        raise m.fail("scale", f"= {scale.tolist()}: expected [min, max] with 0 < min <= 1 <= max <= 10")
+    if optimize_shape:
+        for k, key in enumerate(keyframes):
+            sv = np.linalg.svd(key.matrix, compute_uv=False)
+            if np.linalg.det(key.matrix) <= 0 or sv.min() < scale[0] - 1e-9 or sv.max() > scale[1] + 1e-9:
+                raise m.fail(f"keyframes[{k}].A", f"has singular values {np.round(sv, 4).tolist()} (det "
+                             f"{np.linalg.det(key.matrix):.3g}) outside maneuver.scale = {scale.tolist()}; the "
+                             "optimizer keeps each keyframe a rotation-scaling within the scale (or set optimize_shape = false)")
+    m.check_unknown({"kind", "transition", "keyframes", "optimize_shape", "scale"})
 
     ro = rd.table("reorganization")
     max_reorg = ro.number("max", 5, integer=True, nonneg=True)
@@ -375,7 +439,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
             raise fa.fail("agent", f"= {agent}: expected an agent index in 0..{n - 1} (or omit it)")
         failure = (kind_f, t_f, agent, fa.number("duration", 2.0, positive=True))
         fa.check_unknown({"kind", "time", "agent", "duration"})
-    env = _obstacles(rd, d, wps)
+    env, names = _obstacles(rd, d, wps)
     inside = np.asarray(signed_distance(env, wps)) < vehicle.radius
     if np.any(inside):
         k = int(np.argmax(inside))
@@ -385,7 +449,8 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     return Mission(
         name, description, nominal, n_l, vehicle, gains, wps, cruise, dt, horizon, kind, transition, env,
         MappingProxyType(weights), max_reorg, comm, tuple(keyframes), tuple(float(s) for s in switch),
-        tuple(tuple(s) for s in schedule), init, threshold, heartbeat, tolerance, optimize_shape, failure, source,
+        tuple(tuple(s) for s in schedule), init, threshold, heartbeat, tolerance, optimize_shape, failure,
+        (float(scale[0]), float(scale[1])), names, source,
     )
 
 

@@ -10,10 +10,11 @@ path_length_std           standard deviation of the per-drone path lengths (m)
 speed_spread              max - min per-drone mean speed (m/s) over the mission time
 waypoints                 mean squared distance of the formation centre from each waypoint at
                           its arrival time, plus arrival after the horizon (m^2, s^2)
-clearance                 squared shortfall of obstacle clearance below a 0.1 m margin, summed over
-                          agents, its mean plus its L4 mean over time (m^2)
-separation                squared shortfall of pairwise distance below 2 radius + 0.1 m, summed
-                          over pairs, its mean plus its L4 mean over time (m^2)
+clearance                 squared shortfall of obstacle clearance below the margin (vehicle's
+                          safety_margin + 0.02 m), summed over agents, its mean plus its L4 mean
+                          over time (m^2)
+separation                squared shortfall of pairwise distance below 2 radius + the margin,
+                          summed over pairs, its mean plus its L4 mean over time (m^2)
 front                     followers' minus leaders' mean position along the heading, over the
                           shape's scale (negative when the leaders are at the front)
 communication             mean squared excess of follower-leader distances over comm_range (m^2)
@@ -38,8 +39,9 @@ from .environment import signed_distance
 from .mission import DEFAULT_WEIGHTS
 from .rollout import Config, Scene, Trajectory, config, scene
 
-CLEARANCE_MARGIN = 0.1
-SEPARATION_MARGIN = 0.1
+#: The penalties aim this far (m) beyond the vehicle's safety_margin, so that the optimum of the
+#: sampled, smoothed terms lands inside the hard constraint (rhf_opt.constraints), not on its edge.
+MARGIN_BUFFER = 0.02
 #: At most this many time samples enter the O(n^2) separation term.
 SEPARATION_SAMPLES = 400
 
@@ -50,6 +52,7 @@ class Context(NamedTuple):
     radius: float
     comm_range: float
     horizon: float
+    margin: float  # m: the gap the clearance and separation terms ask for
 
 
 def _norm(x):
@@ -100,7 +103,7 @@ def _mean_and_peak(per_step):
 
 def clearance(ctx, plan, traj):
     gap = signed_distance(ctx.scene.environment, traj.positions) - ctx.radius
-    return _mean_and_peak(jnp.sum(jax.nn.relu(CLEARANCE_MARGIN - gap) ** 2, axis=1))
+    return _mean_and_peak(jnp.sum(jax.nn.relu(ctx.margin - gap) ** 2, axis=1))
 
 
 def _pairwise(traj, cfg):
@@ -111,7 +114,7 @@ def _pairwise(traj, cfg):
 
 
 def separation(ctx, plan, traj):
-    shortfall = jax.nn.relu(2 * ctx.radius + SEPARATION_MARGIN - _pairwise(traj, ctx.cfg))
+    shortfall = jax.nn.relu(2 * ctx.radius + ctx.margin - _pairwise(traj, ctx.cfg))
     return _mean_and_peak(jnp.sum(shortfall**2, axis=1))
 
 
@@ -178,7 +181,17 @@ assert set(TERMS) == set(DEFAULT_WEIGHTS)
 
 def objective_terms(ctx: Context, weights: dict, plan, traj) -> dict:
     """Every term with a nonzero weight (a dict of scalars); pure and traceable."""
-    return {name: TERMS[name](ctx, plan, traj) for name, w in weights.items() if w != 0}
+    return terms_of(ctx, active_terms(weights), plan, traj)
+
+
+def active_terms(weights: dict) -> tuple[str, ...]:
+    """The names of the terms with a nonzero weight (a static property of a mission)."""
+    return tuple(name for name, w in weights.items() if w != 0)
+
+
+def terms_of(ctx: Context, names: tuple[str, ...], plan, traj) -> dict:
+    """The named terms (a dict of scalars); pure and traceable."""
+    return {name: TERMS[name](ctx, plan, traj) for name in names}
 
 
 def total(weights: dict, terms: dict):
@@ -186,4 +199,5 @@ def total(weights: dict, terms: dict):
 
 
 def context(mission) -> Context:
-    return Context(config(mission), scene(mission), mission.vehicle.radius, mission.comm_range, mission.horizon)
+    return Context(config(mission), scene(mission), mission.vehicle.radius, mission.comm_range, mission.horizon,
+                   mission.vehicle.safety_margin + MARGIN_BUFFER)

@@ -18,7 +18,7 @@ import numpy as np
 from .affine import fit_affine
 from .errors import MissionError
 from .formation import Formation
-from .mission import Mission
+from .mission import Mission, cruise_durations
 from .topology import greedy_leaders, viable_role_permutations
 
 
@@ -89,13 +89,8 @@ jax.tree_util.register_dataclass(
 
 
 def cruise_times(mission: Mission, speed: float | None = None) -> np.ndarray:
-    """Waypoint arrival times at a cruising speed; the first and last legs allow for starting and
-    stopping at rest (the Hermite route's peak speed on a lone leg is 1.5x its mean)."""
-    legs = np.linalg.norm(np.diff(mission.waypoints, axis=0), axis=1)
-    dur = legs / (speed or mission.cruise_speed)
-    dur[0] *= 1.5
-    dur[-1] *= 1.5 if len(dur) > 1 else 1.0
-    return np.concatenate([[0.0], np.cumsum(dur)])
+    """Waypoint arrival times at a cruising speed (see :func:`rhf_opt.mission.cruise_durations`)."""
+    return np.concatenate([[0.0], np.cumsum(cruise_durations(mission.waypoints, speed or mission.cruise_speed))])
 
 
 def front_leaders(mission: Mission, perm, direction) -> tuple[int, ...]:

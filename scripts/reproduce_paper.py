@@ -21,7 +21,7 @@ runtime.configure()
 import numpy as np  # noqa: E402
 
 from rhf_opt import Formation  # noqa: E402
-from rhf_opt.cli import compare_table  # noqa: E402
+from rhf_opt.report import compare_table  # noqa: E402
 from rhf_opt.io import clean_metrics, prepare_output, write_json, write_run  # noqa: E402
 from rhf_opt.mission import load_mission  # noqa: E402
 from rhf_opt.optimize import METHODS, evaluate, fixed_plan, optimize  # noqa: E402
