@@ -19,7 +19,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from .environment import Environment, signed_distance
 from .errors import MissionError
 from .mission import Mission
-from .objectives import Context, context, objective_terms, total
+from .objectives import Context, context, objective_terms, penalty_environment, total
 from .plan import Plan, initial_plan, validate_plan
 from .rollout import as_device_plan, simulate_batch
 
@@ -93,8 +93,8 @@ def evaluate_batch(
 
     Returns:
         NumPy arrays of shape (B,): ``objective``, ``term_<name>`` for every weighted term,
-        ``path_length_spread_m``, ``min_separation_m``, ``min_clearance_m``,
-        ``max_formation_error_m``, ``final_error_m``.
+        ``path_length_spread_m``, ``min_separation_m``, ``min_clearance_m`` (gates counted as the
+        objective sees them, GATE_DEPTH deeper), ``max_formation_error_m``, ``final_error_m``.
     """
     dtype = dtype or jnp.result_type(float)
     if plans is None:
@@ -128,7 +128,7 @@ def evaluate_batch(
         if not np.all(np.isfinite(a)):
             raise MissionError(f"{name}: contains non-finite values")
         arrays[name], sizes[name] = a, a.shape[0]
-    env = mission.environment
+    env = penalty_environment(mission)
     if environments is not None:
         batch_env = np.shape(environments.cylinders)[0]
         for f in dataclasses.fields(Environment):
@@ -164,7 +164,7 @@ def evaluate_batch(
     ie, dist = put(arrays["initial_errors"], True), put(arrays["disturbances"], True)
     axes = (plan_axis, None if ie is None else 0, None if dist is None else 0, 0 if environments is not None else None)
     ctx = context(mission)
-    sc = jax.tree_util.tree_map(lambda x: put(x, False), dataclasses.replace(ctx.scene, environment=mission.environment))
+    sc = jax.tree_util.tree_map(lambda x: put(x, False), dataclasses.replace(ctx.scene, environment=penalty_environment(mission)))
     weights = tuple(sorted((k, float(v)) for k, v in mission.weights.items()))
     smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
     out = _batched(

@@ -101,6 +101,7 @@ class Mission:
     failure: tuple = ()  # (kind, time, agent or -1 for any, duration) of a scripted failure
     scale: tuple[float, float] = (0.5, 1.5)  # bounds on the singular values of optimized keyframes
     obstacle_names: tuple[str, ...] = ()  # one per obstacle, in Environment order (spheres, cylinders, boxes, hoops)
+    gates: tuple[tuple[float, ...], ...] = ()  # centres of the gates and hoops (shape keyframes may sit there)
     source: str = "<dict>"
 
     @property
@@ -185,11 +186,13 @@ def _gate_boxes(o: TableReader, d: int) -> list[list[float]]:
     return sides + lintels
 
 
-def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> tuple[Environment, tuple[str, ...]]:
-    """The environment and one name per obstacle, in Environment order (for violation reports)."""
+def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> tuple[Environment, tuple[str, ...], tuple]:
+    """The environment, one name per obstacle in Environment order (for violation reports), and
+    the centres of the gates and hoops."""
     env = Environment.empty(d)
     spheres, cylinders, boxes, hoops = [], [], [], []
     names = {"spheres": [], "cylinders": [], "boxes": [], "hoops": []}
+    gates = []
     for i, o in enumerate(rd.tables("obstacles", "[[obstacles]]")):
         kind = o.get("type")
         label = f"obstacles[{i}] ({kind})"
@@ -215,6 +218,7 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> tuple[Environm
         elif kind == "gate":
             parts = _gate_boxes(o, d)
             boxes.extend(parts)
+            gates.append(tuple(float(x) for x in o.array("center", f"{d} numbers", ndim=1)))
             names["boxes"].extend([label] * len(parts))
         elif kind == "hoop":
             c = o.array("center", f"{d} numbers", ndim=1)
@@ -224,6 +228,7 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> tuple[Environm
             if tube >= ring:
                 raise o.fail("thickness", f"= {tube} must be smaller than the radius {ring}")
             hoops.append([*c, math.radians(o.number("yaw_deg", 0.0)), ring, tube])
+            gates.append(tuple(float(x) for x in c))
             names["hoops"].append(label)
         else:
             raise o.fail("type", f"= {kind!r}: expected one of sphere, cylinder, box, gate, hoop")
@@ -280,7 +285,7 @@ def _obstacles(rd: TableReader, d: int, waypoints: np.ndarray) -> tuple[Environm
         hoops=arr(hoops, d + 3),
         bounds=np.array([floor, ceiling]),
     )
-    return env, tuple(names["spheres"] + names["cylinders"] + names["boxes"] + names["hoops"])
+    return env, tuple(names["spheres"] + names["cylinders"] + names["boxes"] + names["hoops"]), tuple(gates)
 
 
 def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
@@ -439,7 +444,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
             raise fa.fail("agent", f"= {agent}: expected an agent index in 0..{n - 1} (or omit it)")
         failure = (kind_f, t_f, agent, fa.number("duration", 2.0, positive=True))
         fa.check_unknown({"kind", "time", "agent", "duration"})
-    env, names = _obstacles(rd, d, wps)
+    env, names, gates = _obstacles(rd, d, wps)
     inside = np.asarray(signed_distance(env, wps)) < vehicle.radius
     if np.any(inside):
         k = int(np.argmax(inside))
@@ -450,7 +455,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         name, description, nominal, n_l, vehicle, gains, wps, cruise, dt, horizon, kind, transition, env,
         MappingProxyType(weights), max_reorg, comm, tuple(keyframes), tuple(float(s) for s in switch),
         tuple(tuple(s) for s in schedule), init, threshold, heartbeat, tolerance, optimize_shape, failure,
-        (float(scale[0]), float(scale[1])), names, source,
+        (float(scale[0]), float(scale[1])), names, gates, source,
     )
 
 

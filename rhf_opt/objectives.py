@@ -12,7 +12,7 @@ waypoints                 mean squared distance of the formation centre from eac
                           its arrival time, plus arrival after the horizon (m^2, s^2)
 clearance                 squared shortfall of obstacle clearance below the margin (vehicle's
                           safety_margin + 0.02 m), summed over agents, its mean plus its L4 mean
-                          over time (m^2)
+                          over time (m^2); gates count 0.5 m deeper (see GATE_DEPTH)
 separation                squared shortfall of pairwise distance below 2 radius + the margin,
                           summed over pairs, its mean plus its L4 mean over time (m^2)
 front                     followers' minus leaders' mean position along the heading, over the
@@ -30,10 +30,12 @@ formation_error           mean squared follower formation error |p_i - sum_j w_i
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .environment import signed_distance
 from .mission import DEFAULT_WEIGHTS
@@ -198,6 +200,27 @@ def total(weights: dict, terms: dict):
     return sum(weights[name] * value for name, value in terms.items())
 
 
+#: The clearance term sees each gate's walls this much (m) deeper on both sides of the gate plane.
+#: Inside a thin wall the true distance points along the wall's normal (pushing a drone back and
+#: forth as it flies through); a deeper wall makes it point to the opening, which is what the
+#: shape must squeeze towards. Conservative: clear of the deeper walls is clear of the real ones.
+GATE_DEPTH = 0.5
+
+
+def penalty_environment(mission):
+    """The mission's environment as the clearance term sees it: gates deepened by GATE_DEPTH."""
+    env = mission.environment
+    offset = len(env.spheres) + len(env.cylinders)
+    rows = [k - offset for k, name in enumerate(mission.obstacle_names) if name.endswith("(gate)")]
+    if not rows:
+        return env
+    boxes = np.array(env.boxes, dtype=np.float64)
+    boxes[rows, mission.d] += GATE_DEPTH  # half extent along the gate's normal
+    return dataclasses.replace(env, boxes=boxes)
+
+
 def context(mission) -> Context:
-    return Context(config(mission), scene(mission), mission.vehicle.radius, mission.comm_range, mission.horizon,
+    sc = dataclasses.replace(scene(mission), environment=jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, jnp.result_type(float)), penalty_environment(mission)))
+    return Context(config(mission), sc, mission.vehicle.radius, mission.comm_range, mission.horizon,
                    mission.vehicle.safety_margin + MARGIN_BUFFER)

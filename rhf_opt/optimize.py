@@ -53,8 +53,8 @@ from .formation import Formation
 from .metrics import metrics as hard_metrics
 from .mission import Mission
 from .objectives import Context, active_terms, context, objective_terms, terms_of, total
-from .plan import Plan, _relabelling, blend_keeps_shape, initial_plan, validate_plan
-from .rollout import Config, Scene, as_device_plan, config, rollout, scene, simulate
+from .plan import Plan, _relabelling, blend_keeps_shape, initial_plan, keyframe_anchors, validate_plan
+from .rollout import Config, Scene, as_device_plan, config, rollout, simulate
 from .topology import greedy_leaders, viable_role_permutations
 
 METHODS = ("fixed", "heuristic", "optimized")
@@ -72,8 +72,12 @@ INITIAL_PENALTY = 100.0
 PENALTY_GROWTH = 10.0
 #: A constraint counts as met inside a fit when its violation measure is below this (m, m/s, s).
 VIOLATION_TOL = 1e-3
-#: L-BFGS iterations of the final polish.
+#: L-BFGS iterations of the final polish (at most twice as many evaluations).
 POLISH_ITERATIONS = 20
+#: Adam stops early once the constraints are met and the hard objective has not improved by a
+#: relative STALL_TOL for STALL_ITERATIONS iterations.
+STALL_ITERATIONS = 30
+STALL_TOL = 1e-3
 #: Best beam schedules the continuous phase starts from (besides both baselines).
 BEAM_STARTS = 2
 #: Shortest relabelling blend (s) the optimizer may choose.
@@ -295,7 +299,7 @@ class _Static(NamedTuple):
     names: tuple[str, ...]  # the weighted terms of the objective
     constrained: tuple[str, ...]  # the constraint terms evaluated (CONSTRAINTS less "late" and no-ops)
     shaped: bool  # the shape keyframes are variables
-    keys_at_waypoints: bool  # keyframes sit at the waypoint times (no prescribed keyframe times)
+    anchors: tuple[float, ...] | None  # keyframes at these fractional waypoint indices (None: prescribed times)
     switched: bool  # the plan has switches
 
 
@@ -331,7 +335,9 @@ def _unpack(theta: dict, data: _Data, st: _Static) -> Plan:
     plan = dataclasses.replace(base, waypoint_times=times)
     if st.shaped:
         keys = shape_keys.keys(_held(theta["keys"], data.free[0]), data.scale)
-        plan = dataclasses.replace(plan, shape_keys=keys, shape_times=times if st.keys_at_waypoints else base.shape_times)
+        at = base.shape_times if st.anchors is None else jnp.interp(jnp.asarray(st.anchors, times.dtype),
+                                                                    jnp.arange(times.shape[0], dtype=times.dtype), times)
+        plan = dataclasses.replace(plan, shape_keys=keys, shape_times=at)
     if st.switched:
         w = times.shape[0]
         frac = jnp.cumsum(jax.nn.softmax(_held(theta["switch"], data.free[1])))[:-1]
@@ -378,15 +384,16 @@ def _static(mission: Mission, plan: Plan) -> _Static:
     env = mission.environment
     obstacles = env.n_obstacles > 0 or mission.d == 3  # 3D: the floor and ceiling
     constrained = tuple(c for c in CONSTRAINTS if c != "late" and (c != "clearance" or obstacles))
+    anchors = None if mission.keyframes else tuple(keyframe_anchors(mission).tolist())
     return _Static(config(mission), active_terms(mission.weights), constrained, mission.optimize_shape,
-                   not mission.keyframes, plan.n_segments > 1)
+                   anchors, plan.n_segments > 1)
 
 
 def _data(mission: Mission, plan: Plan, st: _Static, free_shape: bool, free_switches: bool) -> _Data:
     ctx = context(mission)
     f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731
     c = len(st.constrained) + 1
-    return _Data(as_device_plan(plan), scene(mission), f(ctx.radius), f(ctx.comm_range), f(ctx.horizon), f(ctx.margin),
+    return _Data(as_device_plan(plan), ctx.scene, f(ctx.radius), f(ctx.comm_range), f(ctx.horizon), f(ctx.margin),
                  tuple(f(mission.weights[n]) for n in st.names), f(mission.scale), jnp.zeros(c),
                  jnp.full(c, INITIAL_PENALTY), f([float(free_shape), float(free_switches)]))
 
@@ -395,12 +402,12 @@ def _inv_softplus(x):
     return np.log(np.expm1(np.maximum(x, 1e-6)))
 
 
-def _initial_theta(mission: Mission, plan: Plan, st: _Static, rng) -> dict:
+def _initial_theta(mission: Mission, plan: Plan, st: _Static, rng, jitter: bool) -> dict:
     times = np.asarray(plan.waypoint_times)
     theta = {"legs": _inv_softplus(np.diff(times) - 0.05)}
-    if st.shaped:
+    if st.shaped:  # free keyframes start a little off the start's (a seeded jitter breaks symmetric ties)
         p = shape_keys.params(plan.shape_keys, mission.scale)
-        theta["keys"] = {k: v + 1e-3 * rng.standard_normal(v.shape) for k, v in p.items()}
+        theta["keys"] = {k: v + (1e-3 * rng.standard_normal(v.shape) if jitter else 0.0) for k, v in p.items()}
     if st.switched:
         w = len(times)
         index = np.interp(np.asarray(plan.switch_times), times, np.arange(w))
@@ -423,8 +430,9 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
     """
     history = [] if history is None else history
     st = _static(mission, plan)
-    data = _data(mission, plan, st, free_shape and mission.optimize_shape, free_switches)
-    theta = _initial_theta(mission, plan, st, np.random.default_rng(seed))
+    free_shape = free_shape and mission.optimize_shape
+    data = _data(mission, plan, st, free_shape, free_switches)
+    theta = _initial_theta(mission, plan, st, np.random.default_rng(seed), free_shape)
 
     def key(th):
         j, g = _hard(th, data, st)
@@ -433,6 +441,7 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
     best = (key(theta), theta)
     interrupted = False
     state = _ADAM.init(theta)
+    last_gain = 0
     per_phase = max(1, math.ceil(iterations / AL_PHASES))
     try:
         for it in range(iterations):
@@ -447,11 +456,15 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
             if it % 10 == 9 or it == iterations - 1:
                 k = key(theta)
                 if k < best[0]:
+                    if not k[0] and k[1] < best[0][1] - STALL_TOL * abs(best[0][1]):
+                        last_gain = it
                     best = (k, theta)
                 history.append({"iteration": it + 1, "phase": "adam", "smoothed_objective": float(value),
                                 "objective": k[1], "constraints_met": not k[0]})
                 if progress is not None:
                     progress(f"adam {it + 1}/{iterations}: objective {k[1]:.4f}")
+                if not best[0][0] and it - last_gain >= STALL_ITERATIONS:
+                    break  # constraints met and no gain for a while: on to the polish
         # L-BFGS polish of the final Lagrangian from the best point so far: SciPy's L-BFGS-B on the
         # value-and-gradient already compiled for Adam
         flat, unravel = ravel_pytree(best[1])
@@ -474,7 +487,7 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
                 raise StopIteration
 
         scipy.optimize.minimize(fun, np.asarray(flat, dtype=np.float64), jac=True, method="L-BFGS-B",
-                                callback=polish_step, options={"maxiter": POLISH_ITERATIONS})
+                                callback=polish_step, options={"maxiter": POLISH_ITERATIONS, "maxfun": 2 * POLISH_ITERATIONS})
     except KeyboardInterrupt:
         interrupted = True
     final = _unpack(best[1], data, st)
@@ -568,19 +581,21 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
     stopped = None
     partial: set[str] = set()  # fits a Ctrl-C cut short
     log: list = []
+    schedules = {"fixed": _padded(mission, fixed_plan(mission))}
     try:
-        for label, make in (("fixed", fixed_plan), ("heuristic", heuristic_plan)):
+        for label in ("fixed", "heuristic"):
             if label in need:
                 t = time.perf_counter()
                 hist: list = []
-                plan, cut = fit(_padded(mission, make(mission)), free_shape=False, free_switches=False, history=hist)
+                if label not in schedules:
+                    schedules[label] = heuristic_plan(mission)
+                plan, cut = fit(schedules[label], free_shape=False, free_switches=False, history=hist)
                 fitted[label], elapsed[label] = (collapse(plan), hist), time.perf_counter() - t
                 if cut:
                     partial.add(label)
                     raise KeyboardInterrupt
         if "optimized" in methods:
-            seeds = [_padded(mission, fixed_plan(mission)), heuristic_plan(mission)]
-            starts, log = beam_search(mission, seeds, beam, say, keep=BEAM_STARTS)
+            starts, log = beam_search(mission, list(schedules.values()), beam, say, keep=BEAM_STARTS)
             for i, start in enumerate(starts):
                 hist = []
                 plan, cut = fit(start, history=hist)

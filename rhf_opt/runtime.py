@@ -14,13 +14,21 @@ import signal
 import threading
 
 YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
+#: Compile a while loop whose state fits in this many bytes as one kernel instead of one call per
+#: op per step (an XLA:CPU backend option): the rollout's scan step measured 18% faster (the value
+#: and gradient of the 50-drone lattice, 118 -> 97 ms), results unchanged.
+SMALL_LOOP = "xla_cpu_small_while_loop_byte_threshold=1000000000"
 
 
 def configure(x64: bool = True) -> None:
-    """Set XLA_FLAGS (unless the user already chose a ynn setting) and JAX's float64 mode."""
+    """Set XLA_FLAGS (unless the user already chose a ynn setting or backend options) and JAX's
+    float64 mode."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "ynn_fusion_type" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {YNN_OFF}".strip()
+        flags = f"{flags} {YNN_OFF}".strip()
+    if "xla_backend_extra_options" not in flags:
+        flags = f"{flags} --xla_backend_extra_options={SMALL_LOOP}"
+    os.environ["XLA_FLAGS"] = flags
     import jax
 
     jax.config.update("jax_enable_x64", x64)
