@@ -15,7 +15,7 @@ from .errors import FormationError, MissionError
 from .export import PIECES_MAX, YAW_MODES, export_crazyswarm2
 from .io import atomic_write_text, check_output, clean_metrics, prepare_output, read_plan, read_trajectories, write_json, write_run
 from .mission import load_mission
-from .optimize import DEFAULT_ITERATIONS, METHODS, fixed_plan, optimize, solve
+from .optimize import DEFAULT_ITERATIONS, METHODS, evaluate, optimize, solve
 from .report import compare_table, report_violations
 from .plotting import animate_run, plot_run, recovery_histogram
 from .monte_carlo import montecarlo
@@ -189,11 +189,26 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+#: Adam iterations of the fixed baseline fitted when montecarlo gets no plan: only its leg
+#: durations are free, a handful of variables.
+TIMING_ITERATIONS = 30
+
+
 def _cmd_montecarlo(args) -> int:
     mission = load_mission(args.mission)
     kind = args.failure or (mission.failure[0] if mission.failure else "leader")
     out = prepare_output(args.out, args.force, files=("montecarlo.json", "recovery_times.png"))
-    plan = read_plan(args.plan, mission) if args.plan else fixed_plan(mission)
+    if args.plan:
+        plan = read_plan(args.plan, mission)
+    else:  # the unfitted schedule may not even reach the route's end: plan first
+        print("rhf-opt: no --plan given: fitting the fixed baseline's timing first "
+              "(pass a plan.json from `rhf-opt optimize` to study that plan)", file=sys.stderr)
+        plan = optimize(mission, "fixed", iterations=TIMING_ITERATIONS).plan
+    _, _, nominal = evaluate(mission, plan)
+    missed = [w for w, ok in enumerate(nominal["waypoints_reached"]) if not ok]
+    if missed:
+        print(f"rhf-opt: warning: without any failure the plan misses waypoint{'s' * (len(missed) > 1)} "
+              f"{', '.join(map(str, missed))}: every run will count as a failure", file=sys.stderr)
     res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
     hist = {m: res[m].pop("recovery_times_s") for m in ("reorganize", "fixed")}
     write_json(out / "montecarlo.json", res)

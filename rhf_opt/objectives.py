@@ -22,8 +22,9 @@ distortion                distance of each keyframe's shape part from the nomina
                           relative Frobenius norm of S^T S - (tr S^T S / d) I (0 for a
                           similarity) plus the squared log of its RMS scale
 effort                    mean squared acceleration (m^2/s^4)
-limits                    mean squared excess of reference speed over 95% of max_speed and of
-                          actual speed/acceleration over their limits
+limits                    squared excess of reference speed over 95% of max_speed and of actual
+                          speed/acceleration over their limits, summed over agents, its mean
+                          plus its L4 mean over time
 formation_error           mean squared follower formation error |p_i - sum_j w_ij p_j| (m^2)
 ========================  ===================================================================
 """
@@ -155,8 +156,9 @@ def limits(ctx, plan, traj):
     cfg = ctx.cfg
     ref = jax.nn.relu(_norm(traj.reference_velocities) - 0.95 * cfg.max_speed)
     speed = jax.nn.relu(_norm(traj.velocities) - cfg.max_speed)
-    acc = jax.nn.relu(_norm(traj.accelerations) - cfg.max_accel)
-    return jnp.mean(ref**2) + jnp.mean(speed**2) + jnp.mean(acc**2)
+    # 1% inside the acceleration limit: the hard check allows 1% for the grid's differences
+    acc = jax.nn.relu(_norm(traj.accelerations) - 0.99 * cfg.max_accel)
+    return _mean_and_peak(jnp.sum(ref**2 + speed**2 + acc**2, axis=1))
 
 
 def formation_error(ctx, plan, traj):

@@ -198,12 +198,13 @@ def _turn_angle(mission: Mission, k: int) -> float:
     return math.atan2(a[0] * b[1] - a[1] * b[0], a @ b)
 
 
-def _blend_fits(mission: Mission, prev, new, turn: float) -> bool:
+def _blend_fits(mission: Mission, prev, new, turn: float, longest: float | None = None) -> bool:
     """Whether the relabelling from roles ``prev`` to ``new`` at a turn of ``turn`` rad keeps
     the shape (:func:`rhf_opt.plan.blend_keeps_shape`) and the vehicles' speed: an agent moves
-    from its old slot to its new one over the mission's transition time on top of cruising (a
-    smoothstep's peak speed is 1.5x its mean); a rotation about the vertical is an arc, less what
-    the turn itself absorbs."""
+    from its old slot to its new one within ``longest`` seconds (the longest blend the optimizer
+    may choose there; default the mission's transition) on top of cruising, worst case in the
+    same direction (a smoothstep's peak speed is 1.5x its mean); a rotation about the vertical
+    is an arc, less what the turn itself absorbs."""
     if tuple(prev) == tuple(new):
         return True
     q = _relabelling(prev, new)
@@ -219,7 +220,8 @@ def _blend_fits(mission: Mission, prev, new, turn: float) -> bool:
         travel = abs(residual) * radius
     else:
         travel = float(np.linalg.norm(r[list(new)] - r[list(prev)], axis=1).max())
-    return mission.cruise_speed + 1.5 * travel / mission.transition <= mission.vehicle.max_speed
+    blend = max(mission.transition, longest or 0.0)
+    return mission.cruise_speed + 1.5 * travel / blend <= mission.vehicle.max_speed
 
 
 def _wrap(a: float) -> float:
@@ -264,7 +266,11 @@ def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=Non
     perms = [p for p in viable_role_permutations(mission.nominal) if blend_keeps_shape(mission.nominal, p)]
     options = _candidates(mission, perms)
     start = [(tuple(base.perms[0]), tuple(base.leaders[0]))] + [(p, l) for p, l in options if p == tuple(range(mission.n))]
-    fits = functools.lru_cache(maxsize=None)(lambda a, b, stage: _blend_fits(mission, a, b, _turn_angle(mission, turns[stage - 1])))
+    legs = np.diff(base.waypoint_times)
+    # a blend may take up to half the shorter leg beside its turn (the continuous phase chooses it)
+    longest = [0.5 * min(legs[k - 1], legs[k]) for k in turns]
+    fits = functools.lru_cache(maxsize=None)(
+        lambda a, b, stage: _blend_fits(mission, a, b, _turn_angle(mission, turns[stage - 1]), longest[stage - 1]))
 
     def make(schedule):
         sched = list(schedule) + [schedule[-1]] * (k_count - len(schedule))

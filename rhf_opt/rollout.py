@@ -1,6 +1,7 @@
 """Jit-compiled formation rollouts (``lax.scan``) with hard or smoothed reorganizations.
 
-Agents are double integrators with smooth speed and acceleration limits. Leaders track their
+Agents are double integrators with smooth speed and acceleration limits (the net change of
+velocity per step stays within the acceleration limit, see :func:`_plant_velocity`). Leaders track their
 references with PD feedback plus the reference's feed-forward acceleration. Followers run the
 double-integrator follower law (Zhao 2018 eq. 25) on the current power-centric topology, from the
 leaders' *simulated* states: with the normalized directed stress (weights summing to one)
@@ -107,6 +108,14 @@ def saturate(x, limit, axis: int = -1):
     q = jnp.sum(x * x, axis, keepdims=True) / (limit * limit)
     q = q * q
     return x * jax.lax.rsqrt(jnp.sqrt(jnp.sqrt(1.0 + q * q)))
+
+
+def _plant_velocity(cfg: Config, v, a):
+    """The next velocity under both vehicle limits: the speed limit, then the net change of
+    velocity limited to max_accel. Saturating the speed alone would act as a drag on top of the
+    commanded acceleration (braking harder than the vehicle can near its top speed)."""
+    v_limited = saturate(v + a * cfg.dt, cfg.max_speed, axis=1)
+    return v + saturate((v_limited - v) / cfg.dt, cfg.max_accel, axis=1) * cfg.dt
 
 
 def role_maps(nominal, leaders, perms):
@@ -312,7 +321,7 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
             a = jnp.where(alive > 0, a, saturate(-cfg.kv_leader * v, cfg.max_accel, axis=1))  # brake to a hover
         if dist is not None:
             a = a + dist
-        v1 = saturate(v + a * cfg.dt, cfg.max_speed, axis=1)
+        v1 = _plant_velocity(cfg, v, a)
         p1 = p + 0.5 * (v + v1) * cfg.dt
         return (p1, v1, held, stale, age), jnp.concatenate([p1, v1, err], 1)
 

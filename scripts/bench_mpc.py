@@ -49,6 +49,8 @@ def main() -> None:
         "casadi_ms_per_drone_median": runs["casadi"]["solver_ms_per_drone_median"],
         "casadi_ms_per_drone_p95": runs["casadi"]["solver_ms_per_drone_p95"],
         "casadi_rti_ms_per_drone_median": runs["casadi_rti"]["solver_ms_per_drone_median"],
+        "casadi_rti_ms_per_drone_p95": runs["casadi_rti"]["solver_ms_per_drone_p95"],
+        "casadi_rti_p95_over_median": runs["casadi_rti"]["solver_ms_per_drone_p95"] / runs["casadi_rti"]["solver_ms_per_drone_median"],
         "tracking_err_mean_m": o["tracking_err_mean_m"],
         "tracking_err_max_m": o["tracking_err_max_m"],
         "formation_err_mean_m": o["formation_err_mean_m"],

@@ -96,7 +96,7 @@ def numpy_rollout(m, plan, prep):
         a = _sat(a_ref[j] + g.kp_leader * (p_ref[j] - p) + g.kv_leader * (v_ref[j] - v), veh.max_accel)
         a_fol = g.kp_follower * (w @ p[lead] - p[fol]) + g.kv_follower * (w @ v[lead] - v[fol]) + w @ a[lead]
         a[fol] = _sat(a_fol, veh.max_accel)
-        v1 = _sat(v + a * dt, veh.max_speed)
+        v1 = v + _sat((_sat(v + a * dt, veh.max_speed) - v) / dt, veh.max_accel) * dt
         p = p + 0.5 * (v + v1) * dt
         v = v1
         out.append(p.copy())

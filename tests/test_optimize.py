@@ -10,7 +10,7 @@ from rhf_opt import Formation, in_affine_image
 from rhf_opt.errors import MissionError
 from rhf_opt.io import read_trajectories
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.optimize import METHODS, fixed_plan, heuristic_plan, optimize, turn_waypoints
+from rhf_opt.optimize import METHODS, fixed_plan, heuristic_plan, optimize, solve, turn_waypoints
 
 ROOT = Path(__file__).resolve().parents[1]
 METRIC_KEYS = {
@@ -33,7 +33,7 @@ TURNING = {
 @pytest.fixture(scope="module")
 def results():
     m = mission_from_dict(TURNING)
-    return m, {method: optimize(m, method, iterations=12) for method in METHODS}
+    return m, solve(m, METHODS, iterations=12)
 
 
 def test_schedules():
@@ -110,7 +110,7 @@ def test_cli_optimize_writes_files_and_refuses_overwrite(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["paper_sim3d", "exp4_pentagon", "hoop", "forest", "figure8", "digit1"])
+@pytest.mark.parametrize("name", ["paper_sim3d", "exp4_pentagon", "hoop", "forest", "figure8", "digit1", "leader_failure", "grid20", "lattice50"])
 def test_bundled_missions_compare(tmp_path, name):
     res = run_cli("compare", str(ROOT / "problems" / f"{name}.toml"), "--out", str(tmp_path / name), "--quiet")
     assert res.returncode == 0, res.stderr[-3000:]

@@ -199,12 +199,12 @@ def test_fixed_flies_the_nominal_shape():
 
 def test_twenty_drones_plan_is_feasible():
     doc = {"name": "grid20_small", "formation": {"nominal": _grid(4, 5, 1.2), "leaders": 3},
-           "vehicle": {"max_speed": 2.0, "max_accel": 3.0}, "time": {"dt": 0.05, "horizon": 34.0},
+           "vehicle": {"max_speed": 2.0, "max_accel": 3.0}, "time": {"dt": 0.08, "horizon": 34.08},
            "route": {"waypoints": [[0.0, 0.0], [12.0, 0.0], [12.0, 12.0], [20.0, 16.0]], "speed": 1.4},
            "maneuver": {"transition": 2.0}, "reorganization": {"max": 2},
            "obstacles": [{"type": "gate", "center": [12.0, 6.0], "yaw_deg": 90.0, "width": 4.0, "wall": 2.0}]}
     m = mission_from_dict(doc)
-    res = optimize(m, "optimized", iterations=40)
+    res = optimize(m, "optimized", iterations=30)
     assert res.feasible, res.metrics["violations"][:3]
     assert res.metrics["collisions"] == 0
 

@@ -19,6 +19,9 @@ import numpy as np
 
 G = 9.81
 K_OBSTACLES = 4
+#: Active-set iterations of the real-time iteration's one QP: a bounded cost per step (the
+#: shifted previous solution and multipliers warm-start it, so a few usually suffice).
+RTI_QP_ITERATIONS = 50
 
 
 class QuadrotorMPC:
@@ -68,7 +71,8 @@ class QuadrotorMPC:
         if mode == "rti":
             opts = {"qpsol": "qrqp", "max_iter": 1, "print_time": False, "print_header": False,
                     "print_iteration": False, "print_status": False, "error_on_fail": False,
-                    "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False}}
+                    "qpsol_options": {"max_iter": RTI_QP_ITERATIONS, "print_iter": False, "print_header": False,
+                                      "error_on_fail": False}}
             self.solver = ca.nlpsol("rti", "sqpmethod", nlp, opts)
         elif solver == "fatrop":
             self.solver = ca.nlpsol("mpc", "fatrop", nlp, {"structure_detection": "auto", "print_time": False,
