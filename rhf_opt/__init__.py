@@ -10,8 +10,8 @@ Geometry and stress (paper Sections III-IV, MODEL.md sections 1-3)
 Missions, plans and rollouts (MODEL.md sections 3-5)
     load_mission, mission_from_dict, Mission, Plan, initial_plan, rollout, Trajectory, metrics,
     evaluate_batch, Environment, random_forest
-Optimization, closed loop, resilience
-    optimize, Result, simulate, Disturbance, montecarlo, Failure
+Optimization, safety, closed loop, resilience
+    optimize, solve, Result, violations, random_mission, simulate, Disturbance, montecarlo, Failure
 Leaving the house: real drones, an independent simulator, many machines
     export_crazyswarm2, validate, sweep, load_sweep, SweepSpec
 
@@ -32,7 +32,9 @@ from .flight_validation import validate
 from .formation import Formation
 from .metrics import metrics
 from .mission import Mission, load_mission, mission_from_dict
-from .optimize import Result, optimize
+from .constraints import violations
+from .optimize import Result, optimize, solve
+from .random_missions import random_mission
 from .plan import Plan, initial_plan
 from .failures import Failure
 from .monte_carlo import montecarlo
@@ -84,16 +86,19 @@ __all__ = [
     "montecarlo",
     "named_shape",
     "optimize",
+    "random_mission",
     "power_centric_edges",
     "random_forest",
     "reexpress",
     "regular_polygon",
     "rollout",
     "simulate",
+    "solve",
     "stability_margin",
     "stress_matrix",
     "sweep",
     "viable_leader_sets",
     "validate",
+    "violations",
     "viable_role_permutations",
 ]

@@ -541,12 +541,12 @@ def _evaluated(mission: Mission, plan: Plan) -> _Evaluated:
     return _Evaluated(plan, traj, met)
 
 
-def _best_form(mission: Mission, plan: Plan) -> _Evaluated:
-    """The plan evaluated, or without its no-op switches if that is no worse (a no-op switch
-    during a blend re-times the blend, so dropping it is checked, not assumed)."""
-    full = _evaluated(mission, plan)
-    short = collapse(plan)
-    if short.n_segments == plan.n_segments:
+def _best_form(mission: Mission, full: _Evaluated) -> _Evaluated:
+    """An evaluated plan, or the same without its no-op switches if that is no worse (a no-op
+    switch during a blend re-times the blend, so dropping it is checked, not assumed; for the
+    baselines, which never relabel, it is exact)."""
+    short = collapse(full.plan)
+    if short.n_segments == full.plan.n_segments:
         return full
     lean = _evaluated(mission, short)
     return lean if _rank(lean.metrics) <= _rank(full.metrics) else full
@@ -596,7 +596,7 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
                 if label not in schedules:
                     schedules[label] = heuristic_plan(mission)
                 plan, cut = fit(schedules[label], free_shape=False, free_switches=False, history=hist)
-                fitted[label], elapsed[label] = (collapse(plan), hist), time.perf_counter() - t
+                fitted[label], elapsed[label] = (plan, hist), time.perf_counter() - t
                 if cut:
                     partial.add(label)
                     raise KeyboardInterrupt
@@ -616,7 +616,8 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
     with runtime.deferred_interrupts() as held:  # a further Ctrl-C waits for the best plan's numbers
         if not fitted:  # interrupted before any fit ended: the unfitted fixed schedule
             fitted["fixed"] = (fixed_plan(mission), [])
-        done = {label: _best_form(mission, plan) for label, (plan, _) in fitted.items()}
+        # every candidate has the same segment count: one compiled rollout scores them all
+        done = {label: _evaluated(mission, plan) for label, (plan, _) in fitted.items()}
     stopped = stopped or ("evaluation" if held else None)
     out = {}
     for method in methods:
@@ -632,7 +633,7 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
         else:  # interrupted before this method's fit: its best stand-in is what exists
             label = min(done, key=lambda k: _rank(done[k].metrics))
             extra, history, wall = {"start": label}, [], time.perf_counter() - t0
-        ev = done[label]
+        ev = done[label] = _best_form(mission, done[label])
         # a method is interrupted when its own work was cut (the optimized method's is everything)
         mine = stopped is not None and (method == "optimized" or method not in fitted or method in partial)
         cut = stopped if mine else None
