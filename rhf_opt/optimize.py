@@ -250,13 +250,15 @@ def _candidates(mission: Mission, perms: list, per_perm: int = 2):
     return out
 
 
-def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=None, keep: int = 1) -> tuple[list[Plan], list]:
+def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=None, keep: int = 1,
+                stop=None) -> tuple[list[Plan], list]:
     """Choose (permutation, leaders) at each turn, or no change, by beam search over batched hard
     rollouts; returns the ``keep`` best schedules (best first) and a log per stage.
 
     Candidates per stage: ``beam`` x (options + 1), options being at most two leader sets per
     symmetry of the shape (linear in n), filtered by :func:`_blend_fits`; ``seeds`` (plans with one
-    segment per turn) join every stage."""
+    segment per turn) join every stage. ``stop()`` turning True raises KeyboardInterrupt between
+    stages."""
     turns = turn_waypoints(mission)
     base = _padded(mission, fixed_plan(mission))
     if not turns:
@@ -281,6 +283,8 @@ def beam_search(mission: Mission, seeds: list[Plan], beam: int = 4, progress=Non
     log = []
     size = beam * (len(options) + 1) + len(seed_scheds)
     for stage in range(1, k_count):
+        if stop is not None and stop():
+            raise KeyboardInterrupt
         grown = [b + [opt] for b in beams for opt in [b[-1]] + options if fits(b[-1][0], opt[0], stage)]
         cands = list({tuple(c): c for c in grown + [s[: stage + 1] for s in seed_scheds]}.values())
         # one batch size for every stage: a single compilation of the batched rollout
@@ -426,14 +430,15 @@ def _initial_theta(mission: Mission, plan: Plan, st: _Static, rng, jitter: bool)
 
 def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_ITERATIONS, seed: int = 0, learning_rate: float = 0.05,
                    free_shape: bool = True, free_switches: bool = True, progress=None, history=None,
-                   deadline=None) -> tuple[Plan, bool]:
+                   deadline=None, stop=None) -> tuple[Plan, bool]:
     """Adam on the augmented Lagrangian (``AL_PHASES`` multiplier updates), then L-BFGS, on the
     leg durations and, where free, the shape keyframes (if the mission lets them change) and the
     switch and blend times.
 
     Returns the best plan seen (a met constraint set first, then the hard-switch objective) and
-    whether the run was interrupted.
+    whether the run was interrupted (Ctrl-C, or ``stop()`` turning True, polled each iteration).
     """
+    stop = stop or (lambda: False)
     history = [] if history is None else history
     st = _static(mission, plan)
     free_shape = free_shape and mission.optimize_shape
@@ -453,6 +458,8 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
         for it in range(iterations):
             if deadline is not None and time.perf_counter() > deadline:
                 break
+            if stop():
+                raise KeyboardInterrupt
             (value, (_, g)), grad = _value_and_grad(theta, data, st)
             lr = learning_rate * 0.5 * (1 + math.cos(math.pi * it / iterations))
             theta, state = _adam_step(theta, state, grad, lr)
@@ -489,6 +496,8 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
             history.append({"iteration": iterations + len(history) - first + 1, "phase": "lbfgs",
                             "smoothed_objective": float(intermediate_result.fun), "objective": k[1],
                             "constraints_met": not k[0]})
+            if stop():
+                raise KeyboardInterrupt
             if deadline is not None and time.perf_counter() > deadline:
                 raise StopIteration
 
@@ -580,7 +589,10 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
 
         bar = tqdm(total=None, desc=f"{mission.name} [{', '.join(methods)}]", leave=False)
     say = (lambda msg: (bar.set_postfix_str(msg), bar.update(1))) if bar is not None else None
-    fit = functools.partial(fit_continuous, mission, iterations=iterations, seed=seed, progress=say, deadline=deadline)
+    interrupts = runtime.cooperative_interrupts()
+    stop = interrupts.__enter__()  # left in the finally below, once the search is over
+    fit = functools.partial(fit_continuous, mission, iterations=iterations, seed=seed, progress=say, deadline=deadline,
+                            stop=stop)
     need = set(methods) | ({"fixed", "heuristic"} if "optimized" in methods else set())
     fitted: dict[str, tuple[Plan, list]] = {}  # label -> (plan, history)
     elapsed: dict[str, float] = {}
@@ -601,7 +613,7 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
                     partial.add(label)
                     raise KeyboardInterrupt
         if "optimized" in methods:
-            starts, log = beam_search(mission, list(schedules.values()), beam, say, keep=BEAM_STARTS)
+            starts, log = beam_search(mission, list(schedules.values()), beam, say, keep=BEAM_STARTS, stop=stop)
             for i, start in enumerate(starts):
                 hist = []
                 plan, cut = fit(start, history=hist)
@@ -611,6 +623,8 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
                     raise KeyboardInterrupt
     except KeyboardInterrupt:
         stopped = "continuous" if fitted else "search"
+    finally:
+        interrupts.__exit__(None, None, None)
     if bar is not None:
         bar.close()
     with runtime.deferred_interrupts() as held:  # a further Ctrl-C waits for the best plan's numbers
@@ -618,11 +632,14 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
             fitted["fixed"] = (fixed_plan(mission), [])
         # every candidate has the same segment count: one compiled rollout scores them all
         done = {label: _evaluated(mission, plan) for label, (plan, _) in fitted.items()}
+        best = min(done, key=lambda k: _rank(done[k].metrics))
+        for label in {m if m in done and m != "optimized" else best for m in methods}:
+            done[label] = _best_form(mission, done[label])
     stopped = stopped or ("evaluation" if held else None)
     out = {}
     for method in methods:
         if method == "optimized":
-            label = min(done, key=lambda k: _rank(done[k].metrics))
+            label = best
             extra = {"start": label, "candidates": [{"start": k, "objective": e.metrics["objective"],
                                                      "feasible": e.metrics["feasible"]} for k, e in done.items()]}
             history = [{"phase": "beam", **entry} for entry in log]
@@ -631,9 +648,9 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
         elif method in done:
             label, extra, history, wall = method, {}, fitted[method][1], elapsed.get(method, time.perf_counter() - t0)
         else:  # interrupted before this method's fit: its best stand-in is what exists
-            label = min(done, key=lambda k: _rank(done[k].metrics))
+            label = best
             extra, history, wall = {"start": label}, [], time.perf_counter() - t0
-        ev = done[label] = _best_form(mission, done[label])
+        ev = done[label]
         # a method is interrupted when its own work was cut (the optimized method's is everything)
         mine = stopped is not None and (method == "optimized" or method not in fitted or method in partial)
         cut = stopped if mine else None
