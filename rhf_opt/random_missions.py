@@ -97,7 +97,7 @@ def random_mission(seed: int, *, dims=(2, 3), min_drones: int = 4, max_drones: i
     if d == 3:
         doc["bounds"] = {"floor": 0.0, "ceiling": 10.0}
     across = np.ptp(nominal[:, 1])  # the formation's width across its heading
-    obstacles = []
+    items = []
     if rng.uniform() < 0.4 and obstacles:  # a gate mid-leg, narrower than the formation
         leg = int(rng.integers(0, turns + 1))
         a, b = route[leg], route[leg + 1]
@@ -105,14 +105,14 @@ def random_mission(seed: int, *, dims=(2, 3), min_drones: int = 4, max_drones: i
         yaw = math.degrees(math.atan2(b[1] - a[1], b[0] - a[0]))
         width = float(np.round(max(across * rng.uniform(0.7, 0.95), 1.2), 2))
         wall = 2.0
-        if _near_route(route, centre[:2], leg) > width / 2 + wall + across:
+        if _near_route(route, centre[:2], leg) > width / 2 + wall + 1.0:
             gate = {"type": "gate", "center": np.round(centre, 3).tolist(), "yaw_deg": round(yaw, 2), "width": width,
                     "wall": wall, "thickness": 0.2}
             if d == 3:
                 gate["height"] = float(np.round(np.ptp(nominal[:, 2]) + 1.5, 2))
-            obstacles.append(gate)
-    if obstacles:
-        doc["obstacles"] = obstacles
+            items.append(gate)
+    if items:
+        doc["obstacles"] = items
     if rng.uniform() < 0.3 and obstacles:  # a forest beside the route, clear of a corridor wider than the formation
         lo, hi = route[:, :2].min(axis=0) - 4.0, route[:, :2].max(axis=0) + 4.0
         area = float(np.prod(hi - lo))

@@ -24,6 +24,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from rhf_opt import runtime
@@ -74,6 +75,8 @@ def main() -> None:
         }
         rows.append(row)
         print(json.dumps(row), file=sys.stderr, flush=True)
+        # every mission is a new shape: without this, 30 missions' compiled code fills the memory
+        jax.clear_caches()
     ratio = [r["objective"]["optimized"] / r["objective"]["fixed"] for r in rows if r["objective"]["fixed"] > 0]
     spread = [r["spread"]["optimized"] / r["spread"]["fixed"] for r in rows if r["spread"]["fixed"] > 0]
     times = [r["optimize_s"] for r in rows]
