@@ -102,6 +102,7 @@ def _hoops(p, h):
 _KINDS = ((_spheres, "spheres"), (_cylinders, "cylinders"), (_boxes, "boxes"), (_hoops, "hoops"))
 
 
+@jax.jit  # one compiled call for the NumPy callers (metrics, constraint checks), not op by op
 def obstacle_distances(env: Environment, p):
     """Signed distances (..., n_obstacles + 2) from points p (..., d) to each obstacle, in the order
     spheres, cylinders, boxes, hoops, then the floor and the ceiling (``inf`` in 2D)."""
@@ -113,6 +114,7 @@ def obstacle_distances(env: Environment, p):
     return jnp.concatenate(each + [b[..., None] for b in bounds], axis=-1)
 
 
+@jax.jit
 def signed_distance(env: Environment, p):
     """Signed distance (...,) from points p (..., d) to the nearest obstacle or bound."""
     dist = jnp.minimum(

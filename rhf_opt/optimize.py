@@ -32,6 +32,7 @@ mission share one compilation.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import math
@@ -52,9 +53,9 @@ from .errors import FormationError, MissionError
 from .formation import Formation
 from .metrics import metrics as hard_metrics
 from .mission import Mission
-from .objectives import Context, active_terms, context, objective_terms, terms_of, total
+from .objectives import Context, active_terms, context, terms_of
 from .plan import Plan, _relabelling, blend_keeps_shape, initial_plan, keyframe_anchors, validate_plan
-from .rollout import Config, Scene, as_device_plan, config, rollout, simulate
+from .rollout import Config, Scene, as_device_plan, config, reference_positions, simulate
 from .topology import greedy_leaders, viable_role_permutations
 
 METHODS = ("fixed", "heuristic", "optimized")
@@ -84,6 +85,10 @@ BEAM_STARTS = 2
 MIN_TRANSITION = 0.5
 #: Switches stay this many legs (in fractional waypoint index) away from the route's ends.
 SWITCH_EDGE = 0.05
+#: Fits run this many at a time (the two baselines, then the beam starts): a rollout's scan is
+#: one thread, so two fits side by side use both cores (lattice50: 13.4 -> 10.3 s for a pair of
+#: fits). Each fit is independent and deterministic, so the results do not depend on it.
+FIT_THREADS = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,7 +165,7 @@ def heuristic_plan(mission: Mission) -> Plan:
         return base
     switch = _switch_times(mission, base.waypoint_times, turns)
     probe = _padded(mission, base)
-    refs = np.asarray(rollout(mission, probe).references)
+    refs = reference_positions(mission, probe)
     leaders = [base.leaders[0]]
     for k, s in zip(turns, switch):
         pos = refs[int(round(s / mission.dt))]
@@ -513,12 +518,40 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
 # ----------------------------------------------------------------------------------------------
 
 
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _scored(cfg: Config, names: tuple[str, ...], scene: Scene, radius, comm_range, horizon, margin, weights, plan):
+    """Hard-switch rollout and objective in one compiled call (not op by op)."""
+    traj = simulate(cfg, scene, plan)
+    terms = terms_of(Context(cfg, scene, radius, comm_range, horizon, margin), names, plan, traj)
+    return traj, sum(w * terms[n] for n, w in zip(names, weights))
+
+
+def _rolled(mission: Mission, plan: Plan) -> tuple[Any, float]:
+    ctx, names = context(mission), active_terms(mission.weights)
+    f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731
+    traj, j = _scored(ctx.cfg, names, ctx.scene, f(ctx.radius), f(ctx.comm_range), f(ctx.horizon), f(ctx.margin),
+                      tuple(f(mission.weights[n]) for n in names), as_device_plan(plan))
+    return traj, float(j)
+
+
 def evaluate(mission: Mission, plan: Plan) -> tuple[Any, float, dict]:
     """Hard-switch rollout, objective and metrics (with the safety check) of a plan."""
-    traj = rollout(mission, plan)
-    ctx, w = context(mission), dict(mission.weights)
-    j = float(total(w, objective_terms(ctx, w, as_device_plan(plan), traj)))
+    plan = validate_plan(mission, plan)
+    traj, j = _rolled(mission, plan)
     return traj, j, hard_metrics(mission, plan, traj, j)
+
+
+def inert_padding(mission: Mission, plan: Plan, k_count: int) -> Plan:
+    """``plan`` with ``k_count`` segments: the extra ones repeat the last and start after the
+    horizon, so they never act and the rollout is exactly ``plan``'s (evaluated with the
+    compiled code of a ``k_count``-segment plan; not a valid plan to fly or export)."""
+    extra = k_count - plan.n_segments
+    end = mission.steps * mission.dt
+    return dataclasses.replace(
+        plan, switch_times=np.concatenate([plan.switch_times, end + 1.0 + np.arange(extra)]),
+        transitions=np.concatenate([plan.transitions, np.ones(extra)]),
+        leaders=np.concatenate([plan.leaders, np.repeat(plan.leaders[-1:], extra, 0)]),
+        perms=np.concatenate([plan.perms, np.repeat(plan.perms[-1:], extra, 0)]))
 
 
 def check_constraints(mission: Mission, plan: Plan) -> None:
@@ -557,7 +590,9 @@ def _best_form(mission: Mission, full: _Evaluated) -> _Evaluated:
     short = collapse(full.plan)
     if short.n_segments == full.plan.n_segments:
         return full
-    lean = _evaluated(mission, short)
+    check_constraints(mission, short)
+    traj, j = _rolled(mission, inert_padding(mission, short, full.plan.n_segments))  # no new compilation
+    lean = _Evaluated(short, traj, hard_metrics(mission, short, traj, j))
     return lean if _rank(lean.metrics) <= _rank(full.metrics) else full
 
 
@@ -591,8 +626,7 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
     say = (lambda msg: (bar.set_postfix_str(msg), bar.update(1))) if bar is not None else None
     interrupts = runtime.cooperative_interrupts()
     stop = interrupts.__enter__()  # left in the finally below, once the search is over
-    fit = functools.partial(fit_continuous, mission, iterations=iterations, seed=seed, progress=say, deadline=deadline,
-                            stop=stop)
+    fit = functools.partial(fit_continuous, mission, iterations=iterations, seed=seed, deadline=deadline, stop=stop)
     need = set(methods) | ({"fixed", "heuristic"} if "optimized" in methods else set())
     fitted: dict[str, tuple[Plan, list]] = {}  # label -> (plan, history)
     elapsed: dict[str, float] = {}
@@ -600,27 +634,33 @@ def solve(mission: Mission, methods=METHODS, *, seed: int = 0, iterations: int =
     partial: set[str] = set()  # fits a Ctrl-C cut short
     log: list = []
     schedules = {"fixed": _padded(mission, fixed_plan(mission))}
+    def fit_all(pool, starts: dict, **free):
+        """Fit the labelled start plans side by side; record each, then stop if one was cut."""
+
+        def one(label, start):
+            t, hist = time.perf_counter(), []
+            tagged = None if say is None else (lambda msg: say(f"{label}: {msg}"))
+            plan, cut = fit(start, history=hist, progress=tagged, **free)
+            return plan, hist, cut, time.perf_counter() - t
+
+        jobs = {label: pool.submit(one, label, start) for label, start in starts.items()}
+        for label, job in jobs.items():
+            plan, hist, cut, elapsed[label] = job.result()
+            fitted[label] = (plan, hist)
+            if cut:
+                partial.add(label)
+        if partial:
+            raise KeyboardInterrupt
+
     try:
-        for label in ("fixed", "heuristic"):
-            if label in need:
-                t = time.perf_counter()
-                hist: list = []
-                if label not in schedules:
-                    schedules[label] = heuristic_plan(mission)
-                plan, cut = fit(schedules[label], free_shape=False, free_switches=False, history=hist)
-                fitted[label], elapsed[label] = (plan, hist), time.perf_counter() - t
-                if cut:
-                    partial.add(label)
-                    raise KeyboardInterrupt
-        if "optimized" in methods:
-            starts, log = beam_search(mission, list(schedules.values()), beam, say, keep=BEAM_STARTS, stop=stop)
-            for i, start in enumerate(starts):
-                hist = []
-                plan, cut = fit(start, history=hist)
-                fitted[f"beam {i + 1}"] = (plan, hist)
-                if cut:
-                    partial.add(f"beam {i + 1}")
-                    raise KeyboardInterrupt
+        with concurrent.futures.ThreadPoolExecutor(FIT_THREADS) as pool:
+            if "heuristic" in need:
+                schedules["heuristic"] = heuristic_plan(mission)
+            fit_all(pool, {label: schedules[label] for label in ("fixed", "heuristic") if label in need},
+                    free_shape=False, free_switches=False)
+            if "optimized" in methods:
+                starts, log = beam_search(mission, list(schedules.values()), beam, say, keep=BEAM_STARTS, stop=stop)
+                fit_all(pool, {f"beam {i + 1}": start for i, start in enumerate(starts)})
     except KeyboardInterrupt:
         stopped = "continuous" if fitted else "search"
     finally:

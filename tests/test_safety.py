@@ -2,6 +2,7 @@
 as a good one (feasible / violations, exit 3), bounded keyframes, gates, random missions."""
 
 import dataclasses
+import importlib
 import json
 import subprocess
 import sys
@@ -21,7 +22,7 @@ from rhf_opt.environment import obstacle_distances, signed_distance
 from rhf_opt.errors import MissionError
 from rhf_opt.metrics import metrics
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.optimize import _blend_fits, collapse, fixed_plan, optimize, solve
+from rhf_opt.optimize import _blend_fits, collapse, evaluate, fixed_plan, heuristic_plan, inert_padding, optimize, solve
 from rhf_opt.plan import initial_plan
 from rhf_opt.random_missions import random_mission, to_toml
 from rhf_opt.rollout import rollout
@@ -139,6 +140,19 @@ def test_no_op_switches_are_not_reorganizations():
     assert met["n_reorganizations"] == 0 and met["switch_times_s"] == []
     assert collapse(padded).n_segments == 1
     np.testing.assert_allclose(np.asarray(rollout(m, collapse(padded)).positions), np.asarray(rollout(m, padded).positions), atol=1e-12)
+
+
+def test_inert_padding_rolls_out_exactly_the_shorter_plan():
+    # a heuristic schedule (real switches) padded with segments after the horizon: same rollout
+    # and objective as the plan itself, which is how a collapsed plan is scored without compiling
+    m = mission_from_dict(GATED)
+    plan = heuristic_plan(m)
+    padded = inert_padding(m, plan, plan.n_segments + 2)
+    assert padded.n_segments == plan.n_segments + 2
+    traj, j, _ = evaluate(m, plan)
+    traj_p, j_p = importlib.import_module("rhf_opt.optimize")._rolled(m, padded)
+    np.testing.assert_allclose(np.asarray(traj_p.positions), np.asarray(traj.positions), atol=1e-12)
+    assert j_p == pytest.approx(j, abs=1e-12)
 
 
 def test_a_relabelling_too_fast_for_the_vehicles_is_not_a_candidate():
