@@ -55,7 +55,7 @@ from .metrics import metrics as hard_metrics
 from .mission import Mission
 from .objectives import Context, active_terms, context, terms_of
 from .plan import Plan, _relabelling, blend_keeps_shape, initial_plan, keyframe_anchors, validate_plan
-from .rollout import Config, Scene, as_device_plan, config, reference_positions, simulate
+from .rollout import Config, Scene, as_device_plan, config, simulate
 from .topology import greedy_leaders, viable_role_permutations
 
 METHODS = ("fixed", "heuristic", "optimized")
@@ -165,7 +165,7 @@ def heuristic_plan(mission: Mission) -> Plan:
         return base
     switch = _switch_times(mission, base.waypoint_times, turns)
     probe = _padded(mission, base)
-    refs = reference_positions(mission, probe)
+    refs = np.asarray(_rolled(mission, probe)[0].references)
     leaders = [base.leaders[0]]
     for k, s in zip(turns, switch):
         pos = refs[int(round(s / mission.dt))]
@@ -362,23 +362,33 @@ def _unpack(theta: dict, data: _Data, st: _Static) -> Plan:
     return plan
 
 
-def _loss(theta, data: _Data, st: _Static, smoothing):
-    """Augmented Lagrangian: the objective plus sum_c (lambda_c g_c + mu_c g_c^2 / 2) of the
-    violation measures g_c (m, m/s, s; 0 when the constraint holds). Returns (value, (J, g))."""
-    plan = _unpack(theta, data, st)
-    traj = simulate(st.cfg, data.scene, plan, smoothing)
+def _measures(plan, traj, data: _Data, st: _Static):
+    """The objective J and the violation measures g (C,) (m, m/s, s; 0 when the constraint holds)."""
     ctx = Context(st.cfg, data.scene, data.radius, data.comm_range, data.horizon, data.margin)
     terms = terms_of(ctx, tuple(dict.fromkeys(st.names + st.constrained)), plan, traj)
     j = sum(w * terms[n] for n, w in zip(st.names, data.weights))
     eps = 1e-6  # sqrt of a squared shortfall, smooth at 0
     g = [jnp.sqrt(terms[c] + eps * eps) - eps for c in st.constrained]
-    g = jnp.stack(g + [jax.nn.relu(plan.waypoint_times[-1] - data.horizon + 0.25)])
+    return j, jnp.stack(g + [jax.nn.relu(plan.waypoint_times[-1] - data.horizon + 0.25)])
+
+
+def _loss(theta, data: _Data, st: _Static, smoothing):
+    """Augmented Lagrangian: the objective plus sum_c (lambda_c g_c + mu_c g_c^2 / 2) of the
+    violation measures g_c. Returns (value, (J, g))."""
+    plan = _unpack(theta, data, st)
+    j, g = _measures(plan, simulate(st.cfg, data.scene, plan, smoothing), data, st)
     return j + jnp.sum(data.multipliers * g + 0.5 * data.penalties * g * g), (j, g)
 
 
 @functools.partial(jax.jit, static_argnums=(2,))
-def _hard(theta, data, st):
-    return _loss(theta, data, st, None)[1]
+def _scored(plan: Plan, data: _Data, st: _Static):
+    """Hard-switch rollout, J and g of a plan: the one compiled scorer of a mission shape (fits'
+    checkpoints, the heuristic's references, every result)."""
+    traj = simulate(st.cfg, data.scene, plan)
+    return (traj, *_measures(plan, traj, data, st))
+
+
+_unpacked = jax.jit(_unpack, static_argnums=(2,))
 
 
 @functools.partial(jax.jit, static_argnums=(2,))
@@ -451,7 +461,7 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
     theta = _initial_theta(mission, plan, st, np.random.default_rng(seed), free_shape)
 
     def key(th):
-        j, g = _hard(th, data, st)
+        _, j, g = _scored(_unpacked(th, data, st), data, st)
         return (bool(jnp.max(g) > VIOLATION_TOL), float(j))
 
     best = (key(theta), theta)
@@ -518,19 +528,10 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
 # ----------------------------------------------------------------------------------------------
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _scored(cfg: Config, names: tuple[str, ...], scene: Scene, radius, comm_range, horizon, margin, weights, plan):
-    """Hard-switch rollout and objective in one compiled call (not op by op)."""
-    traj = simulate(cfg, scene, plan)
-    terms = terms_of(Context(cfg, scene, radius, comm_range, horizon, margin), names, plan, traj)
-    return traj, sum(w * terms[n] for n, w in zip(names, weights))
-
-
 def _rolled(mission: Mission, plan: Plan) -> tuple[Any, float]:
-    ctx, names = context(mission), active_terms(mission.weights)
-    f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731
-    traj, j = _scored(ctx.cfg, names, ctx.scene, f(ctx.radius), f(ctx.comm_range), f(ctx.horizon), f(ctx.margin),
-                      tuple(f(mission.weights[n]) for n in names), as_device_plan(plan))
+    """Trajectory and hard-switch objective of a (validated) plan."""
+    st = _static(mission, plan)
+    traj, j, _ = _scored(as_device_plan(plan), _data(mission, plan, st, False, False), st)
     return traj, float(j)
 
 

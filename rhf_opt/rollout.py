@@ -425,18 +425,6 @@ def rollout(mission: Mission, plan: Plan, *, switch_smoothing: float | None = No
     return _simulate_jit(cfg, sc, as_device_plan(plan, dtype), smoothing, ie, dist, switch_smoothing is not None)
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _references_jit(cfg, sc, plan):
-    return references(cfg, sc, plan)[1]
-
-
-def reference_positions(mission: Mission, plan: Plan) -> np.ndarray:
-    """The reference positions (T, n, d) of ``plan`` (validated first), without a rollout."""
-    plan = validate_plan(mission, plan)
-    sc = scene(mission)
-    return np.asarray(_references_jit(config(mission), sc, as_device_plan(plan, sc.nominal.dtype)))
-
-
 def _checked(x, shape, name, dtype):
     a = np.asarray(x, dtype=np.float64)
     if a.shape != shape:
