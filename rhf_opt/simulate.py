@@ -1,6 +1,8 @@
 """Closed loop: leaders track the plan, followers compute their targets online from the leaders'
 *measured* states through the current stress (MODEL.md section 4), a controller (MPC or PD) per
-step, a double-integrator plant with seeded wind gusts and position noise.
+step, a double-integrator plant with seeded wind gusts and position noise. Each drone estimates
+the gust acting on it from the velocity change its command does not explain (a disturbance
+observer, :func:`observe_gust`) and subtracts the estimate from its command.
 
 Follower i's reference over the horizon is ``sum_j w_ij (p_j,measured + (p*_j(t+k) - p*_j(t)))``:
 the leaders' measured positions carried forward by their planned motion, through the follower
@@ -32,6 +34,19 @@ FALLBACK = {"casadi_rti": "casadi", "casadi": "osqp", "osqp": "pd", "pd": None}
 DIVERGENCE_M = 3.0
 #: Solves slower than this (s per drone) are over budget; this many in a row hand over.
 SOLVE_BUDGET_S, OVER_BUDGET_STEPS = 0.25, 5
+
+
+#: Time constant (s) of the gust observer's low-pass filter.
+OBSERVER_TAU = 0.2
+
+
+def observe_gust(g_hat, v, v1, a, dt: float, max_speed: float):
+    """One step of each drone's gust observer (a first-order disturbance observer): the velocity
+    change its command does not explain, low-passed over ``OBSERVER_TAU``. Held while the speed
+    limit acts, since saturation is not wind. Without wind it stays at 0."""
+    free = np.linalg.norm(v1, axis=1) < max_speed * (1 - 1e-9)
+    seen = (v1 - v) / dt - a
+    return np.where(free[:, None], g_hat + dt / (dt + OBSERVER_TAU) * (seen - g_hat), g_hat)
 
 
 def follower_references(formation, p_meas, v_meas, p_ref, v_ref):
@@ -104,6 +119,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     off_plan = DIVERGENCE_M + float(np.linalg.norm(offset, axis=1).max())
     floor = float(mission.environment.bounds[0]) - mission.vehicle.radius
     fallbacks, divergences, over_budget, settle_until = [], 0, 0, 0.0
+    g_hat = np.zeros((n, d))  # each drone's estimate of the gust acting on it
     pos, vel, acc, times, ferr = [p.copy()], [v.copy()], [], [], [np.zeros(n)]
     failures = 0
     last = p_ref.shape[0] - 1
@@ -145,8 +161,10 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
             failures += not ok
             if lost:
                 a[failure.agent] = -mission.gains.kv_leader * v[failure.agent]  # brake to a hover
-            a = clip_norm(a, mission.vehicle.max_accel)
+            # compensate the estimated gust, within the vehicle's acceleration limit
+            a = clip_norm(a - g_hat, mission.vehicle.max_accel)
             v1 = clip_norm(v + (a + gusts[k]) * dt, mission.vehicle.max_speed)
+            g_hat = observe_gust(g_hat, v, v1, a, dt, mission.vehicle.max_speed)
             p = p + 0.5 * (v + v1) * dt
             acc.append((v1 - v) / dt)
             v = v1

@@ -6,7 +6,7 @@ from rhf_opt import Formation, named_shape
 from rhf_opt.control import LinearMPC
 from rhf_opt.errors import MissionError
 from rhf_opt.plan import initial_plan
-from rhf_opt.simulate import Disturbance, follower_references, simulate
+from rhf_opt.simulate import Disturbance, follower_references, observe_gust, simulate
 
 
 def test_qp_step_matches_dense_kkt_solution():
@@ -132,3 +132,18 @@ def test_osqp_separation_stays_feasible_from_a_bad_start(small_mission):
     # drones start 1 m off their slots (closer than the separation to each other in places)
     _, met = simulate(small_mission, plan, "osqp", Disturbance(initial_error=1.0), seed=3, steps=150)
     assert met["solver_failures"] == 0 and not met["diverged"]
+
+
+def test_a_steady_wind_is_observed_and_compensated(small_mission):
+    # a constant 1.5 m/s^2 push along x: plain PD would settle kp-proportionally off the plan
+    # (1.5 / kp m); the gust observer learns the push and the drones stay on their references
+    m = small_mission
+    steps = m.steps
+    push = np.zeros((steps, m.n, m.d))
+    push[..., 0] = 1.5
+    traj, met = simulate(m, initial_plan(m), "pd", gusts=push, initial_offset=np.zeros((m.n, m.d)))
+    err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
+    assert err[steps // 2:].max() < 0.1 * 1.5 / m.gains.kp_leader
+    assert not met["diverged"]
+    est = observe_gust(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[0.1, 0.0]]), np.zeros((1, 2)), 0.1, 10.0)
+    assert est[0, 0] > 0 and est[0, 1] == 0  # an unexplained velocity change is read as a gust
