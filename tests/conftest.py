@@ -1,10 +1,20 @@
 import os
+from pathlib import Path
 
-import numpy as np
-import pytest
-from hypothesis import HealthCheck, settings
+# One persistent XLA compilation cache for every process of a test run (the xdist workers and the
+# CLI subprocesses they start inherit it): the same mission shapes are compiled once, not once per
+# process. It lives in .pytest_cache (never committed: a clean checkout starts cold). Keyed by the
+# program, the flags and the JAX version, so a stale entry is never used.
+# Level 3 silences XLA:CPU's notice on each load that tuning pseudo-features differ (same machine).
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "xla"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
-from rhf_opt import runtime
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+from rhf_opt import runtime  # noqa: E402
 
 runtime.configure()  # the same process set-up as the CLI: float64, XLA CPU flags
 
