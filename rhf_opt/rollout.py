@@ -181,27 +181,54 @@ def _leader_mix(wn, select_t, x):
 
 
 def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, select_t, mask, heard=None):
-    """Commanded accelerations (n, d[, B]) of all agents under one segment's roles, and the
-    followers' targets (n, 3d[, B]) as heard.
+    """Commanded accelerations (n, d[, B]) of all agents under one segment's roles, the
+    followers' targets (n, 3d[, B]) as heard, and what ``heard`` returned besides.
 
     Batch-last layout: states are (n, d) or (n, d, B), and role arrays carry the same trailing
     batch axis or none (broadcast). ``select_t`` (n, n_l[, B]) is the transposed one-hot
     selection of the leaders, ``wn`` (n, n_l[, B]) the follower weights (see :func:`role_maps`),
     ``mask`` (n[, B]) the leader mask. The weighted sums are fused broadcast-and-sums,
     O(n n_l d B): on CPU several times cheaper inside the loop than dots or gathers.
-    ``heard(x)`` maps the broadcast states x = [p, v, a_lead] (n, 3d[, B]) to what each follower
-    hears of its leaders (failures, dropouts); the default is everything, live.
+    ``heard(x)`` maps the broadcast states x = [p, v, a_lead] (n, 3d[, B]) to (what each follower
+    hears of its leaders, anything else) (failures, dropouts); the default is everything, live.
     """
     a_lead = saturate(ar + cfg.kp_leader * (pr - p) + cfg.kv_leader * (vr - v), cfg.max_accel, axis=1)
     x = jnp.concatenate([p, v, a_lead], axis=1)
-    target = _leader_mix(wn, select_t, x) if heard is None else heard(x)
+    target, extra = (_leader_mix(wn, select_t, x), None) if heard is None else heard(x)
     d = p.shape[1]
     a_fol = (
         cfg.kp_follower * (target[:, :d] - p)
         + cfg.kv_follower * (target[:, d : 2 * d] - v)
         + target[:, 2 * d :]
     )
-    return jnp.where(jnp.expand_dims(mask, 1) > 0, a_lead, saturate(a_fol, cfg.max_accel, axis=1)), target
+    return jnp.where(jnp.expand_dims(mask, 1) > 0, a_lead, saturate(a_fol, cfg.max_accel, axis=1)), target, extra
+
+
+class Carry(NamedTuple):
+    """The scan's state (batch-last, as the states)."""
+
+    p: jax.Array  # (n, d[, B]) positions
+    v: jax.Array  # (n, d[, B]) velocities
+    held: jax.Array  # (n, 3d[, B]) each agent's last broadcast [p, v, a_lead] (frozen once it failed)
+    stale: jax.Array  # (n, 3d[, B]) the broadcasts last heard by every follower (before a dropout)
+    age: jax.Array  # (1, 1[, B]) seconds since ``stale`` was heard, minus one step
+
+
+def _hear(cfg: Config, x, carry: Carry, wn, sel, alive, listening):
+    """What followers hear of their leaders this step, and the communication state after it: a
+    failed agent's last broadcast is held; a follower whose link is down dead-reckons the leader
+    states it last heard (``age + dt`` old) at constant velocity."""
+    d = cfg.d
+    held = jnp.where(alive > 0, x, carry.held)
+    live = _leader_mix(wn, sel, held)
+    vel = carry.stale[:, d : 2 * d]
+    reckoned = jnp.concatenate([carry.stale[:, :d] + vel * (carry.age + cfg.dt), vel, jnp.zeros_like(vel)], 1)
+    old = _leader_mix(wn, sel, reckoned)
+    listen = jnp.expand_dims(listening, 1) > 0
+    everyone = jnp.all(listen, axis=0, keepdims=True)
+    stale = jnp.where(everyone, held, carry.stale)
+    age = jnp.where(everyone, 0.0, carry.age + cfg.dt)
+    return jnp.where(listen, live, old), (held, stale, age)
 
 
 class Prepared(NamedTuple):
@@ -290,31 +317,16 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
     # One (n, F[, B]) slab per step: a single slice per step in the loop.
     slab = jnp.concatenate(columns, axis=2)
 
-    def body(state, x):
-        p, v, held, stale, age = state
+    def body(carry: Carry, x):
         x, dist = x
+        p, v = carry.p, carry.v
         c = 3 * d
         wn, sel, mask = x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l]
+        hear = None
         if events is not None:
             alive, listening = x[:, c + 2 * n_l + 1 : c + 2 * n_l + 2], x[:, c + 2 * n_l + 2]
-
-            def hear(xb):
-                # a failed agent's last broadcast is held; a follower whose link is down
-                # dead-reckons the leader states it last heard (age + dt old) at constant velocity
-                nonlocal held, stale, age
-                held = jnp.where(alive > 0, xb, held)
-                live = _leader_mix(wn, sel, held)
-                vel = stale[:, d : 2 * d]
-                reckoned = jnp.concatenate([stale[:, :d] + vel * (age + cfg.dt), vel, jnp.zeros_like(vel)], 1)
-                old = _leader_mix(wn, sel, reckoned)
-                listen = jnp.expand_dims(listening, 1) > 0
-                everyone = jnp.all(listen, axis=0, keepdims=True)
-                stale = jnp.where(everyone, held, stale)
-                age = jnp.where(everyone, 0.0, age + cfg.dt)
-                return jnp.where(listen, live, old)
-
-        a, target = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask,
-                                   hear if events is not None else None)
+            hear = functools.partial(_hear, cfg, carry=carry, wn=wn, sel=sel, alive=alive, listening=listening)
+        a, target, comms = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask, hear)
         # formation error against the leaders' actual positions (not what a follower heard)
         err = _safe_norm(p - (target[:, :d] if events is None else _leader_mix(wn, sel, p)), axis=1)
         if events is not None:
@@ -323,14 +335,15 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
             a = a + dist
         v1 = _plant_velocity(cfg, v, a)
         p1 = p + 0.5 * (v + v1) * cfg.dt
-        return (p1, v1, held, stale, age), jnp.concatenate([p1, v1, err], 1)
+        kept = (carry.held, carry.stale, carry.age) if comms is None else comms
+        return Carry(p1, v1, *kept), jnp.concatenate([p1, v1, err], 1)
 
     # Recompute each step in the backward pass instead of stacking every intermediate: fewer,
     # larger kernels per step (measured faster for value-and-gradient on CPU).
     body = jax.checkpoint(body, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
     zeros = jnp.zeros_like(p0)
     broadcast0 = jnp.concatenate([p0, zeros, zeros], axis=1)
-    state0 = (p0, zeros, broadcast0, broadcast0, jnp.zeros_like(p0[:1, :1]))
+    state0 = Carry(p0, zeros, broadcast0, broadcast0, jnp.zeros_like(p0[:1, :1]))
     _, out = jax.lax.scan(body, state0, (slab, disturbance), unroll=cfg.unroll)
     return out
 
