@@ -196,7 +196,7 @@ TIMING_ITERATIONS = 30
 
 def _cmd_montecarlo(args) -> int:
     mission = load_mission(args.mission)
-    kind = args.failure or (mission.failure[0] if mission.failure else "leader")
+    kind = args.failure or (mission.failure.kind if mission.failure else "leader")
     out = prepare_output(args.out, args.force, files=("montecarlo.json", "recovery_times.png"))
     if args.plan:
         plan = read_plan(args.plan, mission)

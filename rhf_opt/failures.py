@@ -24,25 +24,13 @@ import numpy as np
 
 from .affine import affine_rank
 from .errors import FormationError
-from .mission import Mission
+from .mission import Failure, Mission
 from .objectives import context, objective_terms, total
 from .plan import Plan
 from .rollout import Events, as_device_plan, simulate_batch
 from .topology import greedy_leaders
 
 KINDS = ("leader", "follower", "dropout")
-
-
-@dataclasses.dataclass(frozen=True)
-class Failure:
-    kind: str  # "leader", "follower" (the agent stops) or "dropout" (its link is down)
-    agent: int
-    time: float
-    duration: float = 0.0  # dropout length (s)
-
-    @property
-    def loses_agent(self) -> bool:
-        return self.kind != "dropout"
 
 
 def segment_at(plan: Plan, t: float) -> int:

@@ -47,6 +47,22 @@ MAX_COORDINATE = 1e6
 
 
 @dataclasses.dataclass(frozen=True)
+class Failure:
+    """An agent's failure: ``leader`` or ``follower`` (the agent stops: it brakes to a hover and
+    falls silent) or ``dropout`` (its link is down for ``duration`` s). In a mission's
+    ``[failure]`` table ``agent = -1`` means any agent of that kind, drawn per run."""
+
+    kind: str
+    agent: int
+    time: float
+    duration: float = 0.0  # dropout length (s)
+
+    @property
+    def loses_agent(self) -> bool:
+        return self.kind != "dropout"
+
+
+@dataclasses.dataclass(frozen=True)
 class Vehicle:
     max_speed: float = 1.9  # m/s, the paper's drones
     max_accel: float = 4.0  # m/s^2
@@ -98,7 +114,7 @@ class Mission:
     heartbeat_timeout: float = 0.2
     waypoint_tolerance: float = 1.0  # m: the formation's centroid "reaches" a waypoint within it
     optimize_shape: bool = True  # may the optimizer change the shape keyframes?
-    failure: tuple = ()  # (kind, time, agent or -1 for any, duration) of a scripted failure
+    failure: Failure | None = None  # the mission's scripted failure
     scale: tuple[float, float] = (0.5, 1.5)  # bounds on the singular values of optimized keyframes
     obstacle_names: tuple[str, ...] = ()  # one per obstacle, in Environment order (spheres, cylinders, boxes, hoops)
     gates: tuple[tuple[float, ...], ...] = ()  # centres of the gates and hoops (shape keyframes may sit there)
@@ -430,7 +446,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         weights[k] = ob.number(k, nonneg=True)
     ob.check_unknown(set(DEFAULT_WEIGHTS))
 
-    failure = ()
+    failure = None
     if "failure" in data:
         fa = rd.table("failure")
         kind_f = fa.get("kind")
@@ -442,7 +458,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         agent = fa.number("agent", -1, integer=True)
         if not -1 <= agent < n:
             raise fa.fail("agent", f"= {agent}: expected an agent index in 0..{n - 1} (or omit it)")
-        failure = (kind_f, t_f, agent, fa.number("duration", 2.0, positive=True))
+        failure = Failure(kind_f, agent, t_f, fa.number("duration", 2.0, positive=True))
         fa.check_unknown({"kind", "time", "agent", "duration"})
     env, names, gates = _obstacles(rd, d, wps)
     inside = np.asarray(signed_distance(env, wps)) < vehicle.radius

@@ -153,3 +153,12 @@ def test_nearly_collinear_leaders_are_refused_by_their_gain():
     with pytest.raises(FormationError, match="follower map's gain is .* 1 mm of leader error"):
         Formation.create(r, [0, 1, 2])
     assert np.linalg.norm(Formation.create(r, [0, 3, 4]).follower_map, 2) < 1e3
+
+
+def test_a_scripted_failure_is_a_failure():
+    from rhf_opt.failures import Failure
+    from rhf_opt.mission import load_mission
+
+    m = load_mission(ROOT / "problems" / "leader_failure.toml")
+    assert isinstance(m.failure, Failure) and m.failure.kind == "leader" and m.failure.loses_agent
+    assert load_mission(ROOT / "problems" / "hoop.toml").failure is None
