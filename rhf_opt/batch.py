@@ -34,12 +34,12 @@ def _summary(ctx: Context, weights: tuple, plan, traj) -> dict:
     terms = objective_terms(ctx, w, plan, traj)
     pos = traj.positions
     lengths = jnp.sum(jnp.linalg.norm(jnp.diff(pos, axis=0), axis=-1), axis=0)
-    iu = jnp.triu_indices(ctx.cfg.n, 1)
+    iu = np.triu_indices(ctx.cfg.n, 1)  # static indices (no traced float64 mask)
     sep = jnp.min(jnp.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)) - 2 * ctx.radius
     env = ctx.scene.environment
     # no obstacles (known from the shapes): skip a reduction XLA would constant-fold at length
     empty = all(x.shape[0] == 0 for x in (env.spheres, env.cylinders, env.boxes, env.hoops)) and ctx.cfg.d == 2
-    clear = jnp.inf if empty else jnp.min(signed_distance(env, pos)) - ctx.radius
+    clear = jnp.full((), jnp.inf, pos.dtype) if empty else jnp.min(signed_distance(env, pos)) - ctx.radius
     out = {f"term_{k}": v for k, v in terms.items()}
     out.update(
         objective=total(w, terms),

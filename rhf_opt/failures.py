@@ -148,7 +148,7 @@ def outcome(mission: Mission, plan, traj, alive_final, t_fail, t_detect) -> dict
     last_bad = jnp.max(jnp.where(bad, t, -1.0))
     recovery = jnp.maximum(t_detect - t_fail, jnp.where(last_bad < 0, 0.0, last_bad + mission.dt - t_fail))
     settled = last_bad < t[-1] - 2.0  # error back under the threshold for the last 2 s at least
-    iu = jnp.triu_indices(mission.n, 1)
+    iu = np.triu_indices(mission.n, 1)
     both = surv[iu[0]] * surv[iu[1]]
     dist = jnp.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)
     collide = jnp.any((dist < 2 * mission.vehicle.radius) & (both > 0))

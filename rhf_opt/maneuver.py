@@ -98,7 +98,7 @@ def heading(db, db_ahead):
     [t_0 + HEADING_LOOKAHEAD, t_W - HEADING_LOOKAHEAD]: their sum has the direction of db/dt
     while the formation moves, and stays defined (and continuous) at rest at both ends.
     """
-    u = db[:, :2] + db_ahead[:, :2] + jnp.array([1e-9, 0.0])
+    u = db[:, :2] + db_ahead[:, :2] + jnp.array([1e-9, 0.0], db.dtype)  # the grid's dtype (float32 stays float32)
     return u / jnp.sqrt(jnp.sum(u**2, -1, keepdims=True))
 
 

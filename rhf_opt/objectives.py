@@ -112,7 +112,7 @@ def clearance(ctx, plan, traj):
 def _pairwise(traj, cfg):
     stride = max(1, cfg.steps // SEPARATION_SAMPLES)
     p = traj.positions[::stride]
-    iu = jnp.triu_indices(cfg.n, 1)
+    iu = np.triu_indices(cfg.n, 1)  # static indices (no traced float64 mask)
     return _norm(p[:, iu[0]] - p[:, iu[1]])
 
 
@@ -143,7 +143,7 @@ def distortion(ctx, plan, traj):
     s = plan.shape_keys
     g = jnp.swapaxes(s, 1, 2) @ s
     iso = jnp.trace(g, axis1=1, axis2=2) / s.shape[-1]
-    dev = g - iso[:, None, None] * jnp.eye(s.shape[-1])
+    dev = g - iso[:, None, None] * jnp.eye(s.shape[-1], dtype=s.dtype)
     # log(iso)/2 is the log of the keyframe's RMS scale: shrinking the shape is distortion too
     return jnp.mean(jnp.sqrt(jnp.sum(dev**2, (1, 2)) + 1e-12) / (iso + 1e-9) + (0.5 * jnp.log(iso + 1e-9)) ** 2)
 

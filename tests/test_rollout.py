@@ -175,3 +175,23 @@ def test_rollout_input_errors(small_mission):
         rollout(m, bad)
     with pytest.raises(MissionError, match="nothing is batched"):
         evaluate_batch(m, plan)
+
+
+def test_a_float32_batch_computes_in_float32(small_mission, monkeypatch):
+    # under x64 a stray float64 constant would promote the whole "float32" batch to float64: the
+    # compiled batch may hold no float64 array (weak scalar literals are cast where they are used)
+    import importlib
+    import re
+
+    batch = importlib.import_module("rhf_opt.batch")
+    real, seen = batch._batched, {}
+
+    def spy(*args):
+        seen["hlo"] = real.lower(*args).as_text()
+        return real(*args)
+
+    monkeypatch.setattr(batch, "_batched", spy)
+    plan = initial_plan(small_mission)
+    out = batch.evaluate_batch(small_mission, [plan, plan], dtype=jnp.float32)
+    assert out["objective"].dtype == np.float32
+    assert re.search(r"tensor<[0-9x]+xf64>", seen["hlo"]) is None
