@@ -32,6 +32,8 @@ CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
 FALLBACK = {"casadi_rti": "casadi", "casadi": "osqp", "osqp": "pd", "pd": None}
 #: A drone farther than this (m) from its planned position, beyond its initial error, has left the plan.
 DIVERGENCE_M = 3.0
+#: A drone still this far (m) from its planned position at the end has not flown the plan.
+FINAL_M = 1.0
 #: Solves slower than this (s per drone) are over budget; this many in a row hand over.
 SOLVE_BUDGET_S, OVER_BUDGET_STEPS = 0.25, 5
 
@@ -203,7 +205,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     )
     final = np.linalg.norm(np.asarray(pos[-1]) - p_ref[T - 1], axis=1)[np.asarray(alive_t[-1])]
     below = d == 3 and bool(np.any(np.array(pos)[..., -1] < floor))
-    diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or final.max(initial=0.0) > off_plan)
+    diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or final.max(initial=0.0) > FINAL_M)
     sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
     met = hard_metrics(sub, plan, traj)
     lead_mask = np.asarray(ref.leader_mask)[:T] > 0.5
