@@ -36,6 +36,8 @@ DIVERGENCE_M = 3.0
 FINAL_M = 1.0
 #: Solves slower than this (s per drone) are over budget; this many in a row hand over.
 SOLVE_BUDGET_S, OVER_BUDGET_STEPS = 0.25, 5
+#: This many failed solves in a row hand over too (a controller that only brakes is lost).
+FAILING_STEPS = 5
 
 
 #: Time constant (s) of the gust observer's low-pass filter.
@@ -120,7 +122,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     # the loop has left its plan when a drone is this far off (its initial error allowed for)
     off_plan = DIVERGENCE_M + float(np.linalg.norm(offset, axis=1).max())
     floor = float(mission.environment.bounds[0]) - mission.vehicle.radius
-    fallbacks, divergences, over_budget, settle_until = [], 0, 0, 0.0
+    fallbacks, divergences, over_budget, failing, settle_until = [], 0, 0, 0, 0.0
     g_hat = np.zeros((n, d))  # each drone's estimate of the gust acting on it
     pos, vel, acc, times, ferr = [p.copy()], [v.copy()], [], [], [np.zeros(n)]
     failures = 0
@@ -161,6 +163,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
                 ok = False
                 a = np.asarray(pd(meas_p, v, pr, vr, ar)[0])  # never fly a non-finite command
             failures += not ok
+            failing = 0 if ok else failing + 1
             if lost:
                 a[failure.agent] = -mission.gains.kv_leader * v[failure.agent]  # brake to a hover
             # compensate the estimated gust, within the vehicle's acceleration limit
@@ -180,15 +183,16 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
             err = np.linalg.norm(p - p_ref[min(k + 1, last)], axis=1)[alive]
             bad = (not np.all(np.isfinite(p)) or err.max(initial=0.0) > off_plan
                    or (d == 3 and bool(np.any(p[alive, -1] < floor))))
-            slow = over_budget >= OVER_BUDGET_STEPS
-            if (bad or slow) and t >= settle_until:
+            slow, lost = over_budget >= OVER_BUDGET_STEPS, failing >= FAILING_STEPS
+            if (bad or slow or lost) and t >= settle_until:
                 divergences += 1
                 nxt = FALLBACK[ctrl.name]
                 if nxt is not None:
-                    fallbacks.append({"time_s": round(t + dt, 4), "from": ctrl.name, "to": nxt,
-                                      "reason": "over its time budget" if slow and not bad else "left the plan"})
+                    reason = ("left the plan" if bad else "over its time budget" if slow
+                              else f"its solver failed {FAILING_STEPS} times in a row")
+                    fallbacks.append({"time_s": round(t + dt, 4), "from": ctrl.name, "to": nxt, "reason": reason})
                     ctrl = make_controller(nxt, mission, horizon)
-                    over_budget = 0
+                    over_budget = failing = 0
                 settle_until = t + 1.0  # give the new controller a second before judging again
             alive_t.append(alive)
     except KeyboardInterrupt:  # Ctrl-C: stop here and report the flight so far

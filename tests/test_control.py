@@ -147,3 +147,25 @@ def test_a_steady_wind_is_observed_and_compensated(small_mission):
     assert not met["diverged"]
     est = observe_gust(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[0.1, 0.0]]), np.zeros((1, 2)), 0.1, 10.0)
     assert est[0, 0] > 0 and est[0, 1] == 0  # an unexplained velocity change is read as a gust
+
+
+def test_a_solver_that_keeps_failing_hands_over(small_mission, monkeypatch):
+    # an MPC whose every solve fails (it only brakes) is lost long before its drones are 3 m off
+    import importlib
+
+    sim = importlib.import_module("rhf_opt.simulate")
+    real = sim.make_controller
+
+    class Failing:
+        name = "osqp"
+
+        def __call__(self, p, v, p_ref, v_ref, a_ref):
+            return -v, False
+
+    monkeypatch.setattr(sim, "make_controller", lambda name, mission, horizon=20:
+                        Failing() if name == "osqp" else real(name, mission, horizon))
+    _, met = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
+    first = met["fallbacks"][0]
+    assert first["to"] == "pd" and "failed 5 times in a row" in first["reason"]
+    assert first["time_s"] <= 6 * small_mission.dt + 1e-9
+    assert met["solver_failures"] == sim.FAILING_STEPS and not met["diverged"]
