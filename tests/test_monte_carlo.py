@@ -40,6 +40,7 @@ def test_follower_loss_and_dropout_keep_flying():
         assert out["reorganize"]["success_rate"] >= 0.75, (kind, out)
 
 
+@pytest.mark.slow  # 2-3 min: without --plan it fits the timing first (a compilation) in a subprocess
 def test_montecarlo_cli_on_bundled_failure_mission(tmp_path):
     out = tmp_path / "mc"
     res = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "montecarlo", str(ROOT / "problems" / "leader_failure.toml"),
