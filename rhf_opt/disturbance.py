@@ -40,6 +40,19 @@ class Disturbance:
                 raise MissionError(f"disturbance.{name} = {val!r} must be {bound}")
 
 
+def initial_offsets(rng: np.random.Generator, starts: np.ndarray, scale: float, floor: float = -np.inf) -> np.ndarray:
+    """Gaussian initial position errors (standard deviation ``scale`` m per axis) of ``starts``
+    (..., n, d). In 3D an error that would put a start below ``floor`` is mirrored upwards (that
+    drone starts higher than planned instead): a start under the floor is a crash, not an initial
+    error. The draws are those of ``rng.standard_normal(starts.shape)``, whatever is mirrored."""
+    starts = np.asarray(starts, dtype=np.float64)
+    offsets = scale * rng.standard_normal(starts.shape)
+    if starts.shape[-1] == 3:
+        up = offsets[..., 2]
+        offsets[..., 2] = np.where(starts[..., 2] + up < floor, np.abs(up), up)
+    return offsets
+
+
 def gusts(rng: np.random.Generator, shape: tuple[int, ...], dt: float, strength: float,
           tau: float = 2.0) -> np.ndarray:
     """Ornstein-Uhlenbeck gusts of ``shape`` = (steps, ...), time along axis 0, starting at 0.

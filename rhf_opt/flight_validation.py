@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .disturbance import gusts
+from .disturbance import gusts, initial_offsets
 from .errors import MissionError
 from .io import atomic_write_text, flight_samples, prepare_output, read_run, write_json
 
@@ -33,6 +33,7 @@ DRONES = ("cf2x_L250", "cf2x_P250", "cf2x_T350", "cf21B_500")
 CONTROL_HZ, PHYSICS_HZ = 100, 500
 HOVER_S = 2.0
 WIND_TIME_S = 2.0  # correlation time of the Ornstein-Uhlenbeck gusts, as in the closed loop
+GROUND_CLEARANCE_M = 0.1  # an initial error never starts a drone lower than this
 FLOOR_M = 0.02  # a drone this close to the ground while its plan is in the air has crashed
 FLOWN_COLUMNS = ["t", "agent", "x", "y", "z", "vx", "vy", "vz"]
 _WORKER = Path(__file__).with_name("_crazyflow_worker.py")
@@ -125,8 +126,8 @@ def validate(run_dir, out, *, sim: str = "crazyflow", drone: str = "cf2x_L250", 
     n = pos.shape[1]
     ticks, ref = _references(t, pos, vel, acc)
     rng = np.random.default_rng(seed)
-    start = pos[0][None] + initial_error * rng.standard_normal((worlds, n, 3))
-    start[..., 2] = np.maximum(start[..., 2], 0.1)
+    starts = np.broadcast_to(pos[0], (worlds, n, 3))
+    start = starts + initial_offsets(rng, starts, initial_error, GROUND_CLEARANCE_M)
     payload = dict(ref=ref, start=start, gust=gusts(rng, (len(ticks), worlds, n, 3), 1.0 / CONTROL_HZ, wind, WIND_TIME_S), drone=drone,
                    control_hz=CONTROL_HZ, physics_hz=PHYSICS_HZ, hover_ticks=int(HOVER_S * CONTROL_HZ))
     res = _run_worker(python or sys.executable, payload)

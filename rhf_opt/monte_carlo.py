@@ -23,13 +23,14 @@ import zlib
 import jax.numpy as jnp
 import numpy as np
 
-from .disturbance import Disturbance, gusts
+from .disturbance import Disturbance, gusts, initial_offsets
 from .errors import FormationError, MissionError
 from .failures import KINDS, Failure, best_survivor_set, detection_time, evaluator, outcome, score_batch, \
     segment_at, with_failure, with_noop_switch
 from .formation import Formation
 from .mission import Mission
 from .plan import Plan, validate_plan
+from .rollout import planned_start
 from .simulate import CONTROLLERS, simulate
 
 FAILURE_KINDS = ("none", *KINDS)
@@ -60,6 +61,7 @@ def sample_scenarios(mission: Mission, plan: Plan, kind: str, seed: int, indices
     """Scenarios ``indices`` of (mission, kind, seed); see the module doc."""
     check_kind(kind)
     end = float(plan.waypoint_times[-1])
+    start, floor = planned_start(mission, plan), float(mission.environment.bounds[0]) + mission.vehicle.radius
     out = []
     for k in indices:
         rng = _rng(seed, mission, kind, k, _EVENTS)
@@ -74,7 +76,7 @@ def sample_scenarios(mission: Mission, plan: Plan, kind: str, seed: int, indices
                                    "(every agent leads); use failure = 'leader'")
             duration = float(rng.uniform(1.0, 3.0)) if kind == "dropout" else 0.0
             failure = Failure(kind, pool[int(rng.integers(len(pool)))], t_f, duration)
-        out.append(Scenario(int(k), kind, failure, initial_error * rng.standard_normal((mission.n, mission.d))))
+        out.append(Scenario(int(k), kind, failure, initial_offsets(rng, start, initial_error, floor)))
     return out
 
 

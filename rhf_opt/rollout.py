@@ -438,6 +438,18 @@ def rollout(mission: Mission, plan: Plan, *, switch_smoothing: float | None = No
     return _simulate_jit(cfg, sc, as_device_plan(plan, dtype), smoothing, ie, dist, switch_smoothing is not None)
 
 
+@functools.partial(jax.jit, static_argnames="cfg")
+def _start(cfg, sc, plan):
+    return references(cfg._replace(steps=0), sc, plan)[1][0]
+
+
+def planned_start(mission: Mission, plan: Plan) -> np.ndarray:
+    """Every agent's reference position at t = 0 (n, d), without a rollout."""
+    plan = validate_plan(mission, plan)
+    sc = scene(mission)
+    return np.asarray(_start(config(mission), sc, as_device_plan(plan, sc.nominal.dtype)))
+
+
 def _checked(x, shape, name, dtype):
     a = np.asarray(x, dtype=np.float64)
     if a.shape != shape:

@@ -19,7 +19,7 @@ import numpy as np
 
 from .control import LinearMPC, PDTracker
 from .control.pd import clip_norm
-from .disturbance import Disturbance, gusts as ou_gusts
+from .disturbance import Disturbance, gusts as ou_gusts, initial_offsets
 from .errors import MissionError
 from .failures import best_survivor_set, with_failure
 from .metrics import metrics as hard_metrics
@@ -114,14 +114,15 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     total = mission.steps if steps is None else min(steps, mission.steps)
     n, d, dt = mission.n, mission.d, mission.dt
     rng = np.random.default_rng(seed)
-    offset = dist.initial_error * rng.standard_normal((n, d)) if initial_offset is None else np.asarray(initial_offset)
+    floor = float(mission.environment.bounds[0]) - mission.vehicle.radius
+    offset = (initial_offsets(rng, p_ref[0], dist.initial_error, floor + 2 * mission.vehicle.radius)
+              if initial_offset is None else np.asarray(initial_offset))
     if gusts is None:
         gusts = ou_gusts(rng, (total, n, d), dt, dist.wind, dist.wind_time)
     p = p_ref[0] + offset
     v = np.zeros((n, d))
     # the loop has left its plan when a drone is this far off (its initial error allowed for)
     off_plan = DIVERGENCE_M + float(np.linalg.norm(offset, axis=1).max())
-    floor = float(mission.environment.bounds[0]) - mission.vehicle.radius
     fallbacks, divergences, over_budget, failing, settle_until = [], 0, 0, 0, 0.0
     g_hat = np.zeros((n, d))  # each drone's estimate of the gust acting on it
     pos, vel, acc, times, ferr = [p.copy()], [v.copy()], [], [], [np.zeros(n)]

@@ -46,7 +46,7 @@ def bench_mission(steps: int, nominal=None, n_leaders=3):
         "name": "bench",
         "formation": {"shape": "pentagon", "size": 1.2, "rotate_deg": 90.0, "leaders": n_leaders},
         "time": {"dt": 0.01, "horizon": steps * 0.01},
-        "route": {"waypoints": route, "speed": 1.2},
+        "route": {"waypoints": route, "speed": 1.5},
         "reorganization": {"max": 3, "switch_times": [8.0, 16.0, 26.0]},
         "obstacles": [{"type": "cylinder", "center": [c, 5.0], "radius": 0.4} for c in (4.0, 8.0, 14.0)],
         "objective": {"front": 1.0, "path_length_std": 1.0},
@@ -193,7 +193,7 @@ def main() -> None:
     scaling = {}
     rng = np.random.default_rng(1)
     for n in (5, 20, 50, 100):
-        nominal = None if n == 5 else rng.uniform(-0.6 * np.sqrt(n), 0.6 * np.sqrt(n), size=(n, 2))
+        nominal = None if n == 5 else _jittered_grid(rng, n)
         mn = bench_mission(steps, nominal)
         scaling[str(n)] = median_s(jax.jit(loss_fn(mn)), as_device_plan(bench_plan(mn)),
                                    free if n == 5 else _free(bench_plan(mn)), repeats=max(3, repeats // 3))
@@ -218,6 +218,13 @@ def main() -> None:
         "device": str(jax.devices()[0]),
     }
     print(json.dumps(out))
+
+
+def _jittered_grid(rng, n):
+    """n slots on a unit grid, each moved up to 0.2 m (random shapes whose bodies fit)."""
+    side = int(np.ceil(np.sqrt(n)))
+    grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n]
+    return grid - grid.mean(0) + rng.uniform(-0.2, 0.2, size=(n, 2))
 
 
 def _free(plan):

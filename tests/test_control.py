@@ -1,4 +1,6 @@
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
 import scipy.sparse as sp
 
@@ -6,6 +8,9 @@ from rhf_opt import Formation, named_shape
 from rhf_opt.control import LinearMPC
 from rhf_opt.errors import MissionError
 from rhf_opt.plan import initial_plan
+from rhf_opt.rollout import planned_start
+from rhf_opt.disturbance import initial_offsets
+from rhf_opt.mission import mission_from_dict
 from rhf_opt.simulate import Disturbance, follower_references, observe_gust, simulate
 
 
@@ -169,3 +174,29 @@ def test_a_solver_that_keeps_failing_hands_over(small_mission, monkeypatch):
     assert first["to"] == "pd" and "failed 5 times in a row" in first["reason"]
     assert first["time_s"] <= 6 * small_mission.dt + 1e-9
     assert met["solver_failures"] == sim.FAILING_STEPS and not met["diverged"]
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 3.0), st.sampled_from([2, 3]))
+def test_initial_errors_never_start_a_drone_below_the_floor(seed, scale, d):
+    starts = np.random.default_rng(seed).uniform(0.3, 2.0, size=(6, d))
+    off = initial_offsets(np.random.default_rng(seed + 1), starts, scale, floor=0.3)
+    plain = scale * np.random.default_rng(seed + 1).standard_normal(starts.shape)
+    assert np.array_equal(np.abs(off), np.abs(plain))  # the same draws, some mirrored
+    if d == 3:
+        assert np.all((starts + off)[:, 2] >= 0.3)
+    else:
+        assert np.array_equal(off, plain)
+
+
+def test_a_low_3d_start_with_a_large_initial_error_stays_above_the_floor():
+    m = mission_from_dict({
+        "name": "low", "formation": {"shape": "pyramid", "size": 1.0, "leaders": 4},
+        "time": {"dt": 0.05, "horizon": 12.0},
+        "route": {"waypoints": [[0, 0, 0.6], [6, 0, 0.6]], "speed": 1.0},
+        "bounds": {"floor": 0.0},
+    })
+    traj, met = simulate(m, initial_plan(m), "pd", Disturbance(initial_error=1.0), seed=0, steps=5)
+    plain = planned_start(m, initial_plan(m))[:, 2] + np.random.default_rng(0).standard_normal((m.n, 3))[:, 2]
+    assert np.any(plain < 0)  # would start a drone under the floor
+    assert np.all(np.asarray(traj.positions)[0, :, 2] >= m.vehicle.radius)
