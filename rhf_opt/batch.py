@@ -19,9 +19,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from .environment import Environment, signed_distance
 from .errors import MissionError
 from .mission import Mission
-from .objectives import Context, context, objective_terms, penalty_environment, total
+from .objectives import Context, active_terms, context, penalty_environment, sample_inputs, sample_sums, terms_from_sums, total
 from .plan import Plan, initial_plan, validate_plan
-from .rollout import as_device_plan, simulate_batch
+from .rollout import as_device_plan, integrate_streamed, prepare
 
 
 def stack(items):
@@ -29,42 +29,78 @@ def stack(items):
     return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *items)
 
 
-def _summary(ctx: Context, weights: tuple, plan, traj) -> dict:
-    w = dict(weights)
-    terms = objective_terms(ctx, w, plan, traj)
-    pos = traj.positions
-    lengths = jnp.sum(jnp.linalg.norm(jnp.diff(pos, axis=0), axis=-1), axis=0)
+def _summary_sums(ctx: Context, s) -> dict:
+    """One sample's contributions to the summary numbers of :func:`evaluate_batch` (one item)."""
     iu = np.triu_indices(ctx.cfg.n, 1)  # static indices (no traced float64 mask)
-    sep = jnp.min(jnp.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)) - 2 * ctx.radius
-    env = ctx.scene.environment
+    env = s.const["environment"]
     # no obstacles (known from the shapes): skip a reduction XLA would constant-fold at length
     empty = all(x.shape[0] == 0 for x in (env.spheres, env.cylinders, env.boxes, env.hoops)) and ctx.cfg.d == 2
-    clear = jnp.full((), jnp.inf, pos.dtype) if empty else jnp.min(signed_distance(env, pos)) - ctx.radius
-    out = {f"term_{k}": v for k, v in terms.items()}
-    out.update(
-        objective=total(w, terms),
-        path_length_spread_m=jnp.max(lengths) - jnp.min(lengths),
-        min_separation_m=sep,
-        min_clearance_m=clear,
-        max_formation_error_m=jnp.max(traj.formation_error),
-        final_error_m=jnp.linalg.norm(jnp.mean(pos[-1], 0) - ctx.scene.waypoints[-1]),
-    )
-    return out
+    last = s.j == ctx.cfg.steps
+    return {
+        "path_m": jnp.where(last, 0.0, jnp.linalg.norm(s.dp, axis=-1)),
+        "min_pair": jnp.min(jnp.linalg.norm(s.p[iu[0]] - s.p[iu[1]], axis=-1)),
+        "min_clearance": jnp.full((), jnp.inf, s.p.dtype) if empty else jnp.min(signed_distance(env, s.p)),
+        "max_formation_error": jnp.max(s.err),
+        "final_centre": jnp.where(last, jnp.mean(s.p, 0), 0.0),
+    }
+
+
+_SUMMARY_REDUCERS = {"path_m": "sum", "min_pair": "min", "min_clearance": "min", "max_formation_error": "max",
+                     "final_centre": "sum"}
+
+
+def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothing=None, initial_error=None,
+                 disturbance=None, environment=None, environment_batched: bool = False, batch: int | None = None) -> dict:
+    """Roll out and score a batch without materializing its trajectories (pure; trace it).
+
+    The objective's terms and the summary numbers are accumulated sample by sample inside the
+    rollout's loop (:func:`rhf_opt.rollout.integrate_streamed`); arguments as
+    :func:`rhf_opt.rollout.simulate_batch`, plus ``environment`` (the penalty environment, with
+    a leading batch axis if ``environment_batched``). Returns (B,) arrays: ``objective``,
+    ``term_<name>`` and the summary numbers of :func:`evaluate_batch`.
+    """
+    cfg, names = ctx.cfg, active_terms(weights)
+    environment = ctx.scene.environment if environment is None else environment
+    prep = (jax.vmap(prepare, in_axes=(None, None, 0, None))(cfg, ctx.scene, plan, smoothing) if plan_batched
+            else prepare(cfg, ctx.scene, plan, smoothing))
+    ref0 = prep.p_ref[:, 0] if plan_batched else prep.p_ref[0][None]
+    if initial_error is not None:
+        p0 = ref0 + initial_error
+    else:
+        p0 = jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
+    aux = (jax.vmap(sample_inputs, in_axes=(None, None, 0, 0))(ctx, names, plan, prep) if plan_batched
+           else sample_inputs(ctx, names, plan, prep))
+    def measure(s):
+        return {**sample_sums(ctx, names, s), **_summary_sums(ctx, s)}
+
+    dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
+    sums = integrate_streamed(cfg, prep, jnp.moveaxis(p0, 0, -1), measure, _SUMMARY_REDUCERS, aux,
+                              {"environment": environment}, environment_batched, dist, plan_batched)
+    sums = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), sums)
+
+    def one(plan, sums):
+        terms = terms_from_sums(ctx, names, plan, sums)
+        out = {f"term_{k}": v for k, v in terms.items()}
+        out.update(
+            objective=total(weights, terms),
+            path_length_spread_m=jnp.max(sums["path_m"]) - jnp.min(sums["path_m"]),
+            min_separation_m=sums["min_pair"] - 2 * ctx.radius,
+            min_clearance_m=sums["min_clearance"] - ctx.radius,
+            max_formation_error_m=sums["max_formation_error"],
+            final_error_m=jnp.linalg.norm(sums["final_centre"] - ctx.scene.waypoints[-1]),
+        )
+        return out
+
+    return jax.vmap(one, in_axes=(0 if plan_batched else None, 0))(plan, sums)
 
 
 @functools.partial(jax.jit, static_argnames=("ctx_static", "weights", "axes", "soft"))
 def _batched(ctx_static, weights, axes, soft, scene, plan, initial_error, disturbance, environment, smoothing):
-    cfg, radius, comm, horizon, margin = ctx_static
-
     plan_axis, _, _, env_axis = axes
     batch = jax.tree_util.tree_leaves(environment)[0].shape[0] if env_axis == 0 else None
-    trajs = simulate_batch(cfg, scene, plan, plan_axis == 0, smoothing if soft else None, initial_error, disturbance, batch)
-
-    def one(plan, traj, env):
-        ctx = Context(cfg, dataclasses.replace(scene, environment=env), radius, comm, horizon, margin)
-        return _summary(ctx, weights, plan, traj)
-
-    return jax.vmap(one, in_axes=(plan_axis, 0, env_axis))(plan, trajs, environment)
+    ctx = Context(ctx_static[0], scene, *ctx_static[1:])
+    return scored_batch(ctx, dict(weights), plan, plan_axis == 0, smoothing if soft else None, initial_error,
+                        disturbance, environment, env_axis == 0, batch)
 
 
 def evaluate_batch(

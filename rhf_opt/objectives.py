@@ -85,58 +85,97 @@ def speed_spread(ctx, plan, traj):
     return jnp.max(speeds) - jnp.min(speeds)
 
 
+def _arrival_samples(cfg, plan):
+    """The grid samples (i0, i0 + 1) around each waypoint time and the fraction between them."""
+    s = jnp.clip(plan.waypoint_times / cfg.dt, 0, cfg.steps)
+    i0 = jnp.minimum(jnp.floor(s).astype(jnp.int32), cfg.steps - 1)
+    return i0, s - i0
+
+
+def _waypoint_miss(ctx, plan, centre):
+    late = jax.nn.relu(plan.waypoint_times[-1] - ctx.horizon + 1.0)
+    return jnp.mean(jnp.sum((centre - ctx.scene.waypoints) ** 2, -1)) + late**2
+
+
 def waypoints(ctx, plan, traj):
     # the centre at each arrival time, linearly interpolated between grid samples: a rounded
     # sample index would make the term piecewise in the waypoint times, its gradient blind to
     # the sampling instant moving along the path (it sees only the path being delayed)
-    s = jnp.clip(plan.waypoint_times / ctx.cfg.dt, 0, ctx.cfg.steps)
-    i0 = jnp.minimum(jnp.floor(s).astype(jnp.int32), ctx.cfg.steps - 1)
-    frac = (s - i0)[:, None, None]
+    i0, frac = _arrival_samples(ctx.cfg, plan)
+    frac = frac[:, None, None]
     centre = jnp.mean(traj.positions[i0] * (1 - frac) + traj.positions[i0 + 1] * frac, axis=1)
-    late = jax.nn.relu(plan.waypoint_times[-1] - ctx.horizon + 1.0)
-    return jnp.mean(jnp.sum((centre - ctx.scene.waypoints) ** 2, -1)) + late**2
+    return _waypoint_miss(ctx, plan, centre)
 
 
 def _mean_and_peak(per_step):
     """Mean plus a smooth peak (the L4 mean over time) of a non-negative series: a brief contact
     must not average away, and the gradient stays smooth (a hard max is not)."""
+    return _mean_plus_l4(jnp.mean(per_step), jnp.mean(per_step**4))
+
+
+def _mean_plus_l4(mean, mean4):
     eps = 1e-16  # keeps the gradient finite where the series is all zero
-    return jnp.mean(per_step) + (jnp.mean(per_step**4) + eps) ** 0.25 - eps**0.25
+    return mean + (mean4 + eps) ** 0.25 - eps**0.25
+
+
+def _clearance_shortfall(ctx, env, p):
+    """Squared clearance shortfall summed over agents, per sample: p (..., n, d) -> (...)."""
+    gap = signed_distance(env, p) - ctx.radius
+    return jnp.sum(jax.nn.relu(ctx.margin - gap) ** 2, axis=-1)
 
 
 def clearance(ctx, plan, traj):
-    gap = signed_distance(ctx.scene.environment, traj.positions) - ctx.radius
-    return _mean_and_peak(jnp.sum(jax.nn.relu(ctx.margin - gap) ** 2, axis=1))
+    return _mean_and_peak(_clearance_shortfall(ctx, ctx.scene.environment, traj.positions))
 
 
-def _pairwise(traj, cfg):
-    stride = max(1, cfg.steps // SEPARATION_SAMPLES)
-    p = traj.positions[::stride]
-    iu = np.triu_indices(cfg.n, 1)  # static indices (no traced float64 mask)
-    return _norm(p[:, iu[0]] - p[:, iu[1]])
+def _stride(cfg):
+    return max(1, cfg.steps // SEPARATION_SAMPLES)
+
+
+def _pair_gaps(p):
+    """Distances (..., n(n-1)/2) of every pair of agents, p (..., n, d)."""
+    iu = np.triu_indices(p.shape[-2], 1)  # static indices (no traced float64 mask)
+    return _norm(p[..., iu[0], :] - p[..., iu[1], :])
+
+
+def _separation_shortfall(ctx, p):
+    """Squared separation shortfall summed over pairs, per sample: p (..., n, d) -> (...)."""
+    return jnp.sum(jax.nn.relu(2 * ctx.radius + ctx.margin - _pair_gaps(p)) ** 2, axis=-1)
 
 
 def separation(ctx, plan, traj):
-    shortfall = jax.nn.relu(2 * ctx.radius + ctx.margin - _pairwise(traj, ctx.cfg))
-    return _mean_and_peak(jnp.sum(shortfall**2, axis=1))
+    return _mean_and_peak(_separation_shortfall(ctx, traj.positions[:: _stride(ctx.cfg)]))
 
 
 def _scale(nominal):
     return jnp.max(_norm(nominal - jnp.mean(nominal, 0)))
 
 
+def _ahead(p, heading, lead):
+    """How far the leaders are ahead of the followers along the heading, per sample:
+    p (..., n, d), heading (..., 2), lead (..., n) -> (...)."""
+    proj = jnp.sum(p[..., :2] * heading[..., None, :], -1)
+    followers = jnp.maximum(jnp.sum(1 - lead, -1), 1)
+    return jnp.sum(proj * lead, -1) / jnp.sum(lead, -1) - jnp.sum(proj * (1 - lead), -1) / followers
+
+
 def front(ctx, plan, traj):
-    proj = jnp.einsum("tnk,tk->tn", traj.positions[..., :2], traj.heading)
-    lead = traj.leader_mask
-    ahead = jnp.sum(proj * lead, 1) / jnp.sum(lead, 1) - jnp.sum(proj * (1 - lead), 1) / jnp.maximum(jnp.sum(1 - lead, 1), 1)
-    return -jnp.mean(ahead) / _scale(ctx.scene.nominal)
+    return -jnp.mean(_ahead(traj.positions, traj.heading, traj.leader_mask)) / _scale(ctx.scene.nominal)
+
+
+def _comm_pairs(lead):
+    """(..., n, n): 1 for each (follower, leader) pair."""
+    return (1 - lead)[..., :, None] * lead[..., None, :]
+
+
+def _comm_excess(ctx, p, lead):
+    """Squared excess of follower-leader distances over comm_range, summed per sample."""
+    dist = _norm(p[..., :, None, :] - p[..., None, :, :])  # (..., n, n)
+    return jnp.sum(_comm_pairs(lead) * jax.nn.relu(dist - ctx.comm_range) ** 2, (-2, -1))
 
 
 def communication(ctx, plan, traj):
-    lead = traj.leader_mask
-    dist = _norm(traj.positions[:, :, None, :] - traj.positions[:, None, :, :])  # (T, n, n)
-    pair = (1 - lead)[:, :, None] * lead[:, None, :]
-    return jnp.sum(pair * jax.nn.relu(dist - ctx.comm_range) ** 2) / jnp.sum(pair)
+    return jnp.sum(_comm_excess(ctx, traj.positions, traj.leader_mask)) / jnp.sum(_comm_pairs(traj.leader_mask))
 
 
 def distortion(ctx, plan, traj):
@@ -152,13 +191,18 @@ def effort(ctx, plan, traj):
     return jnp.mean(jnp.sum(traj.accelerations**2, -1))
 
 
-def limits(ctx, plan, traj):
-    cfg = ctx.cfg
-    ref = jax.nn.relu(_norm(traj.reference_velocities) - 0.95 * cfg.max_speed)
-    speed = jax.nn.relu(_norm(traj.velocities) - cfg.max_speed)
+def _limits_excess(cfg, v_ref, v, a):
+    """Squared excess of the reference speed, speed and acceleration over their limits, summed
+    over agents per sample: (..., n, d) -> (...)."""
+    ref = jax.nn.relu(_norm(v_ref) - 0.95 * cfg.max_speed)
+    speed = jax.nn.relu(_norm(v) - cfg.max_speed)
     # 1% inside the acceleration limit: the hard check allows 1% for the grid's differences
-    acc = jax.nn.relu(_norm(traj.accelerations) - 0.99 * cfg.max_accel)
-    return _mean_and_peak(jnp.sum(ref**2 + speed**2 + acc**2, axis=1))
+    acc = jax.nn.relu(_norm(a) - 0.99 * cfg.max_accel)
+    return jnp.sum(ref**2 + speed**2 + acc**2, axis=-1)
+
+
+def limits(ctx, plan, traj):
+    return _mean_and_peak(_limits_excess(ctx.cfg, traj.reference_velocities, traj.velocities, traj.accelerations))
 
 
 def formation_error(ctx, plan, traj):
@@ -200,6 +244,86 @@ def terms_of(ctx: Context, names: tuple[str, ...], plan, traj) -> dict:
 
 def total(weights: dict, terms: dict):
     return sum(weights[name] * value for name, value in terms.items())
+
+
+# The same terms streamed through the rollout's loop (rollout.integrate_streamed): each sample
+# adds its contributions to sums, and the terms are formed from the sums after the loop, so a
+# batch never holds its (B, T, n, d) trajectories. Equal to the terms above (tested to 1e-12).
+
+_PATH_TERMS = {"path_length_spread", "path_length_std", "speed_spread"}
+
+
+def sample_inputs(ctx: Context, names: tuple[str, ...], plan, prep) -> dict:
+    """The per-sample arrays (T, ...) that :func:`sample_sums` reads for ``names`` (one item)."""
+    aux = {}
+    if {"front", "communication"} & set(names):
+        aux["lead"] = prep.weights @ prep.masks
+    if "front" in names:
+        aux["heading"] = prep.heading
+    if "limits" in names:
+        aux["v_ref"] = prep.v_ref
+    if "waypoints" in names:  # each sample's weight in the interpolated centre at each arrival
+        i0, frac = _arrival_samples(ctx.cfg, plan)
+        j = jnp.arange(ctx.cfg.steps + 1)[:, None]
+        aux["arrival"] = jnp.where(j == i0, 1 - frac, 0.0) + jnp.where(j == i0 + 1, frac, 0.0)  # (T, W)
+    return aux
+
+
+def sample_sums(ctx: Context, names: tuple[str, ...], s) -> dict:
+    """One sample's contributions (a :class:`rhf_opt.rollout.Sample` of one item) to the sums
+    that :func:`terms_from_sums` turns into the named terms. ``s.const["environment"]``, when
+    given, replaces the context's environment (batches of forests)."""
+    cfg, names = ctx.cfg, set(names)
+    env = s.const.get("environment", ctx.scene.environment)
+    out = {}
+    if names & _PATH_TERMS:
+        out["lengths"] = jnp.where(s.j < cfg.steps, _norm(s.dp), 0.0)
+    if "waypoints" in names:
+        out["centre"] = s.aux["arrival"][:, None] * jnp.mean(s.p, 0)
+    if "clearance" in names:
+        x = _clearance_shortfall(ctx, env, s.p)
+        out["clearance"], out["clearance4"] = x, x**4
+    if "separation" in names:  # on the term's own samples only (every _stride-th)
+        x = jax.lax.cond(s.j % _stride(cfg) == 0, lambda p: _separation_shortfall(ctx, p),
+                         lambda p: jnp.zeros((), p.dtype), s.p)
+        out["separation"], out["separation4"] = x, x**4
+    if "front" in names:
+        out["front"] = _ahead(s.p, s.aux["heading"], s.aux["lead"])
+    if "communication" in names:
+        out["communication"] = _comm_excess(ctx, s.p, s.aux["lead"])
+        out["communication_pairs"] = jnp.sum(_comm_pairs(s.aux["lead"]))
+    if "effort" in names:
+        out["effort"] = jnp.sum(s.a**2)
+    if "limits" in names:
+        x = _limits_excess(cfg, s.aux["v_ref"], s.v, s.a)
+        out["limits"], out["limits4"] = x, x**4
+    if "formation_error" in names:
+        out["formation_error"] = jnp.sum(s.err**2)
+    return out
+
+
+def terms_from_sums(ctx: Context, names: tuple[str, ...], plan, sums: dict) -> dict:
+    """The named terms (as :func:`terms_of`) from one item's sums over the T samples."""
+    cfg = ctx.cfg
+    samples, per_agent = cfg.steps + 1, (cfg.steps + 1) * cfg.n
+    lengths = sums.get("lengths")
+    formed = {
+        "mission_time": lambda: plan.waypoint_times[-1],
+        "path_length_spread": lambda: jnp.max(lengths) - jnp.min(lengths),
+        "path_length_std": lambda: jnp.std(lengths),
+        "speed_spread": lambda: jnp.max(lengths / plan.waypoint_times[-1]) - jnp.min(lengths / plan.waypoint_times[-1]),
+        "waypoints": lambda: _waypoint_miss(ctx, plan, sums["centre"]),
+        "clearance": lambda: _mean_plus_l4(sums["clearance"] / samples, sums["clearance4"] / samples),
+        "separation": lambda: _mean_plus_l4(*(sums[k] / len(range(0, samples, _stride(cfg)))
+                                             for k in ("separation", "separation4"))),
+        "front": lambda: -(sums["front"] / samples) / _scale(ctx.scene.nominal),
+        "communication": lambda: sums["communication"] / sums["communication_pairs"],
+        "distortion": lambda: distortion(ctx, plan, None),
+        "effort": lambda: sums["effort"] / per_agent,
+        "limits": lambda: _mean_plus_l4(sums["limits"] / samples, sums["limits4"] / samples),
+        "formation_error": lambda: sums["formation_error"] / per_agent,
+    }
+    return {name: formed[name]() for name in names}
 
 
 #: The clearance term sees each gate's walls this much (m) deeper on both sides of the gate plane.

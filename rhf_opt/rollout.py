@@ -285,6 +285,53 @@ class Events(NamedTuple):
     listening: jax.Array
 
 
+def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool, events: Events | None):
+    """The scan's per-step inputs as one (steps, n, F[, B]) slab (a single slice per step in the
+    loop): references, the role arrays blended by ``prep.weights``, the event masks."""
+    w = prep.weights[..., :-1, :]  # (T-1, K)
+    roles = [jnp.einsum("...tk,...kij->...tij", w, prep.wn), jnp.einsum("...tk,...kij->...tij", w, prep.select_t),
+             jnp.einsum("...tk,...ki->...ti", w, prep.masks)[..., None]]
+    refs = [x[..., :-1, :, :] for x in (prep.p_ref, prep.v_ref, prep.a_ref)]
+    columns = [_last(x, plan_batched, state_batched) for x in refs + roles]
+    if events is not None:  # (T-1, n) for one rollout, (B, T-1, n) for a batch
+        columns += [_last(e[..., None], e.ndim == 3, state_batched) for e in (events.alive, events.listening)]
+    return jnp.concatenate(columns, axis=2)
+
+
+def _step(cfg: Config, n_l: int, with_events: bool, carry: Carry, x, dist):
+    """One step of the closed loop: (next carry, next positions, next velocities, the formation
+    error at the step's start (n[, B]), the net acceleration (n, d[, B]))."""
+    d, c = cfg.d, 3 * cfg.d
+    p, v = carry.p, carry.v
+    wn, sel, mask = x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l]
+    hear = None
+    if with_events:
+        alive, listening = x[:, c + 2 * n_l + 1 : c + 2 * n_l + 2], x[:, c + 2 * n_l + 2]
+        hear = functools.partial(_hear, cfg, carry=carry, wn=wn, sel=sel, alive=alive, listening=listening)
+    a, target, comms = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask, hear)
+    # formation error against the leaders' actual positions (not what a follower heard)
+    err = _safe_norm(p - (target[:, :d] if not with_events else _leader_mix(wn, sel, p)), axis=1)[:, 0]
+    if with_events:
+        a = jnp.where(alive > 0, a, saturate(-cfg.kv_leader * v, cfg.max_accel, axis=1))  # brake to a hover
+    if dist is not None:
+        a = a + dist
+    v1 = _plant_velocity(cfg, v, a)
+    p1 = p + 0.5 * (v + v1) * cfg.dt
+    kept = (carry.held, carry.stale, carry.age) if comms is None else comms
+    return Carry(p1, v1, *kept), p1, v1, err, (v1 - v) / cfg.dt
+
+
+def _initial_carry(p0):
+    zeros = jnp.zeros_like(p0)
+    broadcast0 = jnp.concatenate([p0, zeros, zeros], axis=1)
+    return Carry(p0, zeros, broadcast0, broadcast0, jnp.zeros_like(p0[:1, :1]))
+
+
+# Recompute each step in the backward pass instead of stacking every intermediate: fewer,
+# larger kernels per step (measured faster for value-and-gradient on CPU).
+_checkpointed = functools.partial(jax.checkpoint, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
+
+
 def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: bool = False,
               events: Events | None = None):
     """The closed loop of leaders and followers over the grid, batch-last.
@@ -305,47 +352,91 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
         error |p_i - sum_l w_il p_l| at the step's start (the roles in force then, blended with
         smoothed switches; 0 for a leader).
     """
-    d, n_l = cfg.d, prep.wn.shape[-1]
-    b, sb = plan_batched, p0.ndim == 3
-    w = prep.weights[..., :-1, :]  # (T-1, K)
-    roles = [jnp.einsum("...tk,...kij->...tij", w, prep.wn), jnp.einsum("...tk,...kij->...tij", w, prep.select_t),
-             jnp.einsum("...tk,...ki->...ti", w, prep.masks)[..., None]]
-    refs = [x[..., :-1, :, :] for x in (prep.p_ref, prep.v_ref, prep.a_ref)]
-    columns = [_last(x, b, sb) for x in refs + roles]
-    if events is not None:  # (T-1, n) for one rollout, (B, T-1, n) for a batch
-        columns += [_last(e[..., None], e.ndim == 3, sb) for e in (events.alive, events.listening)]
-    # One (n, F[, B]) slab per step: a single slice per step in the loop.
-    slab = jnp.concatenate(columns, axis=2)
+    slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
+    step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None)
 
     def body(carry: Carry, x):
-        x, dist = x
-        p, v = carry.p, carry.v
-        c = 3 * d
-        wn, sel, mask = x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l]
-        hear = None
-        if events is not None:
-            alive, listening = x[:, c + 2 * n_l + 1 : c + 2 * n_l + 2], x[:, c + 2 * n_l + 2]
-            hear = functools.partial(_hear, cfg, carry=carry, wn=wn, sel=sel, alive=alive, listening=listening)
-        a, target, comms = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask, hear)
-        # formation error against the leaders' actual positions (not what a follower heard)
-        err = _safe_norm(p - (target[:, :d] if events is None else _leader_mix(wn, sel, p)), axis=1)
-        if events is not None:
-            a = jnp.where(alive > 0, a, saturate(-cfg.kv_leader * v, cfg.max_accel, axis=1))  # brake to a hover
-        if dist is not None:
-            a = a + dist
-        v1 = _plant_velocity(cfg, v, a)
-        p1 = p + 0.5 * (v + v1) * cfg.dt
-        kept = (carry.held, carry.stale, carry.age) if comms is None else comms
-        return Carry(p1, v1, *kept), jnp.concatenate([p1, v1, err], 1)
+        carry, p1, v1, err, _ = step(carry, *x)
+        return carry, jnp.concatenate([p1, v1, err[:, None]], 1)
 
-    # Recompute each step in the backward pass instead of stacking every intermediate: fewer,
-    # larger kernels per step (measured faster for value-and-gradient on CPU).
-    body = jax.checkpoint(body, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
-    zeros = jnp.zeros_like(p0)
-    broadcast0 = jnp.concatenate([p0, zeros, zeros], axis=1)
-    state0 = Carry(p0, zeros, broadcast0, broadcast0, jnp.zeros_like(p0[:1, :1]))
-    _, out = jax.lax.scan(body, state0, (slab, disturbance), unroll=cfg.unroll)
+    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0), (slab, disturbance), unroll=cfg.unroll)
     return out
+
+
+class Sample(NamedTuple):
+    """Sample j of one rollout as a streamed measure sees it (one item: no batch axis)."""
+
+    j: jax.Array  # () int: the sample's index on the grid
+    p: jax.Array  # (n, d) positions
+    v: jax.Array  # (n, d) velocities
+    a: jax.Array  # (n, d) net accelerations over the next step (the last sample repeats the one before)
+    err: jax.Array  # (n,) formation errors (the last sample repeats the one before)
+    dp: jax.Array  # (n, d) p_{j+1} - p_j (0 at the last sample)
+    aux: object  # the measure's own inputs at sample j (a pytree of arrays)
+    const: object  # the measure's per-item inputs (a pytree of arrays; the same at every sample)
+
+
+#: How a streamed measure's contributions accumulate over the samples.
+REDUCERS = {"sum": (jnp.add, 0.0), "min": (jnp.minimum, jnp.inf), "max": (jnp.maximum, -jnp.inf)}
+
+
+def integrate_streamed(cfg: Config, prep: Prepared, p0, measure, reducers: dict, aux, const=None,
+                       const_batched: bool = False, disturbance=None, plan_batched: bool = False,
+                       events: Events | None = None) -> dict:
+    """The loop of :func:`integrate`, accumulating a measure of every sample instead of
+    stacking the trajectory: memory O(n d B) instead of O(T n d B).
+
+    Args:
+        measure: ``measure(sample: Sample) -> dict`` of arrays, one item's contributions at one
+            sample (vmapped over the batch here).
+        reducers: how a contribution accumulates over the T samples, by name: ``"min"`` or
+            ``"max"``; any other contribution is summed (see :data:`REDUCERS`).
+        aux: a pytree of per-sample arrays (T, ...), with a leading batch axis if
+            ``plan_batched``, handed to ``measure`` as ``sample.aux`` (at the sample's index).
+        const: a pytree of per-item arrays, with a leading batch axis if ``const_batched``
+            (``sample.const``).
+
+    Returns:
+        Each contribution reduced over the samples, batch-last (..., B) when batched.
+
+    The sums are accumulated outside the checkpointed step, so the backward pass stores only
+    the loop state per step, not the accumulators.
+    """
+    batched = p0.ndim == 3
+    slab = _inputs(cfg, prep, plan_batched, batched, events)
+    step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None)
+    aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
+    index = jnp.arange(cfg.steps + 1)
+    if batched:
+        axes = Sample(None, -1, -1, -1, -1, -1, 0 if plan_batched else None, 0 if const_batched else None)
+        measure = jax.vmap(measure, in_axes=(axes,), out_axes=-1)
+
+    def advance(carry: Carry, x, dist, aux_j, j):
+        new, p1, v1, err, a = step(carry, x, dist)
+        return new, err, a, measure(Sample(j, carry.p, carry.v, a, err, p1 - carry.p, aux_j, const))
+
+    advance = _checkpointed(advance)
+
+    def reduce(acc, c):
+        return {k: REDUCERS[reducers.get(k, "sum")][0](acc[k], c[k]) for k in c}
+
+    def body(state, x):
+        carry, acc = state
+        carry, _, _, c = advance(carry, *x)
+        return (carry, reduce(acc, c)), None
+
+    at = lambda tree, s: jax.tree_util.tree_map(lambda x: x[s], tree)  # noqa: E731
+    dist = None if disturbance is None else disturbance[-1]
+    carry0 = _initial_carry(p0)
+    shapes = jax.eval_shape(lambda: advance(carry0, slab[0], dist, at(aux_t, 0), index[0])[3])
+    acc0 = {k: jnp.full(s.shape, REDUCERS[reducers.get(k, "sum")][1], s.dtype) for k, s in shapes.items()}
+    xs = (slab[:-1], None if disturbance is None else disturbance[:-1], at(aux_t, slice(0, -2)), index[:-2])
+    (carry, acc), _ = jax.lax.scan(body, (carry0, acc0), xs, unroll=cfg.unroll)
+    # the last step outside the loop: its acceleration and error are the last sample's too
+    last, err, a, c = advance(carry, slab[-1], dist, at(aux_t, -2), index[-2])
+    acc = reduce(acc, c)
+    final = Sample(index[-1], last.p, last.v, a, err, jnp.zeros_like(last.p), at(aux_t, -1), const)
+    return reduce(acc, measure(final))
 
 
 def trajectory(cfg: Config, prep: Prepared, plan: Plan, p0, out) -> Trajectory:
