@@ -209,9 +209,10 @@ class Carry(NamedTuple):
 
     p: jax.Array  # (n, d[, B]) positions
     v: jax.Array  # (n, d[, B]) velocities
-    held: jax.Array  # (n, 3d[, B]) each agent's last broadcast [p, v, a_lead] (frozen once it failed)
-    stale: jax.Array  # (n, 3d[, B]) the broadcasts last heard by every follower (before a dropout)
-    age: jax.Array  # (1, 1[, B]) seconds since ``stale`` was heard, minus one step
+    # the communication state (None without failures or dropouts to model):
+    held: jax.Array | None  # (n, 3d[, B]) each agent's last broadcast [p, v, a_lead] (frozen once it failed)
+    stale: jax.Array | None  # (n, 3d[, B]) the broadcasts last heard by every follower (before a dropout)
+    age: jax.Array | None  # (1, 1[, B]) seconds since ``stale`` was heard, minus one step
 
 
 def _hear(cfg: Config, x, carry: Carry, wn, sel, alive, listening):
@@ -321,8 +322,11 @@ def _step(cfg: Config, n_l: int, with_events: bool, carry: Carry, x, dist):
     return Carry(p1, v1, *kept), p1, v1, err, (v1 - v) / cfg.dt
 
 
-def _initial_carry(p0):
+def _initial_carry(p0, with_events: bool):
+    """Agents at rest at p0; the communication state only where there are events to model."""
     zeros = jnp.zeros_like(p0)
+    if not with_events:
+        return Carry(p0, zeros, None, None, None)
     broadcast0 = jnp.concatenate([p0, zeros, zeros], axis=1)
     return Carry(p0, zeros, broadcast0, broadcast0, jnp.zeros_like(p0[:1, :1]))
 
@@ -359,7 +363,8 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
         carry, p1, v1, err, _ = step(carry, *x)
         return carry, jnp.concatenate([p1, v1, err[:, None]], 1)
 
-    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0), (slab, disturbance), unroll=cfg.unroll)
+    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (slab, disturbance),
+                          unroll=cfg.unroll)
     return out
 
 
@@ -427,7 +432,7 @@ def integrate_streamed(cfg: Config, prep: Prepared, p0, measure, reducers: dict,
 
     at = lambda tree, s: jax.tree_util.tree_map(lambda x: x[s], tree)  # noqa: E731
     dist = None if disturbance is None else disturbance[-1]
-    carry0 = _initial_carry(p0)
+    carry0 = _initial_carry(p0, events is not None)
     shapes = jax.eval_shape(lambda: advance(carry0, slab[0], dist, at(aux_t, 0), index[0])[3])
     acc0 = {k: jnp.full(s.shape, REDUCERS[reducers.get(k, "sum")][1], s.dtype) for k, s in shapes.items()}
     xs = (slab[:-1], None if disturbance is None else disturbance[:-1], at(aux_t, slice(0, -2)), index[:-2])
