@@ -75,7 +75,7 @@ def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothin
 
     dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
     sums = integrate_streamed(cfg, prep, jnp.moveaxis(p0, 0, -1), measure, _SUMMARY_REDUCERS, aux,
-                              {"environment": environment}, environment_batched, dist, plan_batched)
+                              {"environment": environment}, 0 if environment_batched else None, dist, plan_batched)
     sums = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), sums)
 
     def one(plan, sums):

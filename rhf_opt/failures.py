@@ -25,9 +25,9 @@ import numpy as np
 from .affine import affine_rank
 from .errors import FormationError
 from .mission import Failure, Mission
-from .objectives import context, objective_terms, total
+from .objectives import active_terms, context, sample_inputs, sample_sums, terms_from_sums, total
 from .plan import Plan
-from .rollout import Events, as_device_plan, simulate_batch
+from .rollout import Events, as_device_plan, integrate_streamed, prepare
 from .topology import greedy_leaders
 
 KINDS = ("leader", "follower", "dropout")
@@ -119,52 +119,86 @@ N_CANDIDATES = 4
 @functools.lru_cache(maxsize=8)
 def evaluator(mission: Mission):
     """The jit-compiled batch evaluator of failure scenarios for this mission (compiled once per
-    batch shape, reused by every Monte Carlo of the mission in this process)."""
+    batch shape, reused by every Monte Carlo of the mission in this process). Trajectories are
+    not stored: the objective and the outcome accumulate inside the rollout's loop."""
     ctx = context(mission)
     w = dict(mission.weights)
+    names = active_terms(w)
+    reducers = {k: "max" for k in _OUTCOME_KEYS}
 
     @jax.jit
     def go(plans, errors, gusts, alive, listening, t_fail, t_detect):
-        trajs = simulate_batch(ctx.cfg, ctx.scene, plans, True, None, errors, gusts, events=Events(alive, listening))
+        prep = jax.vmap(prepare, in_axes=(None, None, 0))(ctx.cfg, ctx.scene, plans)
+        aux = jax.vmap(sample_inputs, in_axes=(None, None, 0, 0))(ctx, names, plans, prep)
+        const = {"environment": ctx.scene.environment, "alive": alive[:, -1], "t_fail": t_fail}
 
-        def one(plan, traj, alive_i, tf, td):
-            o = outcome(mission, plan, traj, alive_i[-1], tf, td)
-            o["objective"] = total(w, objective_terms(ctx, w, plan, traj))
+        def measure(s):
+            return {**sample_sums(ctx, names, s),
+                    **_outcome_sample(mission, s.j * ctx.cfg.dt, s.p, s.err, s.const["alive"], s.const["t_fail"])}
+
+        p0 = jnp.moveaxis(prep.p_ref[:, 0] + errors, 0, -1)
+        dist = None if gusts is None else jnp.moveaxis(gusts, 0, -1)
+        sums = integrate_streamed(ctx.cfg, prep, p0, measure, reducers, aux, const,
+                                  {"environment": None, "alive": 0, "t_fail": 0}, dist, True,
+                                  Events(alive, listening))
+        sums = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), sums)
+
+        def one(plan, sums, tf, td):
+            o = _outcome(mission, plan, sums, tf, td, ctx.cfg.steps * ctx.cfg.dt)
+            o["objective"] = total(w, terms_from_sums(ctx, names, plan, sums))
             return o
 
-        return jax.vmap(one)(plans, trajs, alive, t_fail, t_detect)
+        return jax.vmap(one)(plans, sums, t_fail, t_detect)
 
     return go
 
 
-def outcome(mission: Mission, plan, traj, alive_final, t_fail, t_detect) -> dict:
-    """Per-scenario numbers (traceable): collisions, waypoints, the survivors' formation error
-    and the recovery time (detection, then back under the threshold)."""
-    pos, t = traj.positions, traj.t  # (T, n, d)
-    surv = alive_final  # (n,) 1 for survivors
-    ferr = traj.formation_error * surv  # leaders are 0
+_OUTCOME_KEYS = ("last_bad", "collision", "reached", "max_formation_error_m")
+
+
+def _outcome_sample(mission: Mission, t, p, ferr, surv, t_fail) -> dict:
+    """One sample's part of :func:`outcome`, each reduced by its maximum over the samples: t (),
+    positions p (n, d), formation errors ferr (n,), survivors surv (n,)."""
+    ferr = ferr * surv  # leaders are 0
     after = t >= t_fail
-    bad = (jnp.max(ferr, axis=1) > mission.formation_error_threshold) & after
-    last_bad = jnp.max(jnp.where(bad, t, -1.0))
-    recovery = jnp.maximum(t_detect - t_fail, jnp.where(last_bad < 0, 0.0, last_bad + mission.dt - t_fail))
-    settled = last_bad < t[-1] - 2.0  # error back under the threshold for the last 2 s at least
+    bad = (jnp.max(ferr) > mission.formation_error_threshold) & after
     iu = np.triu_indices(mission.n, 1)
     both = surv[iu[0]] * surv[iu[1]]
-    dist = jnp.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)
-    collide = jnp.any((dist < 2 * mission.vehicle.radius) & (both > 0))
-    centre = jnp.sum(pos * surv[None, :, None], 1) / jnp.sum(surv)
-    near = jnp.linalg.norm(centre[:, None, :] - jnp.asarray(mission.waypoints)[None], axis=-1) <= mission.waypoint_tolerance
+    dist = jnp.linalg.norm(p[iu[0]] - p[iu[1]], axis=-1)
+    centre = jnp.sum(p * surv[:, None], 0) / jnp.sum(surv)
+    near = jnp.linalg.norm(centre[None, :] - jnp.asarray(mission.waypoints), axis=-1) <= mission.waypoint_tolerance
+    return {
+        "last_bad": jnp.where(bad, t, -1.0),
+        "collision": jnp.any((dist < 2 * mission.vehicle.radius) & (both > 0)).astype(p.dtype),
+        "reached": (near & after).astype(p.dtype),  # (W,)
+        "max_formation_error_m": jnp.max(ferr),
+    }
+
+
+def _outcome(mission: Mission, plan, peaks: dict, t_fail, t_detect, t_end) -> dict:
+    """:func:`outcome` from the maxima of :func:`_outcome_sample` over the samples."""
+    last_bad = peaks["last_bad"]
+    recovery = jnp.maximum(t_detect - t_fail, jnp.where(last_bad < 0, 0.0, last_bad + mission.dt - t_fail))
+    settled = last_bad < t_end - 2.0  # error back under the threshold for the last 2 s at least
+    collide = peaks["collision"] > 0
     needed = plan.waypoint_times >= t_fail  # waypoints still ahead at the failure are reached after it
-    reached = jnp.any(near & after[:, None], axis=0)
-    all_wp = jnp.all(jnp.where(needed, reached, True))
+    all_wp = jnp.all(jnp.where(needed, peaks["reached"] > 0, True))
     return {
         "success": (~collide) & all_wp & settled,
         "recovery_time_s": recovery,
         "collision": collide,
         "waypoints": all_wp,
         "settled": settled,
-        "max_formation_error_m": jnp.max(ferr),
+        "max_formation_error_m": peaks["max_formation_error_m"],
     }
+
+
+def outcome(mission: Mission, plan, traj, alive_final, t_fail, t_detect) -> dict:
+    """Per-scenario numbers (traceable): collisions, waypoints, the survivors' formation error
+    and the recovery time (detection, then back under the threshold)."""
+    per = jax.vmap(lambda t, p, e: _outcome_sample(mission, t, p, e, alive_final, t_fail))(
+        traj.t, traj.positions, traj.formation_error)
+    return _outcome(mission, plan, {k: jnp.max(v, axis=0) for k, v in per.items()}, t_fail, t_detect, traj.t[-1])
 
 
 def score_batch(fn, mission: Mission, plans: list[Plan], failures: list, errors: np.ndarray, gusts_, pad_to: int) -> dict:

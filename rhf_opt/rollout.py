@@ -386,7 +386,7 @@ REDUCERS = {"sum": (jnp.add, 0.0), "min": (jnp.minimum, jnp.inf), "max": (jnp.ma
 
 
 def integrate_streamed(cfg: Config, prep: Prepared, p0, measure, reducers: dict, aux, const=None,
-                       const_batched: bool = False, disturbance=None, plan_batched: bool = False,
+                       const_axes=None, disturbance=None, plan_batched: bool = False,
                        events: Events | None = None) -> dict:
     """The loop of :func:`integrate`, accumulating a measure of every sample instead of
     stacking the trajectory: memory O(n d B) instead of O(T n d B).
@@ -398,8 +398,8 @@ def integrate_streamed(cfg: Config, prep: Prepared, p0, measure, reducers: dict,
             ``"max"``; any other contribution is summed (see :data:`REDUCERS`).
         aux: a pytree of per-sample arrays (T, ...), with a leading batch axis if
             ``plan_batched``, handed to ``measure`` as ``sample.aux`` (at the sample's index).
-        const: a pytree of per-item arrays, with a leading batch axis if ``const_batched``
-            (``sample.const``).
+        const: a pytree of per-item arrays (``sample.const``); ``const_axes`` says which carry a
+            leading batch axis (0) and which are shared (None), as ``jax.vmap``'s ``in_axes``.
 
     Returns:
         Each contribution reduced over the samples, batch-last (..., B) when batched.
@@ -413,7 +413,7 @@ def integrate_streamed(cfg: Config, prep: Prepared, p0, measure, reducers: dict,
     aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
     index = jnp.arange(cfg.steps + 1)
     if batched:
-        axes = Sample(None, -1, -1, -1, -1, -1, 0 if plan_batched else None, 0 if const_batched else None)
+        axes = Sample(None, -1, -1, -1, -1, -1, 0 if plan_batched else None, const_axes)
         measure = jax.vmap(measure, in_axes=(axes,), out_axes=-1)
 
     def advance(carry: Carry, x, dist, aux_j, j):

@@ -86,3 +86,36 @@ def test_follower_in_dropout_dead_reckons_its_leaders():
     err = np.asarray(traj.formation_error)[during, follower]
     # holding the last heard positions instead leaves it 1.35 m behind
     assert err.max() < 0.25, err.max()
+
+
+def test_streamed_scenario_scores_equal_the_materialized_outcome():
+    # the Monte Carlo evaluator accumulates outcome and objective inside the loop; the same
+    # scenarios rolled out whole and scored by `outcome` and the objective agree
+    import jax
+
+    from rhf_opt.failures import detection_time, evaluator, outcome, with_noop_switch
+    from rhf_opt.objectives import context, objective_terms, total
+    from rhf_opt.rollout import simulate_batch
+
+    m = mission_from_dict(SMALL_3D)
+    plan = initial_plan(m)
+    fails = [Failure("leader", 0, 9.0), Failure("follower", 4, 12.0), Failure("dropout", 4, 6.0, 2.0)]
+    plans = [with_failure(m, plan, f) if f.kind != "dropout" else with_noop_switch(m, plan, f) for f in fails]
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[as_device_plan(p) for p in plans])
+    rng = np.random.default_rng(0)
+    errors = jnp.asarray(rng.normal(scale=0.05, size=(3, m.n, m.d)))
+    gusts = jnp.asarray(rng.normal(scale=0.5, size=(3, m.steps, m.n, m.d)))
+    masks = [events_for(m, f) for f in fails]
+    alive, listening = (jnp.asarray(np.stack([x[i] for x in masks])) for i in (0, 1))
+    t_fail = jnp.asarray([f.time for f in fails])
+    t_detect = jnp.asarray([detection_time(m, f) for f in fails])
+    got = evaluator(m)(stacked, errors, gusts, alive, listening, t_fail, t_detect)
+    ctx, w = context(m), dict(m.weights)
+    trajs = simulate_batch(ctx.cfg, ctx.scene, stacked, True, None, errors, gusts, events=Events(alive, listening))
+    for b in range(3):
+        traj = jax.tree_util.tree_map(lambda x: x[b], trajs)
+        pl = jax.tree_util.tree_map(lambda x: x[b], stacked)
+        ref = outcome(m, pl, traj, alive[b, -1], t_fail[b], t_detect[b])
+        ref["objective"] = total(w, objective_terms(ctx, w, pl, traj))
+        for k, v in ref.items():
+            np.testing.assert_allclose(np.asarray(got[k][b], float), np.asarray(v, float), rtol=1e-12, atol=1e-12, err_msg=k)
