@@ -11,7 +11,11 @@ symmetry), the follower law, and a forest of cylinders entering the objective:
   plus the same objective terms. It integrates the references that rhf_opt computes once, and
   their cost is not counted: the speedup is conservative. The two trajectories are compared.
 * ``vmap_*``: many perturbed missions (initial errors) in one batch-last call, float32
-  (``evaluate_batch``'s dtype option), forward and gradient of the summed objective.
+  (``evaluate_batch``'s dtype option), forward and gradient of the summed objective, scored
+  inside the loop (``batch.scored_batch``: no trajectories stored).
+* ``batch_4096_*``: the same for 4096 missions, each call in a fresh process after its
+  compilation: seconds and the process's peak resident memory (``ru_maxrss``).
+* ``devices``: the local JAX devices the batch could use.
 * ``grad_fd_max_rel_err``: largest relative gap between the gradient and central differences.
 * ``scaling``: forward time for 5, 20, 50 and 100 agents (random shapes, 3 leaders).
 
@@ -23,6 +27,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import resource
+import subprocess
+import sys
 import time
 
 from rhf_opt import runtime
@@ -37,7 +44,8 @@ from rhf_opt import Formation, viable_role_permutations  # noqa: E402
 from rhf_opt.mission import mission_from_dict  # noqa: E402
 from rhf_opt.objectives import context, objective_terms, total  # noqa: E402
 from rhf_opt.plan import initial_plan  # noqa: E402
-from rhf_opt.rollout import as_device_plan, config, prepare, scene, simulate, simulate_batch  # noqa: E402
+from rhf_opt.batch import scored_batch  # noqa: E402
+from rhf_opt.rollout import as_device_plan, config, prepare, scene, simulate  # noqa: E402
 
 
 def bench_mission(steps: int, nominal=None, n_leaders=3):
@@ -131,10 +139,13 @@ def loss_fn(m, smoothing=None, unroll=None):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="the issue's settings, under 60 s on 2 cores")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (the issue's settings)")
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--only", choices=("fwd", "grad"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.only:
+        return only(args.steps, args.batch, args.only)
     steps, batch = args.steps, max(args.batch, 256 if args.quick else args.batch)
     repeats = 10 if args.quick else 30
 
@@ -171,24 +182,12 @@ def main() -> None:
         fd = float((loss(dplan, plus) - loss(dplan, minus)) / (2 * h))
         rel.append(abs(float(grads[part][idx]) - fd) / max(abs(fd), 1e-9))
 
-    # batched: many perturbed missions, float32, batch-last loop
-    f32 = jnp.float32
-    ctx = context(m)
-    sc32 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), ctx.scene)
-    ctx32 = ctx._replace(scene=sc32)
-    plan32 = as_device_plan(plan, f32)
-    w = dict(m.weights)
-    errors = jnp.asarray(np.random.default_rng(0).normal(scale=0.05, size=(batch, m.n, m.d)), f32)
-
-    def batch_objective(keys, errs):
-        p = dataclasses.replace(plan32, shape_keys=keys)
-        trajs = simulate_batch(ctx.cfg, sc32, p, False, None, errs)
-        per = jax.vmap(lambda tr: total(w, objective_terms(ctx32, w, p, tr)))(trajs)
-        return jnp.sum(per)
-
-    vfwd = median_s(jax.jit(batch_objective), plan32.shape_keys, errors, repeats=max(3, repeats // 3))
-    vgrad = median_s(jax.jit(jax.grad(batch_objective)), plan32.shape_keys, errors, repeats=max(3, repeats // 3))
+    # batched: many perturbed missions, float32, streamed scoring (batch.scored_batch)
+    batch_objective, keys, errors = batched_objective(m, plan, batch)
+    vfwd = median_s(jax.jit(batch_objective), keys, errors, repeats=max(3, repeats // 3))
+    vgrad = median_s(jax.jit(jax.grad(batch_objective)), keys, errors, repeats=max(3, repeats // 3))
     agent_steps = batch * m.n * steps
+    large = {mode: _in_subprocess(steps, 4096, mode) for mode in ("fwd", "grad")}
 
     scaling = {}
     rng = np.random.default_rng(1)
@@ -213,11 +212,50 @@ def main() -> None:
         "vmap_grad_s": vgrad,
         "vmap_fwd_agent_steps_per_s": agent_steps / vfwd,
         "vmap_grad_agent_steps_per_s": agent_steps / vgrad,
+        "batch_4096_fwd_s": large["fwd"]["s"],
+        "batch_4096_grad_s": large["grad"]["s"],
+        "batch_4096_peak_rss_gb": large["fwd"]["peak_rss_gb"],
+        "batch_4096_grad_peak_rss_gb": large["grad"]["peak_rss_gb"],
         "grad_fd_max_rel_err": max(rel),
         "scaling": scaling,
         "device": str(jax.devices()[0]),
+        "devices": len(jax.devices()),
     }
     print(json.dumps(out))
+
+
+def batched_objective(m, plan, batch):
+    """The summed objective of ``batch`` perturbed missions (initial errors), float32, as a
+    function of the shape keyframes; and its arguments."""
+    f32 = jnp.float32
+    ctx = context(m)
+    ctx32 = ctx._replace(scene=jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), ctx.scene))
+    plan32 = as_device_plan(plan, f32)
+    w = dict(m.weights)
+    errors = jnp.asarray(np.random.default_rng(0).normal(scale=0.05, size=(batch, m.n, m.d)), f32)
+
+    def objective(keys, errs):
+        p = dataclasses.replace(plan32, shape_keys=keys)
+        return jnp.sum(scored_batch(ctx32, w, p, False, None, errs)["objective"])
+
+    return objective, plan32.shape_keys, errors
+
+
+def _in_subprocess(steps, batch, mode):
+    """Time one batched call (forward or gradient, after its compilation) in a fresh process:
+    its peak resident memory is then that call's own."""
+    out = subprocess.run([sys.executable, __file__, "--steps", str(steps), "--batch", str(batch), "--only", mode],
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def only(steps, batch, mode):
+    m = bench_mission(steps)
+    objective, keys, errors = batched_objective(m, bench_plan(m), batch)
+    fn = jax.jit(objective if mode == "fwd" else jax.grad(objective))
+    seconds = median_s(fn, keys, errors, repeats=2)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
+    print(json.dumps({"s": seconds, "peak_rss_gb": peak}))
 
 
 def _jittered_grid(rng, n):

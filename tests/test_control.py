@@ -200,3 +200,13 @@ def test_a_low_3d_start_with_a_large_initial_error_stays_above_the_floor():
     plain = planned_start(m, initial_plan(m))[:, 2] + np.random.default_rng(0).standard_normal((m.n, 3))[:, 2]
     assert np.any(plain < 0)  # would start a drone under the floor
     assert np.all(np.asarray(traj.positions)[0, :, 2] >= m.vehicle.radius)
+
+
+def test_rti_recovers_from_a_one_metre_initial_error_by_itself(small_mission):
+    # drones up to ~3 m off their slots: the real-time iteration (convexified, slack on the
+    # separation rows, a dynamically consistent first guess) brings them back without handing over
+    traj, met = simulate(small_mission, initial_plan(small_mission), "casadi_rti", Disturbance(initial_error=1.0),
+                         seed=3, steps=300)
+    err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
+    assert err[0].max() > 3.0  # a hard start
+    assert not met["diverged"] and met["fallbacks"] == [] and err[-1].max() < 0.05

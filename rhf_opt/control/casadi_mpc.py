@@ -8,7 +8,9 @@ vertical cylinders and separation from the other drones' predicted positions (pa
 The NLP is built once (multiple shooting, SX) and solved each step warm-started from the shifted
 previous solution, either converged (``ipopt``, or ``fatrop`` where available) or as a
 real-time iteration (``rti``: one SQP step of ``sqpmethod`` with the ``qrqp`` QP solver: the cost
-is quadratic, so its exact Hessian is the Gauss-Newton one up to the constraint curvature).
+is quadratic, so its exact Hessian is the Gauss-Newton one up to the constraint curvature, which
+is regularized where it makes the Hessian indefinite). The separation rows carry a slack per
+step, and a drone without a previous solution starts from a dynamically consistent guess.
 2D missions fly at a fixed altitude: only the horizontal accelerations are returned.
 """
 
@@ -22,6 +24,9 @@ K_OBSTACLES = 4
 #: Active-set iterations of the real-time iteration's one QP: a bounded cost per step (the
 #: shifted previous solution and multipliers warm-start it, so a few usually suffice).
 RTI_QP_ITERATIONS = 50
+#: Cost of the separation rows' slack (linear, quadratic; as the OSQP MPC's): two drones that
+#: start closer than the separation leave a feasible problem that pushes them apart.
+SLACK_LINEAR, SLACK_QUADRATIC = 1e3, 1e4
 
 
 class QuadrotorMPC:
@@ -37,6 +42,7 @@ class QuadrotorMPC:
         self.radius = radius
         N = horizon
         X, U = ca.SX.sym("X", 6, N + 1), ca.SX.sym("U", 3, N)
+        S = ca.SX.sym("S", N)  # per step, the slack of the separation rows (as the OSQP MPC's)
         x0, ref = ca.SX.sym("x0", 6), ca.SX.sym("ref", 6, N + 1)
         others = ca.SX.sym("others", 3 * max(n - 1, 1), N + 1)
         obst = ca.SX.sym("obst", 3, K_OBSTACLES)
@@ -53,23 +59,27 @@ class QuadrotorMPC:
             ubg += [0.0] * 6
             e = X[:, k + 1] - ref[:, k + 1]
             cost += q_pos * ca.sumsqr(e[:3]) + q_vel * ca.sumsqr(e[3:]) + r_u * ca.sumsqr(U[:, k] - hover)
+            cost += SLACK_LINEAR * S[k] + SLACK_QUADRATIC * S[k] ** 2
             pk = X[:3, k + 1]
             g.append(ca.sumsqr(X[3:, k + 1]))
             lbg.append(-ca.inf)
             ubg.append(max_speed**2)
             for j in range(n - 1):
-                g.append(ca.sumsqr(pk - others[3 * j : 3 * j + 3, k + 1]))
+                g.append(ca.sumsqr(pk - others[3 * j : 3 * j + 3, k + 1]) + S[k])
                 lbg.append(separation**2)
                 ubg.append(ca.inf)
             for j in range(K_OBSTACLES):
                 g.append(ca.sumsqr(pk[:2] - obst[:2, j]) - (obst[2, j] + radius + 0.05) ** 2)
                 lbg.append(0.0)
                 ubg.append(ca.inf)
-        w = ca.vertcat(ca.vec(X), ca.vec(U))
+        w = ca.vertcat(ca.vec(X), ca.vec(U), S)
         params = ca.vertcat(x0, ca.vec(ref), ca.vec(others), ca.vec(obst))
         nlp = {"x": w, "f": cost, "g": ca.vertcat(*g), "p": params}
         if mode == "rti":
-            opts = {"qpsol": "qrqp", "max_iter": 1, "print_time": False, "print_header": False,
+            # the separation rows' curvature makes the exact Lagrangian Hessian indefinite away
+            # from the plan (a bad start): regularized, each iteration's QP stays convex
+            opts = {"qpsol": "qrqp", "max_iter": 1, "convexify_strategy": "regularize",
+                    "print_time": False, "print_header": False,
                     "print_iteration": False, "print_status": False, "error_on_fail": False,
                     "qpsol_options": {"max_iter": RTI_QP_ITERATIONS, "print_iter": False, "print_header": False,
                                       "error_on_fail": False}}
@@ -84,9 +94,10 @@ class QuadrotorMPC:
         nw = w.shape[0]
         lbx, ubx = -np.inf * np.ones(nw), np.inf * np.ones(nw)
         off = 6 * (N + 1)
-        lbx[off::3], ubx[off::3] = 0.2 * G, t_max
+        lbx[off : off + 3 * N : 3], ubx[off : off + 3 * N : 3] = 0.2 * G, t_max
         for c in (1, 2):
-            lbx[off + c :: 3], ubx[off + c :: 3] = -tilt_max, tilt_max
+            lbx[off + c : off + 3 * N : 3], ubx[off + c : off + 3 * N : 3] = -tilt_max, tilt_max
+        lbx[off + 3 * N :] = 0.0  # slacks
         self.lbx, self.ubx, self.lbg, self.ubg = lbx, ubx, np.array(lbg), np.array(ubg)
         self.off, self.nw = off, nw
         self.guess = [None] * n
@@ -101,13 +112,14 @@ class QuadrotorMPC:
         p3, v3, pr3, vr3 = (self._lift(x) for x in (p, v, p_ref, v_ref))
         acc = np.zeros((n, 3))
         ok_all = True
-        # other drones' predictions: their previous solutions, else their references
+        # other drones' predictions: their previous solutions, else where they are now carried
+        # along their references' motion (their references alone may be a metre away)
         preds = []
         for i in range(n):
             if self.guess[i] is not None:
                 preds.append(self.guess[i][: 6 * (N + 1)].reshape(N + 1, 6)[:, :3])
             else:
-                preds.append(pr3[:, i])
+                preds.append(p3[i] + (pr3[:, i] - pr3[:1, i]))
         for i in range(n):
             x0 = np.concatenate([p3[i], v3[i]])
             ref = np.concatenate([pr3[:, i], vr3[:, i]], -1)
@@ -137,17 +149,21 @@ class QuadrotorMPC:
     def _initial_guess(self, i, x0, ref):
         N = self.N
         if self.guess[i] is None:
-            xs = ref.copy()
-            xs[0] = x0
+            # dynamically consistent: hovering thrust, the drone coasting at its velocity (the
+            # references with the measured start would break the dynamics at the first step,
+            # which one real-time iteration does not repair)
+            k = np.arange(N + 1)[:, None] * self.dt
+            xs = np.concatenate([x0[:3] + k * x0[3:], np.broadcast_to(x0[3:], (N + 1, 3))], -1)
             us = np.tile([G, 0.0, 0.0], N)
-            return np.concatenate([xs.reshape(-1), us])
+            return np.concatenate([xs.reshape(-1), us, np.zeros(N)])
         w = self.guess[i]
         xs = w[: 6 * (N + 1)].reshape(N + 1, 6)
-        us = w[self.off :].reshape(N, 3)
+        us = w[self.off : self.off + 3 * N].reshape(N, 3)
+        slack = w[self.off + 3 * N :]
         xs = np.vstack([xs[1:], xs[-1:]])
         xs[0] = x0
         us = np.vstack([us[1:], us[-1:]])
-        return np.concatenate([xs.reshape(-1), us.reshape(-1)])
+        return np.concatenate([xs.reshape(-1), us.reshape(-1), np.concatenate([slack[1:], slack[-1:]])])
 
     def _fallback(self, i):
         """Shifted previous solution's next input, else hover."""
