@@ -50,16 +50,18 @@ _SUMMARY_REDUCERS = {"path_m": "sum", "min_pair": "min", "min_clearance": "min",
 
 
 def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothing=None, initial_error=None,
-                 disturbance=None, environment=None, environment_batched: bool = False, batch: int | None = None) -> dict:
+                 disturbance=None, environment=None, environment_batched: bool = False, batch: int | None = None,
+                 names: tuple[str, ...] | None = None) -> dict:
     """Roll out and score a batch without materializing its trajectories (pure; trace it).
 
     The objective's terms and the summary numbers are accumulated sample by sample inside the
     rollout's loop (:func:`rhf_opt.rollout.integrate_streamed`); arguments as
     :func:`rhf_opt.rollout.simulate_batch`, plus ``environment`` (the penalty environment, with
-    a leading batch axis if ``environment_batched``). Returns (B,) arrays: ``objective``,
+    a leading batch axis if ``environment_batched``) and ``names``, the terms to form (default:
+    those of nonzero weight; give them when the weights are traced). Returns (B,) arrays: ``objective``,
     ``term_<name>`` and the summary numbers of :func:`evaluate_batch`.
     """
-    cfg, names = ctx.cfg, active_terms(weights)
+    cfg, names = ctx.cfg, active_terms(weights) if names is None else names
     environment = ctx.scene.environment if environment is None else environment
     prep = (jax.vmap(prepare, in_axes=(None, None, 0, None))(cfg, ctx.scene, plan, smoothing) if plan_batched
             else prepare(cfg, ctx.scene, plan, smoothing))
@@ -94,13 +96,14 @@ def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothin
     return jax.vmap(one, in_axes=(0 if plan_batched else None, 0))(plan, sums)
 
 
-@functools.partial(jax.jit, static_argnames=("ctx_static", "weights", "axes", "soft"))
-def _batched(ctx_static, weights, axes, soft, scene, plan, initial_error, disturbance, environment, smoothing):
+@functools.partial(jax.jit, static_argnames=("ctx_static", "names", "axes", "soft"))
+def _batched(ctx_static, names, axes, soft, weights, scene, plan, initial_error, disturbance, environment, smoothing):
+    # the weights' values are traced: a new weight of the same terms does not recompile
     plan_axis, _, _, env_axis = axes
     batch = jax.tree_util.tree_leaves(environment)[0].shape[0] if env_axis == 0 else None
     ctx = Context(ctx_static[0], scene, *ctx_static[1:])
-    return scored_batch(ctx, dict(weights), plan, plan_axis == 0, smoothing if soft else None, initial_error,
-                        disturbance, environment, env_axis == 0, batch)
+    return scored_batch(ctx, dict(zip(names, weights)), plan, plan_axis == 0, smoothing if soft else None,
+                        initial_error, disturbance, environment, env_axis == 0, batch, names)
 
 
 def evaluate_batch(
@@ -201,10 +204,11 @@ def evaluate_batch(
     axes = (plan_axis, None if ie is None else 0, None if dist is None else 0, 0 if environments is not None else None)
     ctx = context(mission)
     sc = jax.tree_util.tree_map(lambda x: put(x, False), dataclasses.replace(ctx.scene, environment=penalty_environment(mission)))
-    weights = tuple(sorted((k, float(v)) for k, v in mission.weights.items()))
+    names = active_terms(mission.weights)
+    weights = put(np.array([mission.weights[k] for k in names]), False)
     smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
     out = _batched(
-        (ctx.cfg, ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin), weights, axes, switch_smoothing is not None,
+        (ctx.cfg, ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin), names, axes, switch_smoothing is not None, weights,
         sc, dev_plan, ie, dist, dev_env, smoothing,
     )
     return {k: np.asarray(v)[:batch] for k, v in out.items()}

@@ -231,3 +231,18 @@ def test_streamed_batch_terms_equal_the_materialized_ones(name):
     g_ref = jax.jit(jax.grad(lambda k: total(w, {n: jnp.sum(v) for n, v in materialized(k).items()})))(plans.shape_keys)
     g_got = jax.jit(jax.grad(lambda k: total(w, {n: jnp.sum(v) for n, v in streamed(k).items()})))(plans.shape_keys)
     np.testing.assert_allclose(g_got, g_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_a_new_weight_value_does_not_recompile_the_batch(small_mission):
+    import importlib
+
+    batch = importlib.import_module("rhf_opt.batch")
+    m = small_mission
+    errors = np.random.default_rng(0).normal(scale=0.05, size=(2, m.n, m.d))
+    first = evaluate_batch(m, initial_plan(m), initial_errors=errors)
+    compiled = batch._batched._cache_size()
+    heavier = dataclasses.replace(m, weights={**m.weights, "effort": 2 * m.weights["effort"] + 1.0})
+    second = evaluate_batch(heavier, initial_plan(heavier), initial_errors=errors)
+    assert batch._batched._cache_size() == compiled
+    np.testing.assert_allclose(second["objective"] - first["objective"],
+                               (m.weights["effort"] + 1.0) * first["term_effort"], rtol=1e-9)
