@@ -1,9 +1,11 @@
 """Evaluate many plans or many perturbed missions in one ``vmap``, sharded over local devices.
 
 The batch axis is laid over a one-dimensional ``jax.sharding.Mesh`` of all local devices
-(``NamedSharding(mesh, P("batch"))``), so the same call uses one CPU, several GPUs, or a CPU split
-into several XLA devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2``) unchanged. The
-batch is padded to a multiple of the device count and the padding dropped from the result.
+(``NamedSharding(mesh, P("batch"))``) and each device scores its own slice (``jax.shard_map``:
+plain GSPMD partitioning of the loop was measured 2x slower for the gradient), so the same call
+uses one CPU, several GPUs, or a CPU split into several XLA devices
+(``XLA_FLAGS=--xla_force_host_platform_device_count=2``) unchanged. The batch is padded to a
+multiple of the device count and the padding dropped from the result.
 """
 
 from __future__ import annotations
@@ -96,14 +98,24 @@ def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothin
     return jax.vmap(one, in_axes=(0 if plan_batched else None, 0))(plan, sums)
 
 
-@functools.partial(jax.jit, static_argnames=("ctx_static", "names", "axes", "soft"))
-def _batched(ctx_static, names, axes, soft, weights, scene, plan, initial_error, disturbance, environment, smoothing):
+@functools.partial(jax.jit, static_argnames=("ctx_static", "names", "axes", "soft", "mesh"))
+def _batched(ctx_static, names, axes, soft, mesh, weights, scene, plan, initial_error, disturbance, environment,
+             smoothing):
     # the weights' values are traced: a new weight of the same terms does not recompile
-    plan_axis, _, _, env_axis = axes
-    batch = jax.tree_util.tree_leaves(environment)[0].shape[0] if env_axis == 0 else None
-    ctx = Context(ctx_static[0], scene, *ctx_static[1:])
-    return scored_batch(ctx, dict(zip(names, weights)), plan, plan_axis == 0, smoothing if soft else None,
-                        initial_error, disturbance, environment, env_axis == 0, batch, names)
+    plan_axis, ie_axis, dist_axis, env_axis = axes
+
+    def local(weights, scene, plan, initial_error, disturbance, environment, smoothing):
+        # each device scores its own slice of the batch (shard_map: no cross-device traffic)
+        batch = jax.tree_util.tree_leaves(environment)[0].shape[0] if env_axis == 0 else None
+        ctx = Context(ctx_static[0], scene, *ctx_static[1:])
+        return scored_batch(ctx, dict(zip(names, weights)), plan, plan_axis == 0, smoothing if soft else None,
+                            initial_error, disturbance, environment, env_axis == 0, batch, names)
+
+    spec = lambda axis: PartitionSpec("batch") if axis == 0 else PartitionSpec()  # noqa: E731
+    in_specs = (PartitionSpec(), PartitionSpec(), spec(plan_axis), spec(ie_axis), spec(dist_axis), spec(env_axis),
+                PartitionSpec())
+    return jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec("batch"), check_vma=False)(
+        weights, scene, plan, initial_error, disturbance, environment, smoothing)
 
 
 def evaluate_batch(
@@ -208,7 +220,8 @@ def evaluate_batch(
     weights = put(np.array([mission.weights[k] for k in names]), False)
     smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
     out = _batched(
-        (ctx.cfg, ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin), names, axes, switch_smoothing is not None, weights,
+        (ctx.cfg, ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin), names, axes, switch_smoothing is not None, mesh,
+        weights,
         sc, dev_plan, ie, dist, dev_env, smoothing,
     )
     return {k: np.asarray(v)[:batch] for k, v in out.items()}
