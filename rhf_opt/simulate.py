@@ -71,7 +71,7 @@ def make_controller(name: str, mission: Mission, horizon: int = 20):
         return PDTracker(g.kp_leader, g.kv_leader, v.max_accel)
     if name == "osqp":
         return LinearMPC(mission.n, mission.d, dt, horizon, v.max_speed, v.max_accel,
-                         separation=2 * v.radius + 0.05)
+                         separation=2 * v.radius + 0.05, floor=float(mission.environment.bounds[0]) + v.radius + 0.05)
     if name in ("casadi", "casadi_rti"):
         from .control.casadi_mpc import QuadrotorMPC
 

@@ -210,3 +210,18 @@ def test_rti_recovers_from_a_one_metre_initial_error_by_itself(small_mission):
     err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
     assert err[0].max() > 3.0  # a hard start
     assert not met["diverged"] and met["fallbacks"] == [] and err[-1].max() < 0.05
+
+
+def test_osqp_keeps_predicted_altitudes_above_the_floor():
+    # a reference under the floor: without the floor rows the prediction follows it down; with
+    # them every predicted altitude stays above (soft rows: within a millimetre)
+    n, d, N = 2, 3, 10
+    p = np.array([[0.0, 0.0, 0.6], [2.0, 0.0, 0.6]])
+    v = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    p_ref = np.broadcast_to(np.array([[0.0, 0.0, -1.0], [2.0, 0.0, -1.0]]), (N + 1, n, d)).copy()
+    v_ref = np.zeros_like(p_ref)
+    for floor, above in ((None, False), (0.3, True)):
+        mpc = LinearMPC(n, d, 0.1, N, max_speed=3.0, max_accel=5.0, separation=0.3, floor=floor)
+        _, ok = mpc(p, v, p_ref, v_ref, None)
+        z = mpc.prev[: (N + 1) * 2 * d * n].reshape(N + 1, n, 2 * d)[1:, :, 2]
+        assert ok and bool(np.all(z >= 0.3 - 1e-3)) == above

@@ -10,7 +10,8 @@ when separation is on, the coefficients and bounds of the half-planes
 measured positions carried by the planned motion when there is none (on the first
 ``separation_steps`` steps of the horizon). The slacks ``s >= 0`` carry a large linear and
 quadratic cost: the QP is feasible from any start (drones that begin closer than ``d_min``
-separate as fast as their limits allow instead of leaving the solver infeasible). OSQP
+separate as fast as their limits allow instead of leaving the solver infeasible). In 3D every
+predicted altitude stays above the floor the same way (a soft row per drone and step). OSQP
 warm-starts from the previous solution. All drones share one QP: one factorization and one solve per step
 (measured faster than one QP per drone for five drones).
 """
@@ -29,9 +30,11 @@ class LinearMPC:
 
     def __init__(self, n: int, d: int, dt: float, horizon: int, max_speed: float, max_accel: float,
                  q_pos: float = 100.0, q_vel: float = 10.0, r_acc: float = 0.1, separation: float | None = None,
-                 separation_steps: int = 5, slack_cost: tuple[float, float] = (1e3, 1e4)):
+                 separation_steps: int = 5, slack_cost: tuple[float, float] = (1e3, 1e4), floor: float | None = None):
         self.n, self.d, self.dt, self.N = n, d, dt, horizon
         self.separation = separation
+        # in 3D, every predicted altitude stays above ``floor`` (softly, as the separation)
+        self.floor = floor if d == 3 and floor is not None and np.isfinite(floor) else None
         nx, nu = 2 * d * n, d * n
         self.nx, self.nu = nx, nu
         # per-drone double integrator, exact for piecewise-constant acceleration
@@ -44,7 +47,8 @@ class LinearMPC:
         # separation half-planes on the first steps only: they matter for the next moves, and each
         # horizon step adds a row per pair
         self.n_sep = min(horizon, separation_steps)
-        n_slack = self.n_sep * len(self.pairs)
+        n_floor = horizon * n if self.floor is not None else 0
+        n_slack = self.n_sep * len(self.pairs) + n_floor
         self.n_z = (horizon + 1) * nx + horizon * nu + n_slack
         p_mat = sp.block_diag([sp.kron(sp.eye(horizon + 1), qx), r_acc * sp.eye(horizon * nu),
                                slack_cost[1] * sp.eye(n_slack)], format="csc")
@@ -64,6 +68,7 @@ class LinearMPC:
         highs = [np.zeros(a_eq.shape[0]), -lo]
         self._pi = np.array([i for i, _ in self.pairs], dtype=int)
         self._pj = np.array([j for _, j in self.pairs], dtype=int)
+        n_pair_slack = n_slack - n_floor
         if self.pairs:
             # one row per pair and horizon step k = 1..N over (p_i, p_j); coefficients set per step
             entries_r, entries_c = [], []
@@ -76,13 +81,24 @@ class LinearMPC:
                             entries_c.append(k * nx + agent * 2 * d + c)
             a_sep = sp.hstack([
                 sp.csc_matrix((np.ones(len(entries_r)), (entries_r, entries_c)),
-                              shape=(n_slack, (horizon + 1) * nx + horizon * nu)),
-                sp.eye(n_slack),  # + s_ij
+                              shape=(n_pair_slack, (horizon + 1) * nx + horizon * nu)),
+                sp.eye(n_pair_slack, n_slack),  # + s_ij
             ])
-            a_pos = sp.hstack([sp.csc_matrix((n_slack, (horizon + 1) * nx + horizon * nu)), sp.eye(n_slack)])
-            rows += [a_sep, a_pos]
-            lows += [np.full(n_slack, -np.inf), np.zeros(n_slack)]  # s >= 0
-            highs += [np.full(n_slack, np.inf), np.full(n_slack, np.inf)]
+            rows.append(a_sep)
+            lows.append(np.full(n_pair_slack, -np.inf))
+            highs.append(np.full(n_pair_slack, np.inf))
+        if self.floor is not None:
+            # z of drone i at step k = 1..N, plus its slack, above the floor
+            z_sel = sp.kron(sp.eye(n), sp.csc_matrix(([1.0], ([0], [d - 1])), shape=(1, 2 * d)))
+            a_floor = sp.hstack([sp.kron(skip0, z_sel), sp.csc_matrix((n_floor, horizon * nu)),
+                                 sp.eye(n_floor, n_slack, k=n_pair_slack)])
+            rows.append(a_floor)
+            lows.append(np.full(n_floor, self.floor))
+            highs.append(np.full(n_floor, np.inf))
+        if n_slack:
+            rows.append(sp.hstack([sp.csc_matrix((n_slack, (horizon + 1) * nx + horizon * nu)), sp.eye(n_slack)]))
+            lows.append(np.zeros(n_slack))  # s >= 0
+            highs.append(np.full(n_slack, np.inf))
         a_mat = sp.vstack(rows, format="csc")
         self.l, self.u = np.concatenate(lows), np.concatenate(highs)
         self.n_eq, self.n_box = a_eq.shape[0], a_box.shape[0]
