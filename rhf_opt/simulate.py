@@ -65,13 +65,18 @@ def follower_references(formation, p_meas, v_meas, p_ref, v_ref):
     return pr, vr
 
 
+def _floor(mission: Mission) -> float:
+    """The lowest altitude an MPC lets a drone's centre plan for: its body 5 cm above the floor."""
+    return float(mission.environment.bounds[0]) + mission.vehicle.radius + 0.05
+
+
 def make_controller(name: str, mission: Mission, horizon: int = 20):
     v, g, dt = mission.vehicle, mission.gains, mission.dt
     if name == "pd":
         return PDTracker(g.kp_leader, g.kv_leader, v.max_accel)
     if name == "osqp":
         return LinearMPC(mission.n, mission.d, dt, horizon, v.max_speed, v.max_accel,
-                         separation=2 * v.radius + 0.05, floor=float(mission.environment.bounds[0]) + v.radius + 0.05)
+                         separation=2 * v.radius + 0.05, floor=_floor(mission))
     if name in ("casadi", "casadi_rti"):
         from .control.casadi_mpc import QuadrotorMPC
 
