@@ -381,7 +381,7 @@ class Sample(NamedTuple):
     const: object  # the measure's per-item inputs (a pytree of arrays; the same at every sample)
 
 
-#: Steps per chunk of the streamed loop (:func:`integrate_streamed`).
+#: Steps per chunk of the streamed loop's backward pass (:func:`integrate_streamed`).
 STREAM_CHUNK = 100
 #: How a streamed measure's contributions accumulate over the samples.
 REDUCERS = {"sum": (jnp.add, 0.0), "min": (jnp.minimum, jnp.inf), "max": (jnp.maximum, -jnp.inf)}
@@ -446,8 +446,7 @@ class _Streamed(NamedTuple):
         at = lambda tree, s: jax.tree_util.tree_map(lambda x: x[s], tree)  # noqa: E731
         carry0 = _initial_carry(p0, events is not None)
         shapes = jax.eval_shape(lambda: measure(Sample(index[0], p0, p0, p0, p0[:, 0], p0, at(aux_t, 0), const)))
-        acc0 = {k: jnp.full(x.shape, identity, x.dtype) for k, (x, (_, identity)) in
-                ((k, (x, REDUCERS[reducers.get(k, "sum")])) for k, x in shapes.items())}
+        acc0 = {k: jnp.full(shapes[k].shape, identity, shapes[k].dtype) for k, (_, identity) in kinds(shapes).items()}
         # every step but the last runs in the loop; the last runs after it, since its
         # acceleration and error are also the final sample's
         dist = None if disturbance is None else disturbance[:-1]
