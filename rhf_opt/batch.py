@@ -21,9 +21,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from .environment import Environment, signed_distance
 from .errors import MissionError
 from .mission import Mission
-from .objectives import Context, active_terms, context, penalty_environment, sample_inputs, sample_sums, terms_from_sums, total
+from .objectives import Context, active_terms, context, penalty_environment, streamed_sums, terms_from_sums, total
 from .plan import Plan, initial_plan, validate_plan
-from .rollout import as_device_plan, integrate_streamed, prepare
+from .rollout import as_device_plan
 
 
 def stack(items):
@@ -63,24 +63,11 @@ def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothin
     those of nonzero weight; give them when the weights are traced). Returns (B,) arrays: ``objective``,
     ``term_<name>`` and the summary numbers of :func:`evaluate_batch`.
     """
-    cfg, names = ctx.cfg, active_terms(weights) if names is None else names
+    names = active_terms(weights) if names is None else names
     environment = ctx.scene.environment if environment is None else environment
-    prep = (jax.vmap(prepare, in_axes=(None, None, 0, None))(cfg, ctx.scene, plan, smoothing) if plan_batched
-            else prepare(cfg, ctx.scene, plan, smoothing))
-    ref0 = prep.p_ref[:, 0] if plan_batched else prep.p_ref[0][None]
-    if initial_error is not None:
-        p0 = ref0 + initial_error
-    else:
-        p0 = jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
-    aux = (jax.vmap(sample_inputs, in_axes=(None, None, 0, 0))(ctx, names, plan, prep) if plan_batched
-           else sample_inputs(ctx, names, plan, prep))
-    def measure(s):
-        return {**sample_sums(ctx, names, s), **_summary_sums(ctx, s)}
-
-    dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
-    sums = integrate_streamed(cfg, prep, jnp.moveaxis(p0, 0, -1), measure, _SUMMARY_REDUCERS, aux,
-                              {"environment": environment}, 0 if environment_batched else None, dist, plan_batched)
-    sums = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), sums)
+    sums = streamed_sums(ctx, names, plan, plan_batched, functools.partial(_summary_sums, ctx), _SUMMARY_REDUCERS,
+                         {"environment": environment}, {"environment": 0 if environment_batched else None},
+                         smoothing, initial_error, disturbance, batch=batch)
 
     def one(plan, sums):
         terms = terms_from_sums(ctx, names, plan, sums)

@@ -25,9 +25,9 @@ import numpy as np
 from .affine import affine_rank
 from .errors import FormationError
 from .mission import Failure, Mission
-from .objectives import active_terms, context, sample_inputs, sample_sums, terms_from_sums, total
+from .objectives import active_terms, context, streamed_sums, terms_from_sums, total
 from .plan import Plan
-from .rollout import Events, as_device_plan, integrate_streamed, prepare
+from .rollout import Events, as_device_plan
 from .topology import greedy_leaders
 
 KINDS = ("leader", "follower", "dropout")
@@ -128,20 +128,14 @@ def evaluator(mission: Mission):
 
     @jax.jit
     def go(plans, errors, gusts, alive, listening, t_fail, t_detect):
-        prep = jax.vmap(prepare, in_axes=(None, None, 0))(ctx.cfg, ctx.scene, plans)
-        aux = jax.vmap(sample_inputs, in_axes=(None, None, 0, 0))(ctx, names, plans, prep)
         const = {"environment": ctx.scene.environment, "alive": alive[:, -1], "t_fail": t_fail}
 
-        def measure(s):
-            return {**sample_sums(ctx, names, s),
-                    **_outcome_sample(mission, s.j * ctx.cfg.dt, s.p, s.err, s.const["alive"], s.const["t_fail"])}
+        def outcome_sums(s):
+            return _outcome_sample(mission, s.j * ctx.cfg.dt, s.p, s.err, s.const["alive"], s.const["t_fail"])
 
-        p0 = jnp.moveaxis(prep.p_ref[:, 0] + errors, 0, -1)
-        dist = None if gusts is None else jnp.moveaxis(gusts, 0, -1)
-        sums = integrate_streamed(ctx.cfg, prep, p0, measure, reducers, aux, const,
-                                  {"environment": None, "alive": 0, "t_fail": 0}, dist, True,
-                                  Events(alive, listening))
-        sums = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), sums)
+        sums = streamed_sums(ctx, names, plans, True, outcome_sums, reducers, const,
+                             {"environment": None, "alive": 0, "t_fail": 0}, initial_error=errors,
+                             disturbance=gusts, events=Events(alive, listening))
 
         def one(plan, sums, tf, td):
             o = _outcome(mission, plan, sums, tf, td, ctx.cfg.steps * ctx.cfg.dt)

@@ -40,7 +40,7 @@ import numpy as np
 
 from .environment import signed_distance
 from .mission import DEFAULT_WEIGHTS
-from .rollout import Config, Scene, Trajectory, config, scene
+from .rollout import Config, Scene, Trajectory, config, integrate_streamed, prepare, scene
 
 #: The penalties aim this far (m) beyond the vehicle's safety_margin, so that the optimum of the
 #: sampled, smoothed terms lands inside the hard constraint (rhf_opt.constraints), not on its edge.
@@ -350,3 +350,28 @@ def context(mission) -> Context:
         lambda x: jnp.asarray(x, jnp.result_type(float)), penalty_environment(mission)))
     return Context(config(mission), sc, mission.vehicle.radius, mission.comm_range, mission.horizon,
                    mission.vehicle.safety_margin + MARGIN_BUFFER)
+
+
+def streamed_sums(ctx: Context, names: tuple[str, ...], plan, plan_batched: bool, extra=None, reducers=None,
+                  const=None, const_axes=None, smoothing=None, initial_error=None, disturbance=None, events=None,
+                  batch: int | None = None) -> dict:
+    """Roll a batch out and reduce, per item, the sums of the named terms (:func:`sample_sums`)
+    plus ``extra(sample)``'s contributions (reduced as ``reducers`` says), without storing a
+    trajectory. Arguments as :func:`rhf_opt.rollout.simulate_batch`; ``const`` (a dict, given to
+    every sample as ``sample.const``, see :func:`rhf_opt.rollout.integrate_streamed`) may hold
+    ``"environment"``. Returns item-major arrays (B, ...)."""
+    cfg = ctx.cfg
+    prep = (jax.vmap(prepare, in_axes=(None, None, 0, None))(cfg, ctx.scene, plan, smoothing) if plan_batched
+            else prepare(cfg, ctx.scene, plan, smoothing))
+    aux = (jax.vmap(sample_inputs, in_axes=(None, None, 0, 0))(ctx, names, plan, prep) if plan_batched
+           else sample_inputs(ctx, names, plan, prep))
+    ref0 = prep.p_ref[:, 0] if plan_batched else prep.p_ref[0][None]
+    p0 = ref0 + initial_error if initial_error is not None else jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
+
+    def measure(s):
+        return {**sample_sums(ctx, names, s), **({} if extra is None else extra(s))}
+
+    dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
+    sums = integrate_streamed(cfg, prep, jnp.moveaxis(p0, 0, -1), measure, reducers or {}, aux, const or {},
+                              const_axes, dist, plan_batched, events)
+    return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), sums)
