@@ -38,7 +38,8 @@ from .random_missions import random_mission
 from .plan import Plan, initial_plan
 from .failures import Failure
 from .monte_carlo import montecarlo
-from .rollout import Trajectory, rollout
+from .rollout import rollout
+from .trajectory import Trajectory
 from .shapes import SHAPES, named_shape, regular_polygon
 from .disturbance import Disturbance
 from .simulate import simulate

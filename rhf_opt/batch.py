@@ -23,7 +23,7 @@ from .errors import MissionError
 from .mission import Mission
 from .objectives import Context, active_terms, context, penalty_environment, streamed_sums, terms_from_sums, total
 from .plan import Plan, initial_plan, validate_plan
-from .rollout import as_device_plan
+from .scene import as_device_plan
 
 
 def stack(items):

@@ -8,7 +8,7 @@
 * ``relabel_transforms``: for each segment, the transition (M(t), m(t)) that re-expresses the
   maneuver after a role change (MODEL.md section 3) so that no reference jumps, blended to the
   identity (by angle for a rotation about the vertical, so the shape stays rigid; linearly
-  otherwise) as the heading turns by the symmetry's angle (:func:`heading_follow`), and within
+  otherwise) as the heading turns by the symmetry's angle, and within
   each switch's ``transitions`` time at the latest.
 
 Agent i's reference in segment k is ``A(t) (M_k(t) r[perm_k[i]] + m_k(t)) + b(t)`` with
@@ -131,40 +131,45 @@ def relabel_maps(nominal, perms):
 
 
 def _rotation_angle(g):
-    """The angle of ``g`` (d, d) about the vertical, and whether ``g`` is such a rotation."""
-    theta = jnp.arctan2(g[1, 0], g[0, 0])
-    reference = rotation(jnp.stack([jnp.cos(theta), jnp.sin(theta)])[None], g.shape[0])[0]
-    return theta, jnp.sum((g - reference) ** 2) < 1e-12
+    """The angle of ``g`` (..., d, d) about the vertical, and whether ``g`` is such a rotation."""
+    theta = jnp.arctan2(g[..., 1, 0], g[..., 0, 0])
+    reference = rotation(jnp.stack([jnp.cos(theta), jnp.sin(theta)], -1).reshape(-1, 2), g.shape[-1])
+    return theta, jnp.sum((g - reference.reshape(g.shape)) ** 2, (-2, -1)) < 1e-12
 
 
-def _blend(g, sig):
-    """Path (T, d, d) from the carry matrix ``g`` (d, d) at sig = 0 to the identity at sig = 1.
+def _blend(g, theta, is_rotation, sig):
+    """Path from the carry matrices ``g`` (..., d, d) at sig = 0 to the identity at sig = 1
+    (``sig`` (...,)).
 
-    A rotation about the vertical axis (the symmetries that absorb a turn) is interpolated by its
-    angle, so the shape stays rigid; any other matrix linearly."""
-    theta, is_rotation = _rotation_angle(g)
-    rot = rotation(jnp.stack([jnp.cos((1 - sig) * theta), jnp.sin((1 - sig) * theta)], -1), g.shape[0])
-    linear = (1 - sig)[:, None, None] * g + sig[:, None, None] * jnp.eye(g.shape[0], dtype=g.dtype)
-    return jnp.where(is_rotation, rot, linear)
+    A rotation about the vertical axis by ``theta`` (the symmetries that absorb a turn) is
+    interpolated by its angle, so the shape stays rigid; any other matrix linearly."""
+    d = g.shape[-1]
+    rot = rotation(jnp.stack([jnp.cos((1 - sig) * theta), jnp.sin((1 - sig) * theta)], -1).reshape(-1, 2), d)
+    linear = (1 - sig)[..., None, None] * g + sig[..., None, None] * jnp.eye(d, dtype=g.dtype)
+    return jnp.where(is_rotation[..., None, None], rot.reshape(g.shape), linear)
 
 
-def heading_follow(t, u, tau, u0, g):
-    """(T,) blend, and whether it applies, of the carry ``g`` that holds the shape still in the
-    world while the heading turns.
+def _wrap(angle):
+    """The angle in [-pi, pi)."""
+    return jnp.remainder(angle + jnp.pi, 2 * jnp.pi) - jnp.pi
 
-    The blend is the signed angle the heading ``u`` (T, 2) has turned since ``tau`` (when it was
-    ``u0`` (2,), evaluated on the route rather than interpolated, so smooth in ``tau``) over the
-    angle of ``g`` about the vertical, clipped to [0, 1] and kept monotone (a running maximum):
-    0 before ``tau`` (so the references do not jump there), eased in over ``HEADING_EASE``
-    seconds, and 0 throughout when ``g`` is not such a rotation."""
-    theta, is_rotation = _rotation_angle(g)
-    turned = jnp.arctan2(u0[0] * u[:, 1] - u0[1] * u[:, 0], u @ u0)
-    usable = is_rotation & (jnp.abs(theta) > 1e-3)
-    frac = jnp.clip(turned / jnp.where(usable, theta, 1.0), 0.0, 1.0)
-    # eased in over HEADING_EASE so the blend is C1 in the switch time (a grid point crossing
-    # tau would otherwise be a kink of the references)
-    frac = frac * smoothstep((t - tau) / HEADING_EASE)
-    return jax.lax.cummax(jnp.where(usable, frac, 0.0)), usable
+
+def _follow_fraction(t, psi, tau, psi0, theta, usable):
+    """How much of the carry's rotation ``theta`` the heading (angle ``psi``) has turned since
+    ``tau`` (when it was ``psi0``), in [0, 1], eased in over ``HEADING_EASE`` seconds (so the
+    blend is C1 in the switch time: a grid point crossing tau would otherwise be a kink of the
+    references); 0 where the carry is not a usable rotation. Not yet kept monotone."""
+    frac = jnp.clip(_wrap(psi - psi0) / jnp.where(usable, theta, 1.0), 0.0, 1.0)
+    return jnp.where(usable, frac * smoothstep((t - tau) / HEADING_EASE), 0.0)
+
+
+def _bracket(t, x):
+    """The grid points j, j + 1 (T,) around the time x and x's weight on j + 1 (clamped to the grid)."""
+    last = t.shape[0] - 1
+    j = jnp.clip(jnp.sum(t <= x) - 1, 0, max(last - 1, 0))
+    j1 = jnp.minimum(j + 1, last)
+    span = t[j1] - t[j]
+    return j, j1, jnp.clip((x - t[j]) / jnp.where(span > 0, span, 1.0), 0.0, 1.0)
 
 
 def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, heading=None):
@@ -173,34 +178,65 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
 
     The relabelling at ``switch_times[k-1]`` is blended to the identity over ``transitions[k-1]``
     seconds (a smoothstep in time). Given ``heading`` = (u (T, 2), u at the switch times (K-1, 2)),
-    a rotation symmetry is instead undone exactly as the heading turns by its angle
-    (:func:`heading_follow`), so a relabelling that matches a turn keeps the shape still in the
-    world while the formation's heading rotates and no drone swings round the outside of the
-    corner; whatever the heading has not done one transition time after the switch is
-    completed, timed, over the next."""
+    a rotation symmetry is instead undone exactly as the heading turns by its angle, so a
+    relabelling that matches a turn keeps the shape still in the world while the formation's
+    heading rotates and no drone swings round the outside of the corner: the blend is the
+    signed angle the heading has turned since the switch (evaluated on the route at the switch,
+    so smooth in the switch time) over the carry's angle, clipped to [0, 1] and kept monotone (a
+    running maximum). Whatever the heading has not done one transition time after the switch is
+    completed, timed, over the next.
+
+    One pass over the grid: the chain of carries from switch to switch is a scalar recursion
+    (each needs only its own blend at the next switch), then every grid point reads its
+    segment's values by index, with one segmented running maximum and one sin/cos."""
     k_count, d = perms.shape[0], nominal.shape[1]
     eye = jnp.eye(d, dtype=t.dtype)
-    m_t = jnp.broadcast_to(eye, t.shape + (d, d))
-    v_t = jnp.zeros(t.shape + (d,), t.dtype)
     if k_count == 1:
-        return m_t, v_t
+        return jnp.broadcast_to(eye, t.shape + (d, d)), jnp.zeros(t.shape + (d,), t.dtype)
     tk, ck = relabel_maps(nominal, perms)
-    carry_m, carry_v = eye, jnp.zeros(d, t.dtype)  # M_{k-1}, m_{k-1} evaluated at tau_k
-    for k in range(1, k_count):
-        tau = switch_times[k - 1]
-        g_m, g_v = carry_m @ tk[k - 1], carry_m @ ck[k - 1] + carry_v
+    psi = None if heading is None else jnp.arctan2(heading[0][:, 1], heading[0][:, 0])
+    psi0 = None if heading is None else jnp.arctan2(heading[1][:, 1], heading[1][:, 0])
+    index = jnp.arange(t.shape[0])
+
+    def blend_at(k, theta, usable, x):
+        """Switch k's blend at the time x, interpolated between its values on the grid."""
+        tau, trans = switch_times[k - 1], transitions[k - 1]
+        j, j1, w = _bracket(t, x)
         if heading is None:
-            sig = smoothstep((t - tau) / transitions[k - 1])
+            on_grid = smoothstep((t[jnp.stack([j, j1])] - tau) / trans)
         else:
-            follow, usable = heading_follow(t, heading[0], tau, heading[1][k - 1], g_m)
-            # a blend the heading can carry gets its transition time to do so before the timed
-            # completion starts (a timed blend running alongside would turn the shape early)
-            late = jnp.where(usable, transitions[k - 1], 0.0)
-            sig = jnp.maximum(follow, smoothstep((t - tau - late) / transitions[k - 1]))
-        active = seg == k
-        m_t = jnp.where(active[:, None, None], _blend(g_m, sig), m_t)
-        v_t = jnp.where(active[:, None], (1 - sig[:, None]) * g_v, v_t)
+            follow = _follow_fraction(t, psi, tau, psi0[k - 1], theta, usable)
+            # its running maximum at j and j + 1 as masked reductions (no scan per switch)
+            run = jnp.stack([jnp.max(jnp.where(index <= i, follow, 0.0)) for i in (j, j1)])
+            late = jnp.where(usable, trans, 0.0)
+            on_grid = jnp.maximum(run, smoothstep((t[jnp.stack([j, j1])] - tau - late) / trans))
+        return (1 - w) * on_grid[0] + w * on_grid[1]
+
+    # the carries M_{k-1}, m_{k-1} at each switch k, composed with its relabelling
+    carry_m, carry_v = eye, jnp.zeros(d, t.dtype)
+    g_ms, g_vs = [eye], [carry_v]
+    for k in range(1, k_count):
+        g_m, g_v = carry_m @ tk[k - 1], carry_m @ ck[k - 1] + carry_v
+        g_ms.append(g_m)
+        g_vs.append(g_v)
         if k + 1 < k_count:
-            s_next = jnp.interp(switch_times[k], t, sig)
-            carry_m, carry_v = _blend(g_m, s_next[None])[0], (1 - s_next) * g_v
-    return m_t, v_t
+            theta, is_rotation = _rotation_angle(g_m)
+            s_next = blend_at(k, theta, is_rotation & (jnp.abs(theta) > 1e-3), switch_times[k])
+            carry_m, carry_v = _blend(g_m, theta, is_rotation, s_next), (1 - s_next) * g_v
+    g_m, g_v = jnp.stack(g_ms), jnp.stack(g_vs)  # (K, d, d), (K, d); segment 0 the identity
+    theta, is_rotation = _rotation_angle(g_m)
+    # per grid point, its segment's switch (segment 0's values are never used: its carry is I)
+    k = jnp.maximum(seg, 1) - 1
+    tau, trans = switch_times[k], transitions[k]
+    sig_timed = smoothstep((t - tau) / trans)
+    if heading is not None:
+        usable = (is_rotation & (jnp.abs(theta) > 1e-3))[seg]
+        follow = _follow_fraction(t, psi, tau, psi0[k], theta[seg], usable)
+        # one running maximum for all segments: the offset 2 seg keeps each segment's own
+        follow = jax.lax.cummax(follow + 2 * seg) - 2 * seg
+        sig_timed = smoothstep((t - tau - jnp.where(usable, trans, 0.0)) / trans)
+        sig = jnp.maximum(follow, sig_timed)
+    else:
+        sig = sig_timed
+    sig = jnp.where(seg > 0, sig, 0.0)
+    return _blend(g_m[seg], theta[seg], is_rotation[seg], sig), (1 - sig[:, None]) * g_v[seg]

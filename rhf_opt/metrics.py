@@ -8,7 +8,7 @@ from .constraints import violations, waypoints_reached
 from .environment import signed_distance
 from .mission import Mission
 from .plan import Plan, segment_formations
-from .rollout import Trajectory
+from .trajectory import Trajectory
 
 #: Violations listed in metrics.json (the most severe; ``n_violations`` counts them all).
 MAX_REPORTED = 50

@@ -30,7 +30,7 @@ from .failures import KINDS, Failure, best_survivor_set, detection_time, evaluat
 from .formation import Formation
 from .mission import Mission
 from .plan import Plan, validate_plan
-from .rollout import planned_start
+from .references import planned_start
 from .simulate import CONTROLLERS, simulate
 
 FAILURE_KINDS = ("none", *KINDS)

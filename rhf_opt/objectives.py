@@ -40,7 +40,10 @@ import numpy as np
 
 from .environment import signed_distance
 from .mission import DEFAULT_WEIGHTS
-from .rollout import Config, Scene, Trajectory, config, integrate_streamed, prepare, scene
+from .references import prepare
+from .rollout import integrate_streamed
+from .scene import Config, Scene, config, scene
+from .trajectory import Trajectory
 
 #: The penalties aim this far (m) beyond the vehicle's safety_margin, so that the optimum of the
 #: sampled, smoothed terms lands inside the hard constraint (rhf_opt.constraints), not on its edge.

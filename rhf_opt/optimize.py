@@ -55,7 +55,9 @@ from .metrics import metrics as hard_metrics
 from .mission import Mission
 from .objectives import Context, active_terms, context, terms_of
 from .plan import Plan, _relabelling, blend_keeps_shape, initial_plan, keyframe_anchors, validate_plan
-from .rollout import Config, Scene, as_device_plan, config, simulate
+from .references import plan_references
+from .rollout import simulate
+from .scene import Config, Scene, as_device_plan, config
 from .topology import greedy_leaders, viable_role_permutations
 
 METHODS = ("fixed", "heuristic", "optimized")
@@ -165,7 +167,7 @@ def heuristic_plan(mission: Mission) -> Plan:
         return base
     switch = _switch_times(mission, base.waypoint_times, turns)
     probe = _padded(mission, base)
-    refs = np.asarray(_rolled(mission, probe)[0].references)
+    refs = plan_references(mission, probe).p_ref
     leaders = [base.leaders[0]]
     for k, s in zip(turns, switch):
         pos = refs[int(round(s / mission.dt))]

@@ -1,10 +1,10 @@
 """Jit-compiled formation rollouts (``lax.scan``) with hard or smoothed reorganizations.
 
-Agents are double integrators with smooth speed and acceleration limits (the net change of
-velocity per step stays within the acceleration limit, see :func:`_plant_velocity`). Leaders track their
-references with PD feedback plus the reference's feed-forward acceleration. Followers run the
-double-integrator follower law (Zhao 2018 eq. 25) on the current power-centric topology, from the
-leaders' *simulated* states: with the normalized directed stress (weights summing to one)
+The agent model is :mod:`rhf_opt.dynamics`: double integrators with smooth speed and
+acceleration limits; leaders track their references (:mod:`rhf_opt.references`) with PD
+feedback plus the reference's feed-forward acceleration; followers run the double-integrator
+follower law (Zhao 2018 eq. 25) on the current power-centric topology, from the leaders'
+*simulated* states: with the normalized directed stress (weights summing to one)
 
     a_i = kp (sum_j w_ij p_j - p_i) + kv (sum_j w_ij v_j - v_i) + sum_j w_ij a_j.
 
@@ -17,7 +17,6 @@ every reported result).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from typing import NamedTuple
 
@@ -25,183 +24,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import maneuver
-from .environment import Environment
+from . import dynamics
 from .errors import MissionError
 from .mission import Mission
 from .plan import Plan, validate_plan
-
-class Config(NamedTuple):
-    """The static (hashable) part of a mission that shapes the compiled rollout."""
-
-    n: int
-    d: int
-    steps: int
-    dt: float
-    kp_leader: float
-    kv_leader: float
-    kp_follower: float
-    kv_follower: float
-    max_speed: float
-    max_accel: float
-    maneuver: str
-    unroll: int = 2
-
-
-@dataclasses.dataclass(frozen=True)
-class Scene:
-    """The array part of a mission (a pytree; batch it to vary the shape scale or the forest)."""
-
-    nominal: jax.Array  # (n, d)
-    waypoints: jax.Array  # (W, d)
-    environment: Environment
-
-
-jax.tree_util.register_dataclass(Scene, data_fields=["nominal", "waypoints", "environment"], meta_fields=[])
-
-
-@dataclasses.dataclass(frozen=True)
-class Trajectory:
-    """A rollout on the grid t = 0, dt, ..., steps*dt (T = steps + 1 samples)."""
-
-    t: jax.Array  # (T,)
-    positions: jax.Array  # (T, n, d)
-    velocities: jax.Array  # (T, n, d)
-    accelerations: jax.Array  # (T, n, d); the last sample repeats the one before
-    references: jax.Array  # (T, n, d)
-    reference_velocities: jax.Array  # (T, n, d)
-    leader_mask: jax.Array  # (T, n): 1 for a leader (hard roles of the active segment)
-    slots: jax.Array  # (T, n) int: slot held by each agent
-    segment: jax.Array  # (T,) int: active segment
-    heading: jax.Array  # (T, 2): unit horizontal direction of travel
-    shape: jax.Array  # (T, d, d): the plan's shape part S(t) (or A(t) for free maneuvers)
-    formation_error: jax.Array  # (T, n): |p_i - sum_j w_ij p_j| (0 for leaders); the last sample repeats
-
-
-jax.tree_util.register_dataclass(
-    Trajectory, data_fields=[f.name for f in dataclasses.fields(Trajectory)], meta_fields=[]
-)
-
-
-def config(mission: Mission, unroll: int = 2) -> Config:
-    g, v = mission.gains, mission.vehicle
-    return Config(
-        mission.n, mission.d, mission.steps, mission.dt, g.kp_leader, g.kv_leader, g.kp_follower,
-        g.kv_follower, v.max_speed, v.max_accel, mission.maneuver, unroll,
-    )
-
-
-def scene(mission: Mission, dtype=None) -> Scene:
-    dtype = dtype or jnp.result_type(float)
-    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    return Scene(cast(mission.nominal), cast(mission.waypoints), jax.tree_util.tree_map(cast, mission.environment))
-
-
-def _safe_norm(x, axis: int = -1):
-    return jnp.sqrt(jnp.sum(x * x, axis, keepdims=True) + 1e-12)
-
-
-def saturate(x, limit, axis: int = -1):
-    """Smooth norm limit x / (1 + (|x|/limit)^8)^(1/8) of the vectors along ``axis``: identity
-    well below ``limit``, tends to ``limit`` above it. Written with squares and square roots (no
-    fractional power: this runs in the scan body)."""
-    q = jnp.sum(x * x, axis, keepdims=True) / (limit * limit)
-    q = q * q
-    return x * jax.lax.rsqrt(jnp.sqrt(jnp.sqrt(1.0 + q * q)))
-
-
-def _plant_velocity(cfg: Config, v, a):
-    """The next velocity under both vehicle limits: the speed limit, then the net change of
-    velocity limited to max_accel. Saturating the speed alone would act as a drag on top of the
-    commanded acceleration (braking harder than the vehicle can near its top speed)."""
-    v_limited = saturate(v + a * cfg.dt, cfg.max_speed, axis=1)
-    return v + saturate((v_limited - v) / cfg.dt, cfg.max_accel, axis=1) * cfg.dt
-
-
-def role_maps(nominal, leaders, perms):
-    """Per segment: ``Wn`` (K, n, n_l) with ``target_i = Wn[i] @ p_leaders`` and the leader mask (K, n).
-
-    Follower rows are the minimum-norm barycentric coordinates of the agent's slot with respect to
-    the leaders' slots (the directed power-centric stress, Omega_FF = I); leader rows select the
-    leader itself. Traceable, so candidate leader sets can be ``vmap``-ed.
-    """
-
-    def one(lead, perm):
-        r = nominal[perm]
-        pbar = jnp.concatenate([r, jnp.ones((r.shape[0], 1), r.dtype)], -1)
-        w = pbar @ jnp.linalg.pinv(pbar[lead])  # (n, n_l)
-        mask = jnp.zeros(r.shape[0], r.dtype).at[lead].set(1.0)
-        own = (jnp.arange(r.shape[0])[:, None] == lead[None, :]).astype(r.dtype)
-        return jnp.where(mask[:, None] > 0, own, w), mask
-
-    return jax.vmap(one)(leaders, perms)
-
-
-def references(cfg: Config, sc: Scene, plan: Plan):
-    """Reference positions (T, n, d) of every agent, plus what the objective needs about them."""
-    t = jnp.arange(cfg.steps + 1, dtype=sc.nominal.dtype) * cfg.dt
-    b, _ = maneuver.route(t, plan.waypoint_times, sc.waypoints)
-
-    def heading_at(times):
-        wt, ahead, wide = plan.waypoint_times, maneuver.HEADING_LOOKAHEAD, maneuver.HEADING_CORNER
-        _, db = maneuver.route(times, wt, sc.waypoints, wide, apex=False)
-        _, db_ahead = maneuver.route(jnp.clip(times, wt[0] + ahead, wt[-1] - ahead), wt, sc.waypoints, wide, apex=False)
-        return maneuver.heading(db, db_ahead)
-
-    u = heading_at(t)
-    shape = maneuver.shape_part(t, plan.shape_times, plan.shape_keys)
-    a = _bmm(maneuver.rotation(u, cfg.d), shape) if cfg.maneuver == "heading" else shape
-    seg = jnp.searchsorted(plan.switch_times, t, side="right", method="compare_all")
-    mk, vk = maneuver.relabel_transforms(t, seg, plan.switch_times, sc.nominal, plan.perms, plan.transitions,
-                                         (u, heading_at(plan.switch_times)) if cfg.maneuver == "heading" else None)
-    on = jax.nn.one_hot(seg, plan.perms.shape[0], dtype=t.dtype)  # (T, K)
-    slots = jnp.sum(on[:, :, None, None] * sc.nominal[plan.perms][None], axis=1)  # (T, n, d)
-    # p_ref = A (M r + m) + b as broadcast-and-sums: on CPU far cheaper than T tiny batched dots
-    c = _bmm(a, mk)
-    offset = jnp.sum(a * vk[:, None, :], -1) + b
-    p_ref = jnp.sum(c[:, None, :, :] * slots[:, :, None, :], -1) + offset[:, None, :]
-    return t, p_ref, seg, u, shape
-
-
-def _bmm(x, y):
-    """Batched (T, d, d) @ (T, d, d) as a broadcast-and-sum."""
-    return jnp.sum(x[:, :, :, None] * y[:, None, :, :], axis=2)
-
-
-def _derivative(x, dt):
-    """Central differences on the grid, one-sided at the ends (same length as x)."""
-    inner = (x[2:] - x[:-2]) / (2 * dt)
-    return jnp.concatenate([(x[1:2] - x[:1]) / dt, inner, (x[-1:] - x[-2:-1]) / dt])
-
-
-def _leader_mix(wn, select_t, x):
-    """sum_l wn[i, l] x[leader l] for x (n, F[, B]): two fused broadcast-and-sum reductions."""
-    lead = jnp.sum(jnp.expand_dims(select_t, 2) * jnp.expand_dims(x, 1), axis=0)  # (n_l, F[, B])
-    return jnp.sum(jnp.expand_dims(wn, 2) * lead[None], axis=1)
-
-
-def _accelerations(cfg: Config, p, v, pr, vr, ar, wn, select_t, mask, heard=None):
-    """Commanded accelerations (n, d[, B]) of all agents under one segment's roles, the
-    followers' targets (n, 3d[, B]) as heard, and what ``heard`` returned besides.
-
-    Batch-last layout: states are (n, d) or (n, d, B), and role arrays carry the same trailing
-    batch axis or none (broadcast). ``select_t`` (n, n_l[, B]) is the transposed one-hot
-    selection of the leaders, ``wn`` (n, n_l[, B]) the follower weights (see :func:`role_maps`),
-    ``mask`` (n[, B]) the leader mask. The weighted sums are fused broadcast-and-sums,
-    O(n n_l d B): on CPU several times cheaper inside the loop than dots or gathers.
-    ``heard(x)`` maps the broadcast states x = [p, v, a_lead] (n, 3d[, B]) to (what each follower
-    hears of its leaders, anything else) (failures, dropouts); the default is everything, live.
-    """
-    a_lead = saturate(ar + cfg.kp_leader * (pr - p) + cfg.kv_leader * (vr - v), cfg.max_accel, axis=1)
-    x = jnp.concatenate([p, v, a_lead], axis=1)
-    target, extra = (_leader_mix(wn, select_t, x), None) if heard is None else heard(x)
-    d = p.shape[1]
-    a_fol = (
-        cfg.kp_follower * (target[:, :d] - p)
-        + cfg.kv_follower * (target[:, d : 2 * d] - v)
-        + target[:, 2 * d :]
-    )
-    return jnp.where(jnp.expand_dims(mask, 1) > 0, a_lead, saturate(a_fol, cfg.max_accel, axis=1)), target, extra
+from .references import Prepared, prepare
+from .scene import Config, Scene, as_device_plan, config, scene
+from .trajectory import Trajectory
 
 
 class Carry(NamedTuple):
@@ -215,58 +44,18 @@ class Carry(NamedTuple):
     age: jax.Array | None  # (1, 1[, B]) seconds since ``stale`` was heard, minus one step
 
 
-def _hear(cfg: Config, x, carry: Carry, wn, sel, alive, listening):
-    """What followers hear of their leaders this step, and the communication state after it: a
-    failed agent's last broadcast is held; a follower whose link is down dead-reckons the leader
-    states it last heard (``age + dt`` old) at constant velocity."""
-    d = cfg.d
-    held = jnp.where(alive > 0, x, carry.held)
-    live = _leader_mix(wn, sel, held)
-    vel = carry.stale[:, d : 2 * d]
-    reckoned = jnp.concatenate([carry.stale[:, :d] + vel * (carry.age + cfg.dt), vel, jnp.zeros_like(vel)], 1)
-    old = _leader_mix(wn, sel, reckoned)
-    listen = jnp.expand_dims(listening, 1) > 0
-    everyone = jnp.all(listen, axis=0, keepdims=True)
-    stale = jnp.where(everyone, held, carry.stale)
-    age = jnp.where(everyone, 0.0, carry.age + cfg.dt)
-    return jnp.where(listen, live, old), (held, stale, age)
+class StepInputs(NamedTuple):
+    """What the loop reads at each step (leading axis: steps; batch-last, or a trailing
+    broadcast axis when only the states are batched)."""
 
-
-class Prepared(NamedTuple):
-    """Everything about one plan that does not depend on the simulated states."""
-
-    t: jax.Array  # (T,)
-    p_ref: jax.Array  # (T, n, d)
-    v_ref: jax.Array  # (T, n, d)
-    a_ref: jax.Array  # (T, n, d)
-    seg: jax.Array  # (T,) int
-    heading: jax.Array  # (T, 2)
-    shape: jax.Array  # (T, d, d)
-    wn: jax.Array  # (K, n, n_l)
-    masks: jax.Array  # (K, n)
-    select_t: jax.Array  # (K, n, n_l)
-    weights: jax.Array  # (T, K): weight of each segment's roles (one-hot for hard switches)
-
-
-def segment_weights(t, switch_times, k_count: int, smoothing=None):
-    """(T, K) role weights: the active segment (hard) or logistic blends of width ``smoothing``."""
-    if smoothing is None:
-        seg = jnp.searchsorted(switch_times, t, side="right", method="compare_all")
-        return jax.nn.one_hot(seg, k_count, dtype=t.dtype)
-    inf = jnp.full((1,), jnp.inf, t.dtype)
-    edges = jnp.concatenate([-inf, switch_times, inf])
-    sig = jax.nn.sigmoid((t[:, None] - edges[None, :]) / smoothing)
-    return sig[:, :-1] - sig[:, 1:]
-
-
-def prepare(cfg: Config, sc: Scene, plan: Plan, smoothing=None) -> Prepared:
-    """References and role maps of a plan (vectorized over time; ``vmap`` it over plans)."""
-    t, p_ref, seg, u, shape = references(cfg, sc, plan)
-    v_ref = _derivative(p_ref, cfg.dt)
-    wn, masks = role_maps(sc.nominal, plan.leaders, plan.perms)
-    select_t = jnp.swapaxes(jax.nn.one_hot(plan.leaders, cfg.n, dtype=p_ref.dtype), -1, -2)
-    weights = segment_weights(t, plan.switch_times, plan.leaders.shape[-2], smoothing)
-    return Prepared(t, p_ref, v_ref, _derivative(v_ref, cfg.dt), seg, u, shape, wn, masks, select_t, weights)
+    p_ref: jax.Array  # (steps, n, d[, B])
+    v_ref: jax.Array  # (steps, n, d[, B])
+    a_ref: jax.Array  # (steps, n, d[, B])
+    wn: jax.Array  # (steps, n, n_l[, B]) follower weights, blended by the segment weights
+    select_t: jax.Array  # (steps, n, n_l[, B]) transposed leader selection, blended the same way
+    mask: jax.Array  # (steps, n, 1[, B]) leader mask, blended the same way
+    alive: jax.Array | None  # (steps, n, 1[, B]) (None without events)
+    listening: jax.Array | None  # (steps, n, 1[, B])
 
 
 def _last(x, batched: bool, state_batched: bool):
@@ -286,40 +75,45 @@ class Events(NamedTuple):
     listening: jax.Array
 
 
-def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool, events: Events | None):
-    """The scan's per-step inputs as one (steps, n, F[, B]) slab (a single slice per step in the
-    loop): references, the role arrays blended by ``prep.weights``, the event masks."""
+def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool,
+            events: Events | None) -> StepInputs:
+    """The scan's per-step inputs: references, the role arrays blended by ``prep.weights``, the
+    event masks."""
     w = prep.weights[..., :-1, :]  # (T-1, K)
     roles = [jnp.einsum("...tk,...kij->...tij", w, prep.wn), jnp.einsum("...tk,...kij->...tij", w, prep.select_t),
              jnp.einsum("...tk,...ki->...ti", w, prep.masks)[..., None]]
     refs = [x[..., :-1, :, :] for x in (prep.p_ref, prep.v_ref, prep.a_ref)]
     columns = [_last(x, plan_batched, state_batched) for x in refs + roles]
-    if events is not None:  # (T-1, n) for one rollout, (B, T-1, n) for a batch
-        columns += [_last(e[..., None], e.ndim == 3, state_batched) for e in (events.alive, events.listening)]
-    return jnp.concatenate(columns, axis=2)
+    if events is None:
+        return StepInputs(*columns, None, None)
+    # (T-1, n) for one rollout, (B, T-1, n) for a batch
+    return StepInputs(*columns, *(_last(e[..., None], e.ndim == 3, state_batched) for e in events))
 
 
-def _step(cfg: Config, n_l: int, with_events: bool, carry: Carry, x, dist):
+def _step(cfg: Config, carry: Carry, x: StepInputs, dist):
     """One step of the closed loop: (next carry, next positions, next velocities, the formation
     error at the step's start (n[, B]), the net acceleration (n, d[, B]))."""
-    d, c = cfg.d, 3 * cfg.d
+    d = cfg.d
     p, v = carry.p, carry.v
-    wn, sel, mask = x[:, c : c + n_l], x[:, c + n_l : c + 2 * n_l], x[:, c + 2 * n_l]
-    hear = None
-    if with_events:
-        alive, listening = x[:, c + 2 * n_l + 1 : c + 2 * n_l + 2], x[:, c + 2 * n_l + 2]
-        hear = functools.partial(_hear, cfg, carry=carry, wn=wn, sel=sel, alive=alive, listening=listening)
-    a, target, comms = _accelerations(cfg, p, v, x[:, :d], x[:, d : 2 * d], x[:, 2 * d : c], wn, sel, mask, hear)
+    a_lead = dynamics.leader_command(p, v, x.p_ref, x.v_ref, x.a_ref, cfg.kp_leader, cfg.kv_leader, cfg.max_accel)
+    broadcast = jnp.concatenate([p, v, a_lead], axis=1)
+    if x.alive is None:
+        target, comms = dynamics.leader_mix(x.wn, x.select_t, broadcast), (carry.held, carry.stale, carry.age)
+        actual = target[:, :d]
+    else:
+        target, comms = dynamics.hear(broadcast, carry.held, carry.stale, carry.age, x.wn, x.select_t,
+                                      x.alive, x.listening[:, 0], cfg.dt)
+        actual = dynamics.leader_mix(x.wn, x.select_t, p)
+    a = jnp.where(x.mask > 0, a_lead,
+                  dynamics.follower_command(p, v, target, cfg.kp_follower, cfg.kv_follower, cfg.max_accel))
     # formation error against the leaders' actual positions (not what a follower heard)
-    err = _safe_norm(p - (target[:, :d] if not with_events else _leader_mix(wn, sel, p)), axis=1)[:, 0]
-    if with_events:
-        a = jnp.where(alive > 0, a, saturate(-cfg.kv_leader * v, cfg.max_accel, axis=1))  # brake to a hover
+    err = dynamics.safe_norm(p - actual, axis=1)[:, 0]
+    if x.alive is not None:
+        a = jnp.where(x.alive > 0, a, dynamics.brake(v, cfg.kv_leader, cfg.max_accel))
     if dist is not None:
         a = a + dist
-    v1 = _plant_velocity(cfg, v, a)
-    p1 = p + 0.5 * (v + v1) * cfg.dt
-    kept = (carry.held, carry.stale, carry.age) if comms is None else comms
-    return Carry(p1, v1, *kept), p1, v1, err, (v1 - v) / cfg.dt
+    p1, v1 = dynamics.plant_step(p, v, a, cfg.dt, cfg.max_speed, cfg.max_accel)
+    return Carry(p1, v1, *comms), p1, v1, err, (v1 - v) / cfg.dt
 
 
 def _initial_carry(p0, with_events: bool):
@@ -356,14 +150,14 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
         error |p_i - sum_l w_il p_l| at the step's start (the roles in force then, blended with
         smoothed switches; 0 for a leader).
     """
-    slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
-    step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None)
+    xs = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
+    step = functools.partial(_step, cfg)
 
     def body(carry: Carry, x):
         carry, p1, v1, err, _ = step(carry, *x)
         return carry, jnp.concatenate([p1, v1, err[:, None]], 1)
 
-    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (slab, disturbance),
+    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (xs, disturbance),
                           unroll=cfg.unroll)
     return out
 
@@ -430,8 +224,8 @@ class _Streamed(NamedTuple):
     def __call__(self, args, chunked: bool) -> dict:
         cfg, reducers, plan_batched = self.cfg, dict(self.reducers), self.plan_batched
         prep, p0, aux, const, disturbance, events = args
-        slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
-        step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None)
+        xs = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
+        step = functools.partial(_step, cfg)
         aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
         index = jnp.arange(cfg.steps + 1)
         measure = self.measure
@@ -452,8 +246,8 @@ class _Streamed(NamedTuple):
         dist = None if disturbance is None else disturbance[:-1]
         loop = _chunked_loop if chunked else _stepwise_loop
         carry, acc = loop(cfg, step, measure, kinds, reduce, const, carry0, acc0,
-                          (slab[:-1], dist, at(aux_t, slice(0, -2)), index[:-2]))
-        last, _, _, err, a = step(carry, slab[-1], None if disturbance is None else disturbance[-1])
+                          (at(xs, slice(0, -1)), dist, at(aux_t, slice(0, -2)), index[:-2]))
+        last, _, _, err, a = step(carry, at(xs, -1), None if disturbance is None else disturbance[-1])
         for sample in (Sample(index[-2], carry.p, carry.v, a, err, last.p - carry.p, at(aux_t, -2), const),
                        Sample(index[-1], last.p, last.v, a, err, jnp.zeros_like(last.p), at(aux_t, -1), const)):
             acc = reduce(acc, measure(sample))
@@ -514,7 +308,7 @@ def _chunked_loop(cfg, step, measure, kinds, reduce, const, carry0, acc0, xs):
         return (carry, reduce(acc, c)), None
 
     rows, dist, aux, _ = xs
-    xs = (chunked(rows), None if dist is None else chunked(dist), jax.tree_util.tree_map(chunked, aux),
+    xs = (jax.tree_util.tree_map(chunked, rows), None if dist is None else chunked(dist), jax.tree_util.tree_map(chunked, aux),
           jnp.arange(chunks * size).reshape(chunks, size))
     return jax.lax.scan(body, (carry0, acc0), xs)[0]
 
@@ -598,14 +392,6 @@ def _simulate_jit(cfg, sc, plan, smoothing, initial_error, disturbance, soft):
     return simulate(cfg, sc, plan, smoothing if soft else None, initial_error, disturbance)
 
 
-def as_device_plan(plan: Plan, dtype=None) -> Plan:
-    dtype = dtype or jnp.result_type(float)
-    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    i = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
-    return Plan(f(plan.waypoint_times), f(plan.shape_times), f(plan.shape_keys), f(plan.switch_times),
-                f(plan.transitions), i(plan.leaders), i(plan.perms))
-
-
 def rollout(mission: Mission, plan: Plan, *, switch_smoothing: float | None = None,
             initial_error=None, disturbance=None) -> Trajectory:
     """Roll ``plan`` out on ``mission`` (validated first); jit-compiled, cached per mission shape.
@@ -623,18 +409,6 @@ def rollout(mission: Mission, plan: Plan, *, switch_smoothing: float | None = No
     dist = None if disturbance is None else _checked(disturbance, (mission.steps, mission.n, mission.d), "disturbance", dtype)
     smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
     return _simulate_jit(cfg, sc, as_device_plan(plan, dtype), smoothing, ie, dist, switch_smoothing is not None)
-
-
-@functools.partial(jax.jit, static_argnames="cfg")
-def _start(cfg, sc, plan):
-    return references(cfg._replace(steps=0), sc, plan)[1][0]
-
-
-def planned_start(mission: Mission, plan: Plan) -> np.ndarray:
-    """Every agent's reference position at t = 0 (n, d), without a rollout."""
-    plan = validate_plan(mission, plan)
-    sc = scene(mission)
-    return np.asarray(_start(config(mission), sc, as_device_plan(plan, sc.nominal.dtype)))
 
 
 def _checked(x, shape, name, dtype):

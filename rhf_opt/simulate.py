@@ -1,8 +1,9 @@
 """Closed loop: leaders track the plan, followers compute their targets online from the leaders'
 *measured* states through the current stress (MODEL.md section 4), a controller (MPC or PD) per
-step, a double-integrator plant with seeded wind gusts and position noise. Each drone estimates
-the gust acting on it from the velocity change its command does not explain (a disturbance
-observer, :func:`observe_gust`) and subtracts the estimate from its command.
+step, the rollout's own plant (:mod:`rhf_opt.dynamics`) with seeded wind gusts and position
+noise. Each drone estimates the gust acting on it from the velocity change the plant model does
+not explain under its command (a disturbance observer, :func:`observe_gust`) and subtracts the
+estimate from its command.
 
 Follower i's reference over the horizon is ``sum_j w_ij (p_j,measured + (p*_j(t+k) - p*_j(t)))``:
 the leaders' measured positions carried forward by their planned motion, through the follower
@@ -17,6 +18,7 @@ import time
 
 import numpy as np
 
+from . import dynamics
 from .control import LinearMPC, PDTracker
 from .control.pd import clip_norm
 from .disturbance import Disturbance, gusts as ou_gusts, initial_offsets
@@ -25,7 +27,8 @@ from .failures import best_survivor_set, with_failure
 from .metrics import metrics as hard_metrics
 from .mission import Mission
 from .plan import Plan, segment_formations, validate_plan
-from .rollout import Trajectory, rollout
+from .references import plan_references
+from .trajectory import Trajectory
 
 CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
 #: Where a controller that has lost its plan hands over: RTI -> converged solve -> OSQP -> PD.
@@ -44,25 +47,26 @@ FAILING_STEPS = 5
 OBSERVER_TAU = 0.2
 
 
-def observe_gust(g_hat, v, v1, a, dt: float, max_speed: float):
+def observe_gust(g_hat, v1, v1_model, dt: float):
     """One step of each drone's gust observer (a first-order disturbance observer): the velocity
-    change its command does not explain, low-passed over ``OBSERVER_TAU``. Held while the speed
-    limit acts, since saturation is not wind. Without wind it stays at 0."""
-    free = np.linalg.norm(v1, axis=1) < max_speed * (1 - 1e-9)
-    seen = (v1 - v) / dt - a
-    return np.where(free[:, None], g_hat + dt / (dt + OBSERVER_TAU) * (seen - g_hat), g_hat)
+    change the plant model does not explain (``v1_model``: its next velocity under the command
+    alone), low-passed over ``OBSERVER_TAU``. Without wind it stays at 0."""
+    seen = (v1 - v1_model) / dt
+    return g_hat + dt / (dt + OBSERVER_TAU) * (seen - g_hat)
 
 
-def follower_references(formation, p_meas, v_meas, p_ref, v_ref):
-    """Horizon references (N+1, n, d) for every agent: leaders keep the plan's; followers get
-    ``W (x_L,measured + (x*_L(t+k) - x*_L(t)))`` for x = p, v, through the current stress."""
+def follower_references(formation, p_meas, v_meas, p_ref, v_ref, a_ref):
+    """Horizon references (N+1, n, d) of positions, velocities and accelerations for every
+    agent: leaders keep the plan's; followers get ``W (x_L,measured + (x*_L(t+k) - x*_L(t)))``
+    for x = p, v through the current stress, and ``W a*_L(t+k)`` (their derivative)."""
     lead, fol, w = list(formation.leaders), list(formation.followers), formation.follower_map
-    pr, vr = p_ref.copy(), v_ref.copy()
+    pr, vr, ar = p_ref.copy(), v_ref.copy(), a_ref.copy()
     if fol:
         for out, meas, plan in ((pr, p_meas, p_ref), (vr, v_meas, v_ref)):
             carried = meas[lead][None] + (plan[:, lead] - plan[:1, lead])
             out[:, fol] = np.einsum("fl,kld->kfd", w, carried)
-    return pr, vr
+        ar[:, fol] = np.einsum("fl,kld->kfd", w, a_ref[:, lead])
+    return pr, vr, ar
 
 
 def _floor(mission: Mission) -> float:
@@ -112,12 +116,11 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         raise MissionError(f"horizon = {horizon!r}: the MPC horizon must be an integer from 1 to 1000 steps")
     ctrl = make_controller(controller, mission, horizon)
     pd = make_controller("pd", mission, horizon)
-    ref = rollout(mission, plan)  # references and the planned roles
-    p_ref, v_ref = np.asarray(ref.references), np.asarray(ref.reference_velocities)
-    seg = np.asarray(ref.segment)
+    ref = plan_references(mission, plan)
+    p_ref, v_ref, a_ref, seg = ref.p_ref, ref.v_ref, ref.a_ref, ref.seg
     forms = segment_formations(mission, plan)
     total = mission.steps if steps is None else min(steps, mission.steps)
-    n, d, dt = mission.n, mission.d, mission.dt
+    n, d, dt, veh = mission.n, mission.d, mission.dt, mission.vehicle
     rng = np.random.default_rng(seed)
     floor = float(mission.environment.bounds[0]) - mission.vehicle.radius
     offset = (initial_offsets(rng, p_ref[0], dist.initial_error, floor + 2 * mission.vehicle.radius)
@@ -150,13 +153,15 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
                 alive[failure.agent] = False
             held_p[alive], held_v[alive] = meas_p[alive], v[alive]
             window = np.minimum(np.arange(k, k + horizon + 1), last)
-            pr, vr = follower_references(f, held_p, held_v, p_ref[window], v_ref[window])
+            planned = p_ref[window], v_ref[window], a_ref[window]
+            pr, vr, ar = follower_references(f, held_p, held_v, *planned)
             if dropped:  # dead-reckoned: the positions last heard carried on at their velocities
-                spr, svr = follower_references(f, stale_p + stale_v * (t - stale_t), stale_v, p_ref[window], v_ref[window])
-                pr[:, failure.agent], vr[:, failure.agent] = spr[:, failure.agent], svr[:, failure.agent]
+                reckoned = dynamics.dead_reckoned(stale_p, stale_v, t - stale_t)
+                spr, svr, sar = follower_references(f, reckoned, stale_v, *planned)
+                i = failure.agent
+                pr[:, i], vr[:, i], ar[:, i] = spr[:, i], svr[:, i], sar[:, i]
             else:
                 stale_p, stale_v, stale_t = held_p.copy(), held_v.copy(), t
-            ar = np.gradient(vr, dt, axis=0) if len(window) > 1 else np.zeros_like(vr)
             t0 = time.perf_counter()
             try:
                 a, ok = ctrl(meas_p, v, pr, vr, ar)
@@ -170,13 +175,13 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
                 a = np.asarray(pd(meas_p, v, pr, vr, ar)[0])  # never fly a non-finite command
             failures += not ok
             failing = 0 if ok else failing + 1
-            if lost:
-                a[failure.agent] = -mission.gains.kv_leader * v[failure.agent]  # brake to a hover
             # compensate the estimated gust, within the vehicle's acceleration limit
-            a = clip_norm(a - g_hat, mission.vehicle.max_accel)
-            v1 = clip_norm(v + (a + gusts[k]) * dt, mission.vehicle.max_speed)
-            g_hat = observe_gust(g_hat, v, v1, a, dt, mission.vehicle.max_speed)
-            p = p + 0.5 * (v + v1) * dt
+            a = clip_norm(a - g_hat, veh.max_accel)
+            if lost:
+                a[failure.agent] = dynamics.brake(v[failure.agent][None], mission.gains.kv_leader, veh.max_accel)[0]
+            p1, v1 = dynamics.plant_step(p, v, a + gusts[k], dt, veh.max_speed, veh.max_accel)
+            g_hat = observe_gust(g_hat, v1, dynamics.plant_velocity(v, a, dt, veh.max_speed, veh.max_accel), dt)
+            p = p1
             acc.append((v1 - v) / dt)
             v = v1
             pos.append(p.copy())
@@ -208,17 +213,17 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         raise KeyboardInterrupt
     pos, vel, ferr, alive_t, acc, times = pos[:T], vel[:T], ferr[:T], alive_t[:T], acc[: T - 1], times[: T - 1]
     acc.append(acc[-1])
+    leader_mask = (ref.weights @ ref.masks)[:T]
     traj = Trajectory(
-        ref.t[:T], np.array(pos), np.array(vel), np.array(acc), p_ref[:T], v_ref[:T],
-        np.asarray(ref.leader_mask)[:T], np.asarray(ref.slots)[:T], seg[:T], np.asarray(ref.heading)[:T],
-        np.asarray(ref.shape)[:T], np.array(ferr),
+        ref.t[:T], np.array(pos), np.array(vel), np.array(acc), p_ref[:T], v_ref[:T], leader_mask,
+        np.asarray(plan.perms)[seg[:T]], seg[:T], ref.heading[:T], ref.shape[:T], np.array(ferr),
     )
     final = np.linalg.norm(np.asarray(pos[-1]) - p_ref[T - 1], axis=1)[np.asarray(alive_t[-1])]
     below = d == 3 and bool(np.any(np.array(pos)[..., -1] < floor))
     diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or final.max(initial=0.0) > FINAL_M)
     sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
     met = hard_metrics(sub, plan, traj)
-    lead_mask = np.asarray(ref.leader_mask)[:T] > 0.5
+    lead_mask = leader_mask > 0.5
     alive_t = np.array(alive_t)
     err = np.linalg.norm(traj.positions - p_ref[:T], axis=-1)
     fe = np.array(ferr)[~lead_mask & alive_t]

@@ -45,7 +45,9 @@ from rhf_opt.mission import mission_from_dict  # noqa: E402
 from rhf_opt.objectives import context, objective_terms, total  # noqa: E402
 from rhf_opt.plan import initial_plan  # noqa: E402
 from rhf_opt.batch import scored_batch  # noqa: E402
-from rhf_opt.rollout import as_device_plan, config, prepare, scene, simulate  # noqa: E402
+from rhf_opt.references import prepare  # noqa: E402
+from rhf_opt.rollout import simulate  # noqa: E402
+from rhf_opt.scene import as_device_plan, config, scene  # noqa: E402
 
 
 def bench_mission(steps: int, nominal=None, n_leaders=3):

@@ -8,7 +8,7 @@ from rhf_opt import Formation, named_shape
 from rhf_opt.control import LinearMPC
 from rhf_opt.errors import MissionError
 from rhf_opt.plan import initial_plan
-from rhf_opt.rollout import planned_start
+from rhf_opt.references import planned_start
 from rhf_opt.disturbance import initial_offsets
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.simulate import Disturbance, follower_references, observe_gust, simulate
@@ -64,7 +64,7 @@ def test_follower_targets_come_from_measured_leaders():
     p_ref = np.broadcast_to(r, (4, 5, 2)) + np.arange(4)[:, None, None] * np.array([0.1, 0.0])
     v_ref = np.zeros((4, 5, 2))
     meas = r + np.array([0.3, -0.2])  # the whole formation measured shifted
-    pr, _ = follower_references(f, meas, np.zeros((5, 2)), p_ref, v_ref)
+    pr, _, _ = follower_references(f, meas, np.zeros((5, 2)), p_ref, v_ref, np.zeros_like(v_ref))
     np.testing.assert_allclose(pr[:, [0, 1, 4]], p_ref[:, [0, 1, 4]])  # leaders keep the plan
     np.testing.assert_allclose(pr[0, [2, 3]], meas[[2, 3]], atol=1e-12)  # followers: the stress of measured leaders
     np.testing.assert_allclose(pr[3, [2, 3]], meas[[2, 3]] + [0.3, 0.0], atol=1e-12)  # carried by the plan
@@ -134,8 +134,10 @@ def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatc
 
 def test_osqp_separation_stays_feasible_from_a_bad_start(small_mission):
     plan = initial_plan(small_mission)
-    # drones start 1 m off their slots (closer than the separation to each other in places)
-    _, met = simulate(small_mission, plan, "osqp", Disturbance(initial_error=1.0), seed=3, steps=150)
+    # drones start 1 m off their slots (closer than the separation to each other in places);
+    # 4 s to recover: one starts 3.4 m off, and where the MPC plans 1.9 m/s the plant's smooth
+    # speed limit gives about 1.74
+    _, met = simulate(small_mission, plan, "osqp", Disturbance(initial_error=1.0), seed=3, steps=200)
     assert met["solver_failures"] == 0 and not met["diverged"]
 
 
@@ -150,8 +152,8 @@ def test_a_steady_wind_is_observed_and_compensated(small_mission):
     err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
     assert err[steps // 2:].max() < 0.1 * 1.5 / m.gains.kp_leader
     assert not met["diverged"]
-    est = observe_gust(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[0.1, 0.0]]), np.zeros((1, 2)), 0.1, 10.0)
-    assert est[0, 0] > 0 and est[0, 1] == 0  # an unexplained velocity change is read as a gust
+    est = observe_gust(np.zeros((1, 2)), np.array([[0.1, 0.0]]), np.zeros((1, 2)), 0.1)
+    assert est[0, 0] > 0 and est[0, 1] == 0  # a velocity change the model does not explain is read as a gust
 
 
 def test_a_solver_that_keeps_failing_hands_over(small_mission, monkeypatch):

@@ -9,7 +9,8 @@ from rhf_opt.failures import Failure, events_for, survivor_leader_sets, with_fai
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.optimize import fixed_plan
 from rhf_opt.plan import initial_plan
-from rhf_opt.rollout import Events, as_device_plan, config, scene
+from rhf_opt.rollout import Events
+from rhf_opt.scene import as_device_plan, config, scene
 from rhf_opt.rollout import simulate as simulate_rollout
 from rhf_opt.simulate import simulate
 from rhf_opt.topology import viable_leader_sets

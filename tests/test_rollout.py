@@ -16,7 +16,9 @@ from rhf_opt.metrics import metrics
 from rhf_opt.mission import load_mission
 from rhf_opt.objectives import context, objective_terms, total
 from rhf_opt.plan import blend_keeps_shape, initial_plan
-from rhf_opt.rollout import as_device_plan, role_maps, rollout, simulate
+from rhf_opt.references import role_maps
+from rhf_opt.rollout import rollout, simulate
+from rhf_opt.scene import as_device_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,10 +1,12 @@
-"""The PD tracker: the baseline every MPC is compared with."""
+"""The PD tracker: the baseline every MPC is compared with, and the rollout's own leader law."""
 
 from __future__ import annotations
 
 import dataclasses
 
 import numpy as np
+
+from .. import dynamics
 
 
 def clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
@@ -15,7 +17,8 @@ def clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
 
 @dataclasses.dataclass
 class PDTracker:
-    """``a = a_ref + kp (p_ref - p) + kv (v_ref - v)``, limited to ``max_accel``."""
+    """``a = a_ref + kp (p_ref - p) + kv (v_ref - v)``, smoothly limited to ``max_accel``
+    (:func:`rhf_opt.dynamics.leader_command`, the law a leader follows in the rollout)."""
 
     kp: float
     kv: float
@@ -24,5 +27,4 @@ class PDTracker:
 
     def __call__(self, p, v, p_ref, v_ref, a_ref):
         """p, v (n, d); p_ref, v_ref, a_ref (N+1, n, d) over the horizon (only [0] is used)."""
-        a = a_ref[0] + self.kp * (p_ref[0] - p) + self.kv * (v_ref[0] - v)
-        return clip_norm(a, self.max_accel), True
+        return dynamics.leader_command(p, v, p_ref[0], v_ref[0], a_ref[0], self.kp, self.kv, self.max_accel), True

@@ -1,0 +1,105 @@
+"""The agent model, written once: the plant with its vehicle limits, the leader's PD law, the
+follower law, what a follower hears of its leaders, and a failed agent's braking.
+
+The JAX rollout calls these inside its scan (batch-last arrays, (n, d[, B])); the closed loop
+(:mod:`rhf_opt.simulate`) calls the plant and the braking on NumPy arrays, so a plan is flown on
+the model it was optimized on and only the controller differs. Each function works on either
+kind of array.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _is_jax(x) -> bool:
+    return isinstance(x, jax.Array)
+
+
+def safe_norm(x, axis: int = -1):
+    """|x| along ``axis`` (kept), with a floor that keeps its gradient finite at 0."""
+    xp = jnp if _is_jax(x) else np
+    return xp.sqrt((x * x).sum(axis, keepdims=True) + 1e-12)
+
+
+def saturate(x, limit, axis: int = -1):
+    """Smooth norm limit x / (1 + (|x|/limit)^8)^(1/8) of the vectors along ``axis``: identity
+    well below ``limit``, tends to ``limit`` above it. Written with squares and square roots (no
+    fractional power: this runs in the scan body)."""
+    q = (x * x).sum(axis, keepdims=True) / (limit * limit)
+    q = q * q
+    if _is_jax(x):
+        return x * jax.lax.rsqrt(jnp.sqrt(jnp.sqrt(1.0 + q * q)))
+    return x / np.sqrt(np.sqrt(np.sqrt(1.0 + q * q)))
+
+
+def plant_velocity(v, a, dt: float, max_speed: float, max_accel: float):
+    """The next velocity (n, d[, B]) under both vehicle limits: the speed limit, then the net
+    change of velocity limited to max_accel. Saturating the speed alone would act as a drag on
+    top of the commanded acceleration (braking harder than the vehicle can near its top speed)."""
+    v_limited = saturate(v + a * dt, max_speed, axis=1)
+    return v + saturate((v_limited - v) / dt, max_accel, axis=1) * dt
+
+
+def plant_step(p, v, a, dt: float, max_speed: float, max_accel: float):
+    """Positions and velocities after one step of acceleration ``a`` (commands plus wind):
+    the limited velocity of :func:`plant_velocity`, positions by the trapezoidal rule."""
+    v1 = plant_velocity(v, a, dt, max_speed, max_accel)
+    return p + 0.5 * (v + v1) * dt, v1
+
+
+def brake(v, kv: float, max_accel: float):
+    """A failed agent's command: brake to a hover at the leader's velocity gain."""
+    return saturate(-kv * v, max_accel, axis=1)
+
+
+def leader_command(p, v, p_ref, v_ref, a_ref, kp: float, kv: float, max_accel: float):
+    """A leader's PD tracking of its reference plus the reference's feed-forward acceleration."""
+    return saturate(a_ref + kp * (p_ref - p) + kv * (v_ref - v), max_accel, axis=1)
+
+
+def leader_mix(wn, select_t, x):
+    """sum_l wn[i, l] x[leader l] for x (n, F[, B]): two fused broadcast-and-sum reductions.
+
+    ``select_t`` (n, n_l[, B]) is the transposed one-hot selection of the leaders, ``wn``
+    (n, n_l[, B]) the follower weights (:func:`rhf_opt.references.role_maps`): O(n n_l F B), on
+    CPU several times cheaper inside the loop than dots or gathers."""
+    lead = jnp.sum(jnp.expand_dims(select_t, 2) * jnp.expand_dims(x, 1), axis=0)  # (n_l, F[, B])
+    return jnp.sum(jnp.expand_dims(wn, 2) * lead[None], axis=1)
+
+
+def follower_command(p, v, target, kp: float, kv: float, max_accel: float):
+    """The double-integrator follower law (Zhao 2018 eq. 25) towards ``target`` = the weighted
+    leader states [p, v, a] (n, 3d[, B]) as heard."""
+    d = p.shape[1]
+    a = kp * (target[:, :d] - p) + kv * (target[:, d : 2 * d] - v) + target[:, 2 * d :]
+    return saturate(a, max_accel, axis=1)
+
+
+def dead_reckoned(p, v, elapsed):
+    """Leader states last heard ``elapsed`` seconds ago, carried on at constant velocity."""
+    return p + v * elapsed
+
+
+def hear(x, held, stale, age, wn, select_t, alive, listening, dt: float):
+    """What followers hear of their leaders this step, and the communication state after it.
+
+    ``x`` (n, 3d[, B]) is what every agent broadcasts now ([p, v, a_lead]); ``held`` the last
+    broadcast of each agent (a failed agent's, ``alive`` 0, stays frozen); ``stale`` what every
+    follower last heard before a dropout, ``age + dt`` seconds ago. A follower whose link is
+    down (``listening`` 0) dead-reckons those leader states at constant velocity.
+    Returns (the weighted leader states each follower hears (n, 3d[, B]), (held, stale, age)).
+    """
+    d = x.shape[1] // 3
+    held = jnp.where(alive > 0, x, held)
+    live = leader_mix(wn, select_t, held)
+    vel = stale[:, d : 2 * d]
+    reckoned = jnp.concatenate([dead_reckoned(stale[:, :d], vel, age + dt), vel, jnp.zeros_like(vel)], 1)
+    old = leader_mix(wn, select_t, reckoned)
+    listen = jnp.expand_dims(listening, 1) > 0
+    everyone = jnp.all(listen, axis=0, keepdims=True)
+    stale = jnp.where(everyone, held, stale)
+    age = jnp.where(everyone, 0.0, age + dt)
+    return jnp.where(listen, live, old), (held, stale, age)

@@ -1,0 +1,67 @@
+"""A mission and a plan as a compiled rollout sees them: the static (hashable) numbers that
+shape the computation, and the arrays that flow through it (pytrees: batch them, differentiate
+them)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .environment import Environment
+from .mission import Mission
+from .plan import Plan
+
+
+class Config(NamedTuple):
+    """The static (hashable) part of a mission that shapes the compiled rollout."""
+
+    n: int
+    d: int
+    steps: int
+    dt: float
+    kp_leader: float
+    kv_leader: float
+    kp_follower: float
+    kv_follower: float
+    max_speed: float
+    max_accel: float
+    maneuver: str
+    unroll: int = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """The array part of a mission (a pytree; batch it to vary the shape scale or the forest)."""
+
+    nominal: jax.Array  # (n, d)
+    waypoints: jax.Array  # (W, d)
+    environment: Environment
+
+
+jax.tree_util.register_dataclass(Scene, data_fields=["nominal", "waypoints", "environment"], meta_fields=[])
+
+
+def config(mission: Mission, unroll: int = 2) -> Config:
+    g, v = mission.gains, mission.vehicle
+    return Config(
+        mission.n, mission.d, mission.steps, mission.dt, g.kp_leader, g.kv_leader, g.kp_follower,
+        g.kv_follower, v.max_speed, v.max_accel, mission.maneuver, unroll,
+    )
+
+
+def scene(mission: Mission, dtype=None) -> Scene:
+    dtype = dtype or jnp.result_type(float)
+    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return Scene(cast(mission.nominal), cast(mission.waypoints), jax.tree_util.tree_map(cast, mission.environment))
+
+
+def as_device_plan(plan: Plan, dtype=None) -> Plan:
+    """The plan's arrays as JAX arrays: times and keyframes in ``dtype``, indices int32."""
+    dtype = dtype or jnp.result_type(float)
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    i = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
+    return Plan(f(plan.waypoint_times), f(plan.shape_times), f(plan.shape_keys), f(plan.switch_times),
+                f(plan.transitions), i(plan.leaders), i(plan.perms))

@@ -1,0 +1,59 @@
+"""The one agent model: the rollout and the closed loop fly a plan on the same plant."""
+
+import numpy as np
+from hypothesis import given, strategies as st
+
+from rhf_opt import dynamics, initial_plan, rollout, simulate
+from rhf_opt.mission import mission_from_dict
+
+from conftest import SMALL_MISSION
+
+
+@given(st.floats(0.1, 10.0), st.floats(0.1, 10.0), st.integers(0, 2**31 - 1))
+def test_the_plant_keeps_both_vehicle_limits(max_speed, max_accel, seed):
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(6, 3)) * max_speed
+    v = dynamics.saturate(v, max_speed, axis=1)
+    a = rng.normal(size=(6, 3)) * 10 * max_accel
+    p1, v1 = dynamics.plant_step(np.zeros((6, 3)), v, a, 0.02, max_speed, max_accel)
+    assert np.all(np.linalg.norm(v1, axis=1) <= max_speed * (1 + 1e-9))
+    assert np.all(np.linalg.norm(v1 - v, axis=1) <= max_accel * 0.02 * (1 + 1e-9))
+    np.testing.assert_allclose(p1, 0.5 * (v + v1) * 0.02)
+
+
+def test_numpy_and_jax_plants_agree():
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(0)
+    v, a = rng.normal(size=(5, 2)), rng.normal(size=(5, 2)) * 8
+    p_np, v_np = dynamics.plant_step(np.zeros((5, 2)), v, a, 0.05, 1.5, 3.0)
+    p_j, v_j = dynamics.plant_step(jnp.zeros((5, 2)), jnp.asarray(v), jnp.asarray(a), 0.05, 1.5, 3.0)
+    np.testing.assert_allclose(p_np, np.asarray(p_j), atol=1e-12)
+    np.testing.assert_allclose(v_np, np.asarray(v_j), atol=1e-12)
+
+
+#: How closely the closed loop's followers, with the PD controller, follow the rollout's (m), from
+#: the plan's start. Leaders share the plant and the leader law and agree to rounding; followers
+#: differ in the acceleration they are handed: the rollout's follower law adds its leaders'
+#: commanded accelerations, the closed loop's PD the leaders' planned ones (through the same
+#: weights), so they part while a leader corrects an error.
+PD_FOLLOWER_AGREEMENT_M = 1e-2
+
+
+def test_the_rollout_and_the_closed_loop_with_pd_fly_the_same_plan():
+    m = mission_from_dict(SMALL_MISSION)  # two reorganizations
+    g = m.gains
+    assert (g.kp_leader, g.kv_leader) == (g.kp_follower, g.kv_follower)  # one PD for both roles
+    plan = initial_plan(m)
+    calm = np.zeros((m.steps, m.n, m.d))
+    for offset in (np.zeros((m.n, m.d)), np.array([[0.3, -0.2]] + [[0.0, 0.0]] * (m.n - 1))):
+        planned = rollout(m, plan, initial_error=offset)
+        flown, met = simulate(m, plan, "pd", initial_offset=offset, gusts=calm)
+        gap = np.linalg.norm(np.asarray(planned.positions) - flown.positions, axis=-1)
+        leaders = np.asarray(planned.leader_mask) > 0.5
+        assert gap[leaders].max() < 1e-9  # one plant, one leader law
+        if not offset.any():
+            assert gap.max() < PD_FOLLOWER_AGREEMENT_M, gap.max()
+        assert not met["diverged"]
+    # not trivially small because nothing moved
+    assert np.linalg.norm(np.asarray(planned.positions[-1] - planned.positions[0]), axis=-1).min() > 3.0
