@@ -45,17 +45,26 @@ class Carry(NamedTuple):
 
 
 class StepInputs(NamedTuple):
-    """What the loop reads at each step (leading axis: steps; batch-last, or a trailing
-    broadcast axis when only the states are batched)."""
+    """What the loop reads at one step (batch-last, or a trailing broadcast axis when only the
+    states are batched): named views of one row of the packed (steps, n, F[, B]) slab of
+    :func:`_inputs`. One slab, sliced once per step: as separate scanned arrays the gradient of
+    the batched loop measured 7x slower (their cotangents are stacked one by one)."""
 
-    p_ref: jax.Array  # (steps, n, d[, B])
-    v_ref: jax.Array  # (steps, n, d[, B])
-    a_ref: jax.Array  # (steps, n, d[, B])
-    wn: jax.Array  # (steps, n, n_l[, B]) follower weights, blended by the segment weights
-    select_t: jax.Array  # (steps, n, n_l[, B]) transposed leader selection, blended the same way
-    mask: jax.Array  # (steps, n, 1[, B]) leader mask, blended the same way
-    alive: jax.Array | None  # (steps, n, 1[, B]) (None without events)
-    listening: jax.Array | None  # (steps, n, 1[, B])
+    p_ref: jax.Array  # (n, d[, B])
+    v_ref: jax.Array  # (n, d[, B])
+    a_ref: jax.Array  # (n, d[, B])
+    wn: jax.Array  # (n, n_l[, B]) follower weights, blended by the segment weights
+    select_t: jax.Array  # (n, n_l[, B]) transposed leader selection, blended the same way
+    mask: jax.Array  # (n, 1[, B]) leader mask, blended the same way
+    alive: jax.Array | None  # (n, 1[, B]) (None without events)
+    listening: jax.Array | None  # (n, 1[, B])
+
+    @classmethod
+    def of(cls, row, d: int, n_l: int, with_events: bool) -> "StepInputs":
+        """The named views of one slab row (n, F[, B])."""
+        edges = np.cumsum([0, d, d, d, n_l, n_l, 1] + ([1, 1] if with_events else []))
+        parts = [row[:, a:b] for a, b in zip(edges[:-1], edges[1:])]
+        return cls(*parts, *([] if with_events else [None, None]))
 
 
 def _last(x, batched: bool, state_batched: bool):
@@ -75,25 +84,25 @@ class Events(NamedTuple):
     listening: jax.Array
 
 
-def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool,
-            events: Events | None) -> StepInputs:
-    """The scan's per-step inputs: references, the role arrays blended by ``prep.weights``, the
-    event masks."""
+def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool, events: Events | None):
+    """The scan's per-step inputs packed as one (steps, n, F[, B]) slab (:class:`StepInputs`):
+    references, the role arrays blended by ``prep.weights``, the event masks."""
     w = prep.weights[..., :-1, :]  # (T-1, K)
     roles = [jnp.einsum("...tk,...kij->...tij", w, prep.wn), jnp.einsum("...tk,...kij->...tij", w, prep.select_t),
              jnp.einsum("...tk,...ki->...ti", w, prep.masks)[..., None]]
     refs = [x[..., :-1, :, :] for x in (prep.p_ref, prep.v_ref, prep.a_ref)]
     columns = [_last(x, plan_batched, state_batched) for x in refs + roles]
-    if events is None:
-        return StepInputs(*columns, None, None)
-    # (T-1, n) for one rollout, (B, T-1, n) for a batch
-    return StepInputs(*columns, *(_last(e[..., None], e.ndim == 3, state_batched) for e in events))
+    if events is not None:  # (T-1, n) for one rollout, (B, T-1, n) for a batch
+        columns += [_last(e[..., None], e.ndim == 3, state_batched) for e in events]
+    return jnp.concatenate(columns, axis=2)
 
 
-def _step(cfg: Config, carry: Carry, x: StepInputs, dist):
-    """One step of the closed loop: (next carry, next positions, next velocities, the formation
-    error at the step's start (n[, B]), the net acceleration (n, d[, B]))."""
+def _step(cfg: Config, n_l: int, with_events: bool, carry: Carry, row, dist):
+    """One step of the closed loop from one slab row: (next carry, next positions, next
+    velocities, the formation error at the step's start (n[, B]), the net acceleration
+    (n, d[, B]))."""
     d = cfg.d
+    x = StepInputs.of(row, d, n_l, with_events)
     p, v = carry.p, carry.v
     a_lead = dynamics.leader_command(p, v, x.p_ref, x.v_ref, x.a_ref, cfg.kp_leader, cfg.kv_leader, cfg.max_accel)
     broadcast = jnp.concatenate([p, v, a_lead], axis=1)
@@ -150,14 +159,14 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
         error |p_i - sum_l w_il p_l| at the step's start (the roles in force then, blended with
         smoothed switches; 0 for a leader).
     """
-    xs = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
-    step = functools.partial(_step, cfg)
+    slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
+    step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None)
 
     def body(carry: Carry, x):
         carry, p1, v1, err, _ = step(carry, *x)
         return carry, jnp.concatenate([p1, v1, err[:, None]], 1)
 
-    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (xs, disturbance),
+    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (slab, disturbance),
                           unroll=cfg.unroll)
     return out
 
@@ -224,8 +233,8 @@ class _Streamed(NamedTuple):
     def __call__(self, args, chunked: bool) -> dict:
         cfg, reducers, plan_batched = self.cfg, dict(self.reducers), self.plan_batched
         prep, p0, aux, const, disturbance, events = args
-        xs = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
-        step = functools.partial(_step, cfg)
+        slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
+        step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None)
         aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
         index = jnp.arange(cfg.steps + 1)
         measure = self.measure
@@ -246,8 +255,8 @@ class _Streamed(NamedTuple):
         dist = None if disturbance is None else disturbance[:-1]
         loop = _chunked_loop if chunked else _stepwise_loop
         carry, acc = loop(cfg, step, measure, kinds, reduce, const, carry0, acc0,
-                          (at(xs, slice(0, -1)), dist, at(aux_t, slice(0, -2)), index[:-2]))
-        last, _, _, err, a = step(carry, at(xs, -1), None if disturbance is None else disturbance[-1])
+                          (slab[:-1], dist, at(aux_t, slice(0, -2)), index[:-2]))
+        last, _, _, err, a = step(carry, slab[-1], None if disturbance is None else disturbance[-1])
         for sample in (Sample(index[-2], carry.p, carry.v, a, err, last.p - carry.p, at(aux_t, -2), const),
                        Sample(index[-1], last.p, last.v, a, err, jnp.zeros_like(last.p), at(aux_t, -1), const)):
             acc = reduce(acc, measure(sample))
@@ -308,7 +317,7 @@ def _chunked_loop(cfg, step, measure, kinds, reduce, const, carry0, acc0, xs):
         return (carry, reduce(acc, c)), None
 
     rows, dist, aux, _ = xs
-    xs = (jax.tree_util.tree_map(chunked, rows), None if dist is None else chunked(dist), jax.tree_util.tree_map(chunked, aux),
+    xs = (chunked(rows), None if dist is None else chunked(dist), jax.tree_util.tree_map(chunked, aux),
           jnp.arange(chunks * size).reshape(chunks, size))
     return jax.lax.scan(body, (carry0, acc0), xs)[0]
 

@@ -6,9 +6,8 @@ symmetry), the follower law, and a forest of cylinders entering the objective:
 * ``jax_fwd_s``: the jit-compiled rollout and its full objective (float64), median of repeats.
 * ``jax_value_and_grad_s``: objective and its gradient with respect to the shape keyframes,
   waypoint times and switch times, with smoothed switches (float64).
-* ``numpy_fwd_s``: a plain NumPy loop over the steps of the same model (leader PD law, follower
-  law with the follower map from the NumPy stress code, the same smooth limits and integrator)
-  plus the same objective terms. It integrates the references that rhf_opt computes once, and
+* ``numpy_fwd_s``: a plain NumPy loop over the steps of the same model (``rhf_opt.dynamics``
+  on NumPy arrays, the follower map from the NumPy stress code) plus the same objective terms. It integrates the references that rhf_opt computes once, and
   their cost is not counted: the speedup is conservative. The two trajectories are compared.
 * ``vmap_*``: many perturbed missions (initial errors) in one batch-last call, float32
   (``evaluate_batch``'s dtype option), forward and gradient of the summed objective, scored
@@ -40,10 +39,10 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rhf_opt import Formation, viable_role_permutations  # noqa: E402
+from rhf_opt import Formation, best_leader_set, dynamics, viable_role_permutations  # noqa: E402
 from rhf_opt.mission import mission_from_dict  # noqa: E402
 from rhf_opt.objectives import context, objective_terms, total  # noqa: E402
-from rhf_opt.plan import initial_plan  # noqa: E402
+from rhf_opt.plan import initial_plan, validate_plan  # noqa: E402
 from rhf_opt.batch import scored_batch  # noqa: E402
 from rhf_opt.references import prepare  # noqa: E402
 from rhf_opt.rollout import simulate  # noqa: E402
@@ -69,10 +68,13 @@ def bench_mission(steps: int, nominal=None, n_leaders=3):
 def bench_plan(m):
     if m.n == 5:
         perms = viable_role_permutations(m.nominal)
-        return initial_plan(m, leaders=[[0, 1, 4], [1, 2, 3], [0, 2, 3], [2, 3, 4]],
-                            perms=[perms[0], perms[0], perms[2], perms[2]])
-    n = m.n
-    return initial_plan(m, leaders=[[0, 1, 2], [1, 2, 3], [2, 3, 4], [0, 3, 4]], perms=[list(range(n))] * 4)
+        # a relabelling by the rotation symmetry at the second turn (a reflection is refused)
+        return validate_plan(m, initial_plan(m, leaders=[[0, 1, 4], [1, 2, 3], [0, 2, 3], [2, 3, 4]],
+                                             perms=[perms[0], perms[0], perms[3], perms[3]]))
+    # the scaling shapes: three leaders far apart (a well-conditioned follower map), in each of
+    # the four segments
+    lead = list(best_leader_set(m.nominal, 3, np.linalg.norm(m.nominal - m.nominal.mean(0), axis=1)))
+    return validate_plan(m, initial_plan(m, leaders=[lead] * 4, perms=[list(range(m.n))] * 4))
 
 
 def median_s(fn, *args, repeats=10):
@@ -85,13 +87,9 @@ def median_s(fn, *args, repeats=10):
     return float(np.median(times))
 
 
-def _sat(x, limit):
-    q = np.sum(x * x, -1, keepdims=True) / limit**2
-    return x / (1.0 + q**4) ** 0.125
-
-
 def numpy_rollout(m, plan, prep):
-    """The model as a plain per-step NumPy loop (independent of the JAX code path)."""
+    """The model as a plain per-step NumPy loop: the agent model's functions
+    (``rhf_opt.dynamics``) on NumPy arrays, follower maps from the NumPy stress code."""
     g, veh, dt = m.gains, m.vehicle, m.dt
     segs = []
     for lead, perm in zip(plan.leaders, plan.perms):
@@ -103,12 +101,10 @@ def numpy_rollout(m, plan, prep):
     out = [p.copy()]
     for j in range(m.steps):
         lead, fol, w = segs[seg[j]]
-        a = _sat(a_ref[j] + g.kp_leader * (p_ref[j] - p) + g.kv_leader * (v_ref[j] - v), veh.max_accel)
-        a_fol = g.kp_follower * (w @ p[lead] - p[fol]) + g.kv_follower * (w @ v[lead] - v[fol]) + w @ a[lead]
-        a[fol] = _sat(a_fol, veh.max_accel)
-        v1 = v + _sat((_sat(v + a * dt, veh.max_speed) - v) / dt, veh.max_accel) * dt
-        p = p + 0.5 * (v + v1) * dt
-        v = v1
+        a = dynamics.leader_command(p, v, p_ref[j], v_ref[j], a_ref[j], g.kp_leader, g.kv_leader, veh.max_accel)
+        target = np.concatenate([w @ p[lead], w @ v[lead], w @ a[lead]], axis=1)
+        a[fol] = dynamics.follower_command(p[fol], v[fol], target, g.kp_follower, g.kv_follower, veh.max_accel)
+        p, v = dynamics.plant_step(p, v, a, dt, veh.max_speed, veh.max_accel)
         out.append(p.copy())
     pos = np.array(out)
     # the same objective terms, in NumPy

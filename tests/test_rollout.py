@@ -16,7 +16,7 @@ from rhf_opt.metrics import metrics
 from rhf_opt.mission import load_mission
 from rhf_opt.objectives import context, objective_terms, total
 from rhf_opt.plan import blend_keeps_shape, initial_plan
-from rhf_opt.references import role_maps
+from rhf_opt.references import plan_references, role_maps
 from rhf_opt.rollout import rollout, simulate
 from rhf_opt.scene import as_device_plan
 
@@ -52,6 +52,22 @@ def test_role_maps_match_numpy_formation(small_mission):
         f = Formation.create(m.nominal, leaders[k].tolist(), perm[k].tolist())
         np.testing.assert_allclose(np.asarray(wn[k])[list(f.followers)], f.follower_map, atol=1e-12)
         np.testing.assert_allclose(np.asarray(wn[k])[list(f.leaders)], np.eye(3), atol=1e-12)
+
+
+def test_the_rollout_matches_a_per_step_numpy_loop():
+    # the benchmark's NumPy baseline on its own mission: the same agent model stepped in NumPy,
+    # with follower maps from the NumPy stress code; three reorganizations, one relabelling by
+    # a symmetry, 4000 steps
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_rollout", ROOT / "scripts" / "bench_rollout.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    m = bench.bench_mission(4000)
+    plan = bench.bench_plan(m)
+    prep = plan_references(m, plan)
+    pos, _ = bench.numpy_rollout(m, plan, prep)
+    np.testing.assert_allclose(np.asarray(rollout(m, plan).positions), pos, atol=1e-9)
 
 
 def test_relabelling_keeps_references_continuous(small_mission):
