@@ -58,7 +58,7 @@ def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothin
 
     The objective's terms and the summary numbers are accumulated sample by sample inside the
     rollout's loop (:func:`rhf_opt.rollout.integrate_streamed`); arguments as
-    :func:`rhf_opt.rollout.simulate_batch`, plus ``environment`` (the penalty environment, with
+    :func:`rhf_opt.rollout.run_batch`, plus ``environment`` (the penalty environment, with
     a leading batch axis if ``environment_batched``) and ``names``, the terms to form (default:
     those of nonzero weight; give them when the weights are traced). Returns (B,) arrays: ``objective``,
     ``term_<name>`` and the summary numbers of :func:`evaluate_batch`.

@@ -360,7 +360,7 @@ def streamed_sums(ctx: Context, names: tuple[str, ...], plan, plan_batched: bool
                   batch: int | None = None) -> dict:
     """Roll a batch out and reduce, per item, the sums of the named terms (:func:`sample_sums`)
     plus ``extra(sample)``'s contributions (reduced as ``reducers`` says), without storing a
-    trajectory. Arguments as :func:`rhf_opt.rollout.simulate_batch`; ``const`` (a dict, given to
+    trajectory. Arguments as :func:`rhf_opt.rollout.run_batch`; ``const`` (a dict, given to
     every sample as ``sample.const``, see :func:`rhf_opt.rollout.integrate_streamed`) may hold
     ``"environment"``. Returns item-major arrays (B, ...)."""
     cfg = ctx.cfg

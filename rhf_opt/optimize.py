@@ -56,7 +56,7 @@ from .mission import Mission
 from .objectives import Context, active_terms, context, terms_of
 from .plan import Plan, _relabelling, blend_keeps_shape, initial_plan, keyframe_anchors, validate_plan
 from .references import plan_references
-from .rollout import simulate
+from .rollout import run as run_rollout
 from .scene import Config, Scene, as_device_plan, config
 from .topology import greedy_leaders, viable_role_permutations
 
@@ -378,7 +378,7 @@ def _loss(theta, data: _Data, st: _Static, smoothing):
     """Augmented Lagrangian: the objective plus sum_c (lambda_c g_c + mu_c g_c^2 / 2) of the
     violation measures g_c. Returns (value, (J, g))."""
     plan = _unpack(theta, data, st)
-    j, g = _measures(plan, simulate(st.cfg, data.scene, plan, smoothing), data, st)
+    j, g = _measures(plan, run_rollout(st.cfg, data.scene, plan, smoothing), data, st)
     return j + jnp.sum(data.multipliers * g + 0.5 * data.penalties * g * g), (j, g)
 
 
@@ -386,7 +386,7 @@ def _loss(theta, data: _Data, st: _Static, smoothing):
 def _scored(plan: Plan, data: _Data, st: _Static):
     """Hard-switch rollout, J and g of a plan: the one compiled scorer of a mission shape (fits'
     checkpoints, the heuristic's references, every result)."""
-    traj = simulate(st.cfg, data.scene, plan)
+    traj = run_rollout(st.cfg, data.scene, plan)
     return (traj, *_measures(plan, traj, data, st))
 
 

@@ -352,9 +352,9 @@ def trajectory(cfg: Config, prep: Prepared, plan: Plan, p0, out) -> Trajectory:
                       prep.heading, prep.shape, ferr)
 
 
-def simulate(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, disturbance=None,
+def run(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, disturbance=None,
              events: Events | None = None) -> Trajectory:
-    """One rollout as a pure function (trace it under ``jit``/``grad``; see :func:`simulate_batch`
+    """One rollout as a pure function (trace it under ``jit``/``grad``; see :func:`run_batch`
     to batch).
 
     Args:
@@ -372,7 +372,7 @@ def simulate(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=N
     return trajectory(cfg, prep, plan, p0, out)
 
 
-def simulate_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=None,
+def run_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=None,
                    initial_error=None, disturbance=None, batch: int | None = None,
                    events: Events | None = None) -> Trajectory:
     """Many rollouts in one batch-last loop; returns a Trajectory with a leading batch axis.
@@ -397,8 +397,8 @@ def simulate_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoot
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "soft"))
-def _simulate_jit(cfg, sc, plan, smoothing, initial_error, disturbance, soft):
-    return simulate(cfg, sc, plan, smoothing if soft else None, initial_error, disturbance)
+def _run_jit(cfg, sc, plan, smoothing, initial_error, disturbance, soft):
+    return run(cfg, sc, plan, smoothing if soft else None, initial_error, disturbance)
 
 
 def rollout(mission: Mission, plan: Plan, *, switch_smoothing: float | None = None,
@@ -417,7 +417,7 @@ def rollout(mission: Mission, plan: Plan, *, switch_smoothing: float | None = No
     ie = None if initial_error is None else _checked(initial_error, (mission.n, mission.d), "initial_error", dtype)
     dist = None if disturbance is None else _checked(disturbance, (mission.steps, mission.n, mission.d), "disturbance", dtype)
     smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
-    return _simulate_jit(cfg, sc, as_device_plan(plan, dtype), smoothing, ie, dist, switch_smoothing is not None)
+    return _run_jit(cfg, sc, as_device_plan(plan, dtype), smoothing, ie, dist, switch_smoothing is not None)
 
 
 def _checked(x, shape, name, dtype):

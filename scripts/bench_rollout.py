@@ -45,7 +45,7 @@ from rhf_opt.objectives import context, objective_terms, total  # noqa: E402
 from rhf_opt.plan import initial_plan, validate_plan  # noqa: E402
 from rhf_opt.batch import scored_batch  # noqa: E402
 from rhf_opt.references import prepare  # noqa: E402
-from rhf_opt.rollout import simulate  # noqa: E402
+from rhf_opt.rollout import run  # noqa: E402
 from rhf_opt.scene import as_device_plan, config, scene  # noqa: E402
 
 
@@ -129,7 +129,7 @@ def loss_fn(m, smoothing=None, unroll=None):
 
     def loss(plan, free):
         plan = dataclasses.replace(plan, shape_keys=free[0], waypoint_times=free[1], switch_times=free[2])
-        traj = simulate(ctx.cfg, ctx.scene, plan, smoothing)
+        traj = run(ctx.cfg, ctx.scene, plan, smoothing)
         return total(w, objective_terms(ctx, w, plan, traj))
 
     return loss
@@ -161,7 +161,7 @@ def main() -> None:
     t = time.perf_counter()
     np_pos, np_obj = numpy_rollout(m, plan, prep)
     numpy_fwd = time.perf_counter() - t
-    traj = jax.jit(lambda p: simulate(cfg, sc, p))(dplan)
+    traj = jax.jit(lambda p: run(cfg, sc, p))(dplan)
     traj_gap = float(np.abs(np.asarray(traj.positions) - np_pos).max())
 
     # gradient against central differences (float64, smoothed switches). Waypoint times are

@@ -11,7 +11,7 @@ from rhf_opt.optimize import fixed_plan
 from rhf_opt.plan import initial_plan
 from rhf_opt.rollout import Events
 from rhf_opt.scene import as_device_plan, config, scene
-from rhf_opt.rollout import simulate as simulate_rollout
+from rhf_opt.rollout import run as run_rollout
 from rhf_opt.simulate import simulate
 from rhf_opt.topology import viable_leader_sets
 
@@ -81,7 +81,7 @@ def test_follower_in_dropout_dead_reckons_its_leaders():
     follower = next(i for i in range(m.n) if i not in plan.leaders[0])
     f = Failure("dropout", follower, 5.0, 2.0)
     alive, listening = events_for(m, f)
-    traj = simulate_rollout(config(m), scene(m), as_device_plan(plan),
+    traj = run_rollout(config(m), scene(m), as_device_plan(plan),
                             events=Events(jnp.asarray(alive), jnp.asarray(listening)))
     during = (np.asarray(traj.t) >= 5.0) & (np.asarray(traj.t) < 7.0)
     err = np.asarray(traj.formation_error)[during, follower]
@@ -96,7 +96,7 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
 
     from rhf_opt.failures import detection_time, evaluator, outcome, with_noop_switch
     from rhf_opt.objectives import context, objective_terms, total
-    from rhf_opt.rollout import simulate_batch
+    from rhf_opt.rollout import run_batch
 
     m = mission_from_dict(SMALL_3D)
     plan = initial_plan(m)
@@ -112,7 +112,7 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
     t_detect = jnp.asarray([detection_time(m, f) for f in fails])
     got = evaluator(m)(stacked, errors, gusts, alive, listening, t_fail, t_detect)
     ctx, w = context(m), dict(m.weights)
-    trajs = simulate_batch(ctx.cfg, ctx.scene, stacked, True, None, errors, gusts, events=Events(alive, listening))
+    trajs = run_batch(ctx.cfg, ctx.scene, stacked, True, None, errors, gusts, events=Events(alive, listening))
     for b in range(3):
         traj = jax.tree_util.tree_map(lambda x: x[b], trajs)
         pl = jax.tree_util.tree_map(lambda x: x[b], stacked)

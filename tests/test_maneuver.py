@@ -14,7 +14,7 @@ from rhf_opt.errors import MissionError
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.objectives import context, waypoints
 from rhf_opt.plan import Plan, initial_plan, validate_plan
-from rhf_opt.rollout import rollout, simulate
+from rhf_opt.rollout import rollout, run
 from rhf_opt.scene import as_device_plan
 
 LEFT_TURN = {
@@ -78,7 +78,7 @@ def test_blend_times_are_differentiable_and_change_the_blend():
     base = as_device_plan(initial_plan(m, switch_times=[5.0], perms=[list(range(m.n)), _rotation_perm(m, 180.0)]))
 
     def spread(blend):
-        traj = simulate(ctx.cfg, ctx.scene, dataclasses.replace(base, transitions=blend))
+        traj = run(ctx.cfg, ctx.scene, dataclasses.replace(base, transitions=blend))
         ref = traj.references
         lengths = jnp.sum(jnp.sqrt(jnp.sum(jnp.diff(ref, axis=0) ** 2, -1) + 1e-12), 0)
         return jnp.std(lengths)

@@ -17,7 +17,7 @@ from rhf_opt.mission import load_mission
 from rhf_opt.objectives import context, objective_terms, total
 from rhf_opt.plan import blend_keeps_shape, initial_plan
 from rhf_opt.references import plan_references, role_maps
-from rhf_opt.rollout import rollout, simulate
+from rhf_opt.rollout import rollout, run
 from rhf_opt.scene import as_device_plan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,7 +112,7 @@ def _loss(m, smoothing):
     def loss(keys, switch):
         base = as_device_plan(_switching_plan(m))
         plan = dataclasses.replace(base, shape_keys=keys, switch_times=switch)
-        traj = simulate(ctx.cfg, ctx.scene, plan, smoothing)
+        traj = run(ctx.cfg, ctx.scene, plan, smoothing)
         return total(w, objective_terms(ctx, w, plan, traj))
 
     return loss
@@ -220,7 +220,7 @@ def test_streamed_batch_terms_equal_the_materialized_ones(name):
     # every term weighted, smoothed switches, two plans, initial errors and gusts: the terms
     # accumulated inside the loop equal those of the stacked trajectories (float64)
     from rhf_opt.batch import scored_batch
-    from rhf_opt.rollout import simulate_batch
+    from rhf_opt.rollout import run_batch
 
     m = load_mission(ROOT / "problems" / f"{name}.toml")
     w = {k: 1.0 for k in m.weights}
@@ -234,7 +234,7 @@ def test_streamed_batch_terms_equal_the_materialized_ones(name):
 
     def materialized(keys):
         p = dataclasses.replace(plans, shape_keys=keys)
-        trajs = simulate_batch(ctx.cfg, ctx.scene, p, True, 0.2, errors, gusts)
+        trajs = run_batch(ctx.cfg, ctx.scene, p, True, 0.2, errors, gusts)
         return jax.vmap(lambda pl, tr: objective_terms(ctx, w, pl, tr))(p, trajs)
 
     def streamed(keys):
