@@ -15,10 +15,10 @@ Optimization, safety, closed loop, resilience
 Leaving the house: real drones, an independent simulator, many machines
     export_crazyswarm2, validate, sweep, load_sweep, SweepSpec
 
-``rollout``, ``metrics``, ``optimize``, ``simulate`` name the functions here; their modules stay
-importable as ``rhf_opt.rollout`` etc. through ``from rhf_opt.<module> import ...``. The newer
-modules are named apart from their functions: ``monte_carlo`` (``montecarlo``), ``sweeps``
-(``sweep``), ``flight_validation`` (``validate``), ``export`` (``export_crazyswarm2``).
+Every module is named apart from the functions exported here, so no function shadows its module:
+``scan`` (``rollout``), ``flight_metrics`` (``metrics``), ``optimizer`` (``optimize``, ``solve``),
+``closed_loop`` (``simulate``), ``monte_carlo`` (``montecarlo``), ``sweeps`` (``sweep``),
+``flight_validation`` (``validate``), ``export`` (``export_crazyswarm2``).
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -30,19 +30,19 @@ from .errors import FormationError, MissionError
 from .export import export_crazyswarm2
 from .flight_validation import validate
 from .formation import Formation
-from .metrics import metrics
+from .flight_metrics import metrics
 from .mission import Mission, load_mission, mission_from_dict
 from .constraints import violations
-from .optimize import Result, optimize, solve
+from .optimizer import Result, optimize, solve
 from .random_missions import random_mission
 from .plan import Plan, initial_plan
 from .failures import Failure
 from .monte_carlo import montecarlo
-from .rollout import rollout
+from .scan import rollout
 from .trajectory import Trajectory
 from .shapes import SHAPES, named_shape, regular_polygon
 from .disturbance import Disturbance
-from .simulate import simulate
+from .closed_loop import simulate
 from .stress import follower_map, stability_margin, stress_matrix
 from .sweeps import SweepSpec, load_sweep, sweep
 from .topology import (

@@ -57,8 +57,8 @@ def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothin
     """Roll out and score a batch without materializing its trajectories (pure; trace it).
 
     The objective's terms and the summary numbers are accumulated sample by sample inside the
-    rollout's loop (:func:`rhf_opt.rollout.integrate_streamed`); arguments as
-    :func:`rhf_opt.rollout.run_batch`, plus ``environment`` (the penalty environment, with
+    rollout's loop (:func:`rhf_opt.scan.integrate_streamed`); arguments as
+    :func:`rhf_opt.scan.run_batch`, plus ``environment`` (the penalty environment, with
     a leading batch axis if ``environment_batched``) and ``names``, the terms to form (default:
     those of nonzero weight; give them when the weights are traced). Returns (B,) arrays: ``objective``,
     ``term_<name>`` and the summary numbers of :func:`evaluate_batch`.
@@ -125,7 +125,7 @@ def evaluate_batch(
         disturbances: (B, steps, n, d) acceleration disturbances.
         environments: an Environment whose arrays have a leading batch axis (e.g. random forests
             of equal size, see :func:`stack`).
-        switch_smoothing: as in :func:`rhf_opt.rollout`.
+        switch_smoothing: as in :func:`rhf_opt.scan`.
         dtype: floating dtype of the computation (default JAX's default float; float32 halves the
             memory of large batches).
 

@@ -15,13 +15,13 @@ from .errors import FormationError, MissionError
 from .export import PIECES_MAX, YAW_MODES, export_crazyswarm2
 from .io import atomic_write_text, check_output, clean_metrics, prepare_output, read_plan, read_trajectories, write_json, write_run
 from .mission import load_mission
-from .optimize import DEFAULT_ITERATIONS, METHODS, evaluate, optimize, solve
+from .optimizer import DEFAULT_ITERATIONS, METHODS, evaluate, optimize, solve
 from .report import compare_table, report_violations
 from .plotting import animate_run, plot_run, recovery_histogram
 from .monte_carlo import montecarlo
 from .shapes import SHAPES, named_shape
 from .disturbance import Disturbance
-from .simulate import simulate
+from .closed_loop import simulate
 from .sweeps import load_sweep, summary_table, sweep
 from .topology import viable_leader_sets, viable_role_permutations
 from .flight_validation import DRONES, SIMULATORS, validate

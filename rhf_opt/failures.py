@@ -27,7 +27,7 @@ from .errors import FormationError
 from .mission import Failure, Mission
 from .objectives import active_terms, context, streamed_sums, terms_from_sums, total
 from .plan import Plan
-from .rollout import Events
+from .scan import Events
 from .scene import as_device_plan
 from .topology import greedy_leaders
 

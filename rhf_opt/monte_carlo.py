@@ -31,7 +31,7 @@ from .formation import Formation
 from .mission import Mission
 from .plan import Plan, validate_plan
 from .references import planned_start
-from .simulate import CONTROLLERS, simulate
+from .closed_loop import CONTROLLERS, simulate
 
 FAILURE_KINDS = ("none", *KINDS)
 BACKENDS = ("rollout", *CONTROLLERS)
@@ -97,7 +97,7 @@ def run_scenarios(mission: Mission, plan: Plan, scenarios: list[Scenario], metho
 
     ``backend`` "rollout" flies them in vmapped batches of ``batch`` (each padded to ``batch``:
     one compilation, and the same numbers however the scenarios are chunked); a controller name
-    flies each in closed loop (:func:`rhf_opt.simulate`), with position noise ``noise``.
+    flies each in closed loop (:func:`rhf_opt.closed_loop`), with position noise ``noise``.
     """
     if method not in METHODS:
         raise MissionError(f"method = {method!r}: expected one of {', '.join(METHODS)}")

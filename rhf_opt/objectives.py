@@ -41,7 +41,7 @@ import numpy as np
 from .environment import signed_distance
 from .mission import DEFAULT_WEIGHTS
 from .references import prepare
-from .rollout import integrate_streamed
+from .scan import integrate_streamed
 from .scene import Config, Scene, config, scene
 from .trajectory import Trajectory
 
@@ -249,7 +249,7 @@ def total(weights: dict, terms: dict):
     return sum(weights[name] * value for name, value in terms.items())
 
 
-# The same terms streamed through the rollout's loop (rollout.integrate_streamed): each sample
+# The same terms streamed through the rollout's loop (scan.integrate_streamed): each sample
 # adds its contributions to sums, and the terms are formed from the sums after the loop, so a
 # batch never holds its (B, T, n, d) trajectories. Equal to the terms above (tested to 1e-12).
 
@@ -273,7 +273,7 @@ def sample_inputs(ctx: Context, names: tuple[str, ...], plan, prep) -> dict:
 
 
 def sample_sums(ctx: Context, names: tuple[str, ...], s) -> dict:
-    """One sample's contributions (a :class:`rhf_opt.rollout.Sample` of one item) to the sums
+    """One sample's contributions (a :class:`rhf_opt.scan.Sample` of one item) to the sums
     that :func:`terms_from_sums` turns into the named terms. ``s.const["environment"]``, when
     given, replaces the context's environment (batches of forests)."""
     cfg, names = ctx.cfg, set(names)
@@ -360,8 +360,8 @@ def streamed_sums(ctx: Context, names: tuple[str, ...], plan, plan_batched: bool
                   batch: int | None = None) -> dict:
     """Roll a batch out and reduce, per item, the sums of the named terms (:func:`sample_sums`)
     plus ``extra(sample)``'s contributions (reduced as ``reducers`` says), without storing a
-    trajectory. Arguments as :func:`rhf_opt.rollout.run_batch`; ``const`` (a dict, given to
-    every sample as ``sample.const``, see :func:`rhf_opt.rollout.integrate_streamed`) may hold
+    trajectory. Arguments as :func:`rhf_opt.scan.run_batch`; ``const`` (a dict, given to
+    every sample as ``sample.const``, see :func:`rhf_opt.scan.integrate_streamed`) may hold
     ``"environment"``. Returns item-major arrays (B, ...)."""
     cfg = ctx.cfg
     prep = (jax.vmap(prepare, in_axes=(None, None, 0, None))(cfg, ctx.scene, plan, smoothing) if plan_batched

@@ -192,7 +192,7 @@ def _mission(path: str):
 def plan_task(path: str, method: str, iterations: int, seed: int) -> dict:
     """Plan one mission; returns ``plan.json``'s content."""
     _setup()
-    from .optimize import optimize
+    from .optimizer import optimize
 
     mission = _mission(path)
     res = optimize(mission, method, seed=seed, iterations=iterations)

@@ -29,8 +29,8 @@ runtime.configure()
 from rhf_opt.disturbance import Disturbance  # noqa: E402
 from rhf_opt.io import read_plan  # noqa: E402
 from rhf_opt.mission import load_mission  # noqa: E402
-from rhf_opt.optimize import optimize  # noqa: E402
-from rhf_opt.simulate import simulate  # noqa: E402
+from rhf_opt.optimizer import optimize  # noqa: E402
+from rhf_opt.closed_loop import simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLERS = ("pd", "osqp", "casadi_rti", "casadi")

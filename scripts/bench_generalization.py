@@ -32,7 +32,7 @@ from rhf_opt import runtime
 runtime.configure()
 
 from rhf_opt.mission import load_mission, mission_from_dict  # noqa: E402
-from rhf_opt.optimize import solve  # noqa: E402
+from rhf_opt.optimizer import solve  # noqa: E402
 from rhf_opt.random_missions import random_mission, to_toml  # noqa: E402
 
 

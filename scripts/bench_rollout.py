@@ -45,7 +45,7 @@ from rhf_opt.objectives import context, objective_terms, total  # noqa: E402
 from rhf_opt.plan import initial_plan, validate_plan  # noqa: E402
 from rhf_opt.batch import scored_batch  # noqa: E402
 from rhf_opt.references import prepare  # noqa: E402
-from rhf_opt.rollout import run  # noqa: E402
+from rhf_opt.scan import run  # noqa: E402
 from rhf_opt.scene import as_device_plan, config, scene  # noqa: E402
 
 

@@ -189,7 +189,7 @@ def main() -> int:
 
     runtime.configure()
     from rhf_opt.mission import load_mission
-    from rhf_opt.optimize import fixed_plan
+    from rhf_opt.optimizer import fixed_plan
 
     counts = {"clean_errors": 0, "successes": 0, "tracebacks": 0, "crashes": 0, "hangs": 0}
     examples: dict[str, list] = {k: [] for k in counts}

@@ -24,7 +24,7 @@ from rhf_opt import Formation  # noqa: E402
 from rhf_opt.report import compare_table  # noqa: E402
 from rhf_opt.io import clean_metrics, prepare_output, write_json, write_run  # noqa: E402
 from rhf_opt.mission import load_mission  # noqa: E402
-from rhf_opt.optimize import METHODS, evaluate, fixed_plan, optimize  # noqa: E402
+from rhf_opt.optimizer import METHODS, evaluate, fixed_plan, optimize  # noqa: E402
 from rhf_opt.plan import initial_plan  # noqa: E402
 from rhf_opt.monte_carlo import montecarlo  # noqa: E402
 

@@ -85,10 +85,10 @@ def run_folder(tmp_path_factory):
     """A run folder (plan.json, metrics.json, trajectories.csv, mission.toml) of the initial plan
     of a small 2D mission, as ``rhf-opt optimize`` writes it."""
     from rhf_opt.io import write_run
-    from rhf_opt.metrics import metrics
+    from rhf_opt.flight_metrics import metrics
     from rhf_opt.mission import load_mission
     from rhf_opt.plan import initial_plan
-    from rhf_opt.rollout import rollout
+    from rhf_opt.scan import rollout
 
     root = tmp_path_factory.mktemp("run")
     (root / "src.toml").write_text(RUN_MISSION_TOML)

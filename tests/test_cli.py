@@ -44,7 +44,7 @@ def test_bad_numbers_are_usage_errors(argv, match, tmp_path, capsys):
 @pytest.fixture(scope="module")
 def exp4_plan(tmp_path_factory):
     from rhf_opt.mission import load_mission
-    from rhf_opt.optimize import fixed_plan
+    from rhf_opt.optimizer import fixed_plan
 
     m = load_mission(EXP4)
     path = tmp_path_factory.mktemp("plan") / "plan.json"
@@ -135,12 +135,12 @@ def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
     import importlib
 
     from rhf_opt.mission import mission_from_dict
-    from rhf_opt.optimize import fixed_plan
+    from rhf_opt.optimizer import fixed_plan
 
     m = mission_from_dict({"name": "s", "formation": {"shape": "triangle", "size": 1.2},
                            "time": {"dt": 0.05, "horizon": 10.0},
                            "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0]], "speed": 1.0}})
-    sim = importlib.import_module("rhf_opt.simulate")  # the module (rhf_opt.simulate is the function)
+    sim = importlib.import_module("rhf_opt.closed_loop")
     real = sim.make_controller
 
     def interrupting(*args, **kwargs):

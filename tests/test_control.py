@@ -11,7 +11,7 @@ from rhf_opt.plan import initial_plan
 from rhf_opt.references import planned_start
 from rhf_opt.disturbance import initial_offsets
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.simulate import Disturbance, follower_references, observe_gust, simulate
+from rhf_opt.closed_loop import Disturbance, follower_references, observe_gust, simulate
 
 
 def test_qp_step_matches_dense_kkt_solution():
@@ -106,7 +106,7 @@ def _runaway(name):
 def test_divergence_is_detected_and_the_fallback_recovers(small_mission, monkeypatch):
     import importlib
 
-    sim = importlib.import_module("rhf_opt.simulate")
+    sim = importlib.import_module("rhf_opt.closed_loop")
     real = sim.make_controller
 
     def make(name, mission, horizon=20):
@@ -125,7 +125,7 @@ def test_divergence_is_detected_and_the_fallback_recovers(small_mission, monkeyp
 def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatch, tmp_path):
     import importlib
 
-    sim = importlib.import_module("rhf_opt.simulate")
+    sim = importlib.import_module("rhf_opt.closed_loop")
     monkeypatch.setattr(sim, "make_controller", lambda name, mission, horizon=20: _runaway(name)(mission.vehicle.max_accel))
     _, met = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
     assert met["diverged"] and met["final_controller"] == "pd"
@@ -160,7 +160,7 @@ def test_a_solver_that_keeps_failing_hands_over(small_mission, monkeypatch):
     # an MPC whose every solve fails (it only brakes) is lost long before its drones are 3 m off
     import importlib
 
-    sim = importlib.import_module("rhf_opt.simulate")
+    sim = importlib.import_module("rhf_opt.closed_loop")
     real = sim.make_controller
 
     class Failing:

@@ -7,12 +7,12 @@ import pytest
 from rhf_opt import FormationError
 from rhf_opt.failures import Failure, events_for, survivor_leader_sets, with_failure
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.optimize import fixed_plan
+from rhf_opt.optimizer import fixed_plan
 from rhf_opt.plan import initial_plan
-from rhf_opt.rollout import Events
+from rhf_opt.scan import Events
 from rhf_opt.scene import as_device_plan, config, scene
-from rhf_opt.rollout import run as run_rollout
-from rhf_opt.simulate import simulate
+from rhf_opt.scan import run as run_rollout
+from rhf_opt.closed_loop import simulate
 from rhf_opt.topology import viable_leader_sets
 
 SMALL_3D = {
@@ -96,7 +96,7 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
 
     from rhf_opt.failures import detection_time, evaluator, outcome, with_noop_switch
     from rhf_opt.objectives import context, objective_terms, total
-    from rhf_opt.rollout import run_batch
+    from rhf_opt.scan import run_batch
 
     m = mission_from_dict(SMALL_3D)
     plan = initial_plan(m)

@@ -14,7 +14,7 @@ from rhf_opt.errors import MissionError
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.objectives import context, waypoints
 from rhf_opt.plan import Plan, initial_plan, validate_plan
-from rhf_opt.rollout import rollout, run
+from rhf_opt.scan import rollout, run
 from rhf_opt.scene import as_device_plan
 
 LEFT_TURN = {

@@ -11,7 +11,7 @@ import pytest
 from rhf_opt.errors import MissionError
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.monte_carlo import montecarlo, run_scenarios, sample_scenarios
-from rhf_opt.optimize import fixed_plan
+from rhf_opt.optimizer import fixed_plan
 
 from test_failures import SMALL_3D
 

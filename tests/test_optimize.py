@@ -10,7 +10,7 @@ from rhf_opt import Formation, in_affine_image
 from rhf_opt.errors import MissionError
 from rhf_opt.io import read_trajectories
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.optimize import METHODS, fixed_plan, heuristic_plan, optimize, solve, turn_waypoints
+from rhf_opt.optimizer import METHODS, fixed_plan, heuristic_plan, optimize, solve, turn_waypoints
 
 ROOT = Path(__file__).resolve().parents[1]
 METRIC_KEYS = {

@@ -12,12 +12,12 @@ import pytest
 from rhf_opt import Formation, viable_role_permutations
 from rhf_opt.batch import evaluate_batch, stack
 from rhf_opt.errors import MissionError
-from rhf_opt.metrics import metrics
+from rhf_opt.flight_metrics import metrics
 from rhf_opt.mission import load_mission
 from rhf_opt.objectives import context, objective_terms, total
 from rhf_opt.plan import blend_keeps_shape, initial_plan
 from rhf_opt.references import plan_references, role_maps
-from rhf_opt.rollout import rollout, run
+from rhf_opt.scan import rollout, run
 from rhf_opt.scene import as_device_plan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -220,7 +220,7 @@ def test_streamed_batch_terms_equal_the_materialized_ones(name):
     # every term weighted, smoothed switches, two plans, initial errors and gusts: the terms
     # accumulated inside the loop equal those of the stacked trajectories (float64)
     from rhf_opt.batch import scored_batch
-    from rhf_opt.rollout import run_batch
+    from rhf_opt.scan import run_batch
 
     m = load_mission(ROOT / "problems" / f"{name}.toml")
     w = {k: 1.0 for k in m.weights}

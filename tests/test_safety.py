@@ -20,12 +20,12 @@ from rhf_opt import shape_keys
 from rhf_opt.constraints import violations
 from rhf_opt.environment import obstacle_distances, signed_distance
 from rhf_opt.errors import MissionError
-from rhf_opt.metrics import metrics
+from rhf_opt.flight_metrics import metrics
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.optimize import _blend_fits, collapse, evaluate, fixed_plan, heuristic_plan, inert_padding, optimize, solve
+from rhf_opt.optimizer import _blend_fits, collapse, evaluate, fixed_plan, heuristic_plan, inert_padding, optimize, solve
 from rhf_opt.plan import initial_plan
 from rhf_opt.random_missions import random_mission, to_toml
-from rhf_opt.rollout import rollout
+from rhf_opt.scan import rollout
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -150,7 +150,7 @@ def test_inert_padding_rolls_out_exactly_the_shorter_plan():
     padded = inert_padding(m, plan, plan.n_segments + 2)
     assert padded.n_segments == plan.n_segments + 2
     traj, j, _ = evaluate(m, plan)
-    traj_p, j_p = importlib.import_module("rhf_opt.optimize")._rolled(m, padded)
+    traj_p, j_p = importlib.import_module("rhf_opt.optimizer")._rolled(m, padded)
     np.testing.assert_allclose(np.asarray(traj_p.positions), np.asarray(traj.positions), atol=1e-12)
     assert j_p == pytest.approx(j, abs=1e-12)
 

@@ -1,4 +1,4 @@
-"""Trajectory-tracking controllers for the closed loop (``rhf_opt.simulate``).
+"""Trajectory-tracking controllers for the closed loop (``rhf_opt.closed_loop``).
 
 * :class:`~rhf_opt.control.osqp_mpc.LinearMPC`: sparse linear MPC of the double integrator
   (OSQP), all drones in one QP with optional linearized separation half-planes.

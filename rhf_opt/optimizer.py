@@ -51,12 +51,12 @@ from .affine import fit_affine
 from .batch import evaluate_batch
 from .errors import FormationError, MissionError
 from .formation import Formation
-from .metrics import metrics as hard_metrics
+from .flight_metrics import metrics as hard_metrics
 from .mission import Mission
 from .objectives import Context, active_terms, context, terms_of
 from .plan import Plan, _relabelling, blend_keeps_shape, initial_plan, keyframe_anchors, validate_plan
 from .references import plan_references
-from .rollout import run as run_rollout
+from .scan import run as run_rollout
 from .scene import Config, Scene, as_device_plan, config
 from .topology import greedy_leaders, viable_role_permutations
 

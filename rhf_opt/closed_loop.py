@@ -24,7 +24,7 @@ from .control.pd import clip_norm
 from .disturbance import Disturbance, gusts as ou_gusts, initial_offsets
 from .errors import MissionError
 from .failures import best_survivor_set, with_failure
-from .metrics import metrics as hard_metrics
+from .flight_metrics import metrics as hard_metrics
 from .mission import Mission
 from .plan import Plan, segment_formations, validate_plan
 from .references import plan_references
@@ -95,7 +95,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
              seed: int = 0, horizon: int = 20, steps: int | None = None, failure=None,
              reorganize: bool = True, initial_offset=None, gusts=None) -> tuple[Trajectory, dict]:
     """Fly ``plan`` in closed loop. Returns the trajectory and metrics: everything
-    :func:`rhf_opt.metrics` reports plus tracking and formation errors, solver time per step per
+    :func:`rhf_opt.flight_metrics` reports plus tracking and formation errors, solver time per step per
     drone (median, p95, max, ms) and solver failures.
 
     ``failure`` (:class:`rhf_opt.failures.Failure`) injects a lost agent (it brakes to a hover,
