@@ -3,8 +3,9 @@ follower law, what a follower hears of its leaders, and a failed agent's braking
 
 The JAX rollout calls these inside its scan (batch-last arrays, (n, d[, B])); the closed loop
 (:mod:`rhf_opt.closed_loop`) calls the plant and the braking on NumPy arrays, so a plan is flown on
-the model it was optimized on and only the controller differs. Each function works on either
-kind of array.
+the model it was optimized on and only the controller differs. The plant, the two control laws,
+braking and dead reckoning work on NumPy or JAX arrays (NumPy in, NumPy out); the mixing and
+hearing of leader states are JAX (the scan's).
 """
 
 from __future__ import annotations
