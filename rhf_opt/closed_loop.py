@@ -20,7 +20,6 @@ import numpy as np
 
 from . import dynamics
 from .control import LinearMPC, PDTracker
-from .control.pd import clip_norm
 from .disturbance import Disturbance, gusts as ou_gusts, initial_offsets
 from .errors import MissionError
 from .failures import best_survivor_set, with_failure
@@ -176,11 +175,11 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
             failures += not ok
             failing = 0 if ok else failing + 1
             # compensate the estimated gust, within the vehicle's acceleration limit
-            a = clip_norm(a - g_hat, veh.max_accel)
+            a = dynamics.clip_norm(a - g_hat, veh.max_accel)
             if lost:
                 a[failure.agent] = dynamics.brake(v[failure.agent][None], mission.gains.kv_leader, veh.max_accel)[0]
-            p1, v1 = dynamics.plant_step(p, v, a + gusts[k], dt, veh.max_speed, veh.max_accel)
-            g_hat = observe_gust(g_hat, v1, dynamics.plant_velocity(v, a, dt, veh.max_speed, veh.max_accel), dt)
+            p1, v1 = dynamics.plant_step(p, v, a + gusts[k], dt, veh.max_speed, veh.max_accel, flown=True)
+            g_hat = observe_gust(g_hat, v1, dynamics.flown_velocity(v, a, dt, veh.max_speed), dt)
             p = p1
             acc.append((v1 - v) / dt)
             v = v1

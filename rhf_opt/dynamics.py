@@ -1,9 +1,10 @@
 """The agent model, written once: the plant with its vehicle limits, the leader's PD law, the
 follower law, what a follower hears of its leaders, and a failed agent's braking.
 
-The JAX rollout calls these inside its scan (batch-last arrays, (n, d[, B])); the closed loop
-(:mod:`rhf_opt.closed_loop`) calls the plant and the braking on NumPy arrays, so a plan is flown on
-the model it was optimized on and only the controller differs. The plant, the two control laws,
+The JAX rollout calls these inside its scan (batch-last arrays, (n, d[, B])), with the smooth
+(differentiable) limits; the closed loop (:mod:`rhf_opt.closed_loop`) calls the same step, leader
+law and braking on NumPy arrays with the vehicle's hard limits (``flown``), so a plan is flown on
+the model it was optimized on, its limits made exact, and only the controller differs. The plant, the two control laws,
 braking and dead reckoning work on NumPy or JAX arrays (NumPy in, NumPy out); the mixing and
 hearing of leader states are JAX (the scan's).
 """
@@ -36,18 +37,35 @@ def saturate(x, limit, axis: int = -1):
     return x / np.sqrt(np.sqrt(np.sqrt(1.0 + q * q)))
 
 
+def clip_norm(x, limit, axis: int = -1):
+    """Hard norm limit: scale the vectors along ``axis`` down to norm ``limit`` where they exceed it."""
+    xp = jnp if _is_jax(x) else np
+    norm = xp.sqrt((x * x).sum(axis, keepdims=True))
+    return x * xp.minimum(1.0, limit / xp.maximum(norm, 1e-12))
+
+
 def plant_velocity(v, a, dt: float, max_speed: float, max_accel: float):
-    """The next velocity (n, d[, B]) under both vehicle limits: the speed limit, then the net
-    change of velocity limited to max_accel. Saturating the speed alone would act as a drag on
-    top of the commanded acceleration (braking harder than the vehicle can near its top speed)."""
+    """The next velocity (n, d[, B]) of the differentiable plant (the rollout's) under both
+    vehicle limits, smooth: the speed limit, then the net change of velocity limited to
+    max_accel. Saturating the speed alone would act as a drag on top of the commanded
+    acceleration (braking harder than the vehicle can near its top speed). The smooth limit
+    still discounts every speed a little (4% per step at 90% of max_speed): the price of
+    gradients, which the flown vehicle (:func:`flown_velocity`) does not pay."""
     v_limited = saturate(v + a * dt, max_speed, axis=1)
     return v + saturate((v_limited - v) / dt, max_accel, axis=1) * dt
 
 
-def plant_step(p, v, a, dt: float, max_speed: float, max_accel: float):
-    """Positions and velocities after one step of acceleration ``a`` (commands plus wind):
-    the limited velocity of :func:`plant_velocity`, positions by the trapezoidal rule."""
-    v1 = plant_velocity(v, a, dt, max_speed, max_accel)
+def flown_velocity(v, a, dt: float, max_speed: float):
+    """The next velocity of the vehicle as flown (the closed loop): the command, already held
+    to max_accel by the controller, plus wind, with the speed clipped hard at max_speed."""
+    return clip_norm(v + a * dt, max_speed, axis=1)
+
+
+def plant_step(p, v, a, dt: float, max_speed: float, max_accel: float, flown: bool = False):
+    """Positions and velocities after one step of acceleration ``a`` (commands plus wind): the
+    next velocity of the rollout's plant (:func:`plant_velocity`) or, with ``flown``, of the
+    vehicle as flown (:func:`flown_velocity`); positions by the trapezoidal rule."""
+    v1 = flown_velocity(v, a, dt, max_speed) if flown else plant_velocity(v, a, dt, max_speed, max_accel)
     return p + 0.5 * (v + v1) * dt, v1
 
 
@@ -56,9 +74,9 @@ def brake(v, kv: float, max_accel: float):
     return saturate(-kv * v, max_accel, axis=1)
 
 
-def leader_command(p, v, p_ref, v_ref, a_ref, kp: float, kv: float, max_accel: float):
+def leader_command(p, v, p_ref, v_ref, a_ref, kp: float, kv: float, max_accel: float, limit=saturate):
     """A leader's PD tracking of its reference plus the reference's feed-forward acceleration."""
-    return saturate(a_ref + kp * (p_ref - p) + kv * (v_ref - v), max_accel, axis=1)
+    return limit(a_ref + kp * (p_ref - p) + kv * (v_ref - v), max_accel, axis=1)
 
 
 def leader_mix(wn, select_t, x):

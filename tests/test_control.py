@@ -134,10 +134,8 @@ def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatc
 
 def test_osqp_separation_stays_feasible_from_a_bad_start(small_mission):
     plan = initial_plan(small_mission)
-    # drones start 1 m off their slots (closer than the separation to each other in places);
-    # 4 s to recover: one starts 3.4 m off, and where the MPC plans 1.9 m/s the plant's smooth
-    # speed limit gives about 1.74
-    _, met = simulate(small_mission, plan, "osqp", Disturbance(initial_error=1.0), seed=3, steps=200)
+    # drones start 1 m off their slots (closer than the separation to each other in places)
+    _, met = simulate(small_mission, plan, "osqp", Disturbance(initial_error=1.0), seed=3, steps=150)
     assert met["solver_failures"] == 0 and not met["diverged"]
 
 

@@ -19,6 +19,8 @@ def test_the_plant_keeps_both_vehicle_limits(max_speed, max_accel, seed):
     assert np.all(np.linalg.norm(v1, axis=1) <= max_speed * (1 + 1e-9))
     assert np.all(np.linalg.norm(v1 - v, axis=1) <= max_accel * 0.02 * (1 + 1e-9))
     np.testing.assert_allclose(p1, 0.5 * (v + v1) * 0.02)
+    _, v_flown = dynamics.plant_step(np.zeros((6, 3)), v, a, 0.02, max_speed, max_accel, flown=True)
+    assert np.all(np.linalg.norm(v_flown, axis=1) <= max_speed * (1 + 1e-9))  # the flown vehicle: a hard clip
 
 
 def test_numpy_and_jax_plants_agree():
@@ -32,11 +34,13 @@ def test_numpy_and_jax_plants_agree():
     np.testing.assert_allclose(v_np, np.asarray(v_j), atol=1e-12)
 
 
-#: How closely the closed loop's followers, with the PD controller, follow the rollout's (m), from
-#: the plan's start. Leaders share the plant and the leader law and agree to rounding; followers
-#: differ in the acceleration they are handed: the rollout's follower law adds its leaders'
-#: commanded accelerations, the closed loop's PD the leaders' planned ones (through the same
-#: weights), so they part while a leader corrects an error.
+#: How closely the closed loop with the PD controller follows the rollout (m). Both step the same
+#: plant and leader law; the rollout's limits are smooth (differentiable; they discount speed a
+#: little everywhere), the flown vehicle's hard, which moves leaders by a few millimetres over
+#: this mission. Followers also differ in the acceleration they are handed: the rollout's
+#: follower law adds its leaders' commanded accelerations, the closed loop's PD the leaders'
+#: planned ones (through the same weights), so they part while a leader corrects an error.
+PD_LEADER_AGREEMENT_M = 5e-3
 PD_FOLLOWER_AGREEMENT_M = 1e-2
 
 
@@ -51,7 +55,7 @@ def test_the_rollout_and_the_closed_loop_with_pd_fly_the_same_plan():
         flown, met = simulate(m, plan, "pd", initial_offset=offset, gusts=calm)
         gap = np.linalg.norm(np.asarray(planned.positions) - flown.positions, axis=-1)
         leaders = np.asarray(planned.leader_mask) > 0.5
-        assert gap[leaders].max() < 1e-9  # one plant, one leader law
+        assert gap[leaders].max() < PD_LEADER_AGREEMENT_M, gap[leaders].max()  # one plant, one leader law
         if not offset.any():
             assert gap.max() < PD_FOLLOWER_AGREEMENT_M, gap.max()
         assert not met["diverged"]
