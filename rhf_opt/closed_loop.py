@@ -1,7 +1,7 @@
 """Closed loop: leaders track the plan, followers compute their targets online from the leaders'
 *measured* states through the current stress (MODEL.md section 4), a controller (MPC or PD) per
-step, the rollout's own plant (:mod:`rhf_opt.dynamics`) with seeded wind gusts and position
-noise. Each drone estimates the gust acting on it from the velocity change the plant model does
+step, the rollout's own step (:mod:`rhf_opt.dynamics`) with the vehicle's hard limits, seeded
+wind gusts and position noise. Each drone estimates the gust acting on it from the velocity change the plant model does
 not explain under its command (a disturbance observer, :func:`observe_gust`) and subtracts the
 estimate from its command.
 
