@@ -214,17 +214,20 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
 
     # the carries M_{k-1}, m_{k-1} at each switch k, composed with its relabelling
     carry_m, carry_v = eye, jnp.zeros(d, t.dtype)
-    g_ms, g_vs = [eye], [carry_v]
+    zero = jnp.zeros((), t.dtype)
+    g_ms, g_vs, thetas, rotations = [eye], [carry_v], [zero], [jnp.array(True)]
     for k in range(1, k_count):
         g_m, g_v = carry_m @ tk[k - 1], carry_m @ ck[k - 1] + carry_v
+        theta, is_rotation = _rotation_angle(g_m)
         g_ms.append(g_m)
         g_vs.append(g_v)
+        thetas.append(theta)
+        rotations.append(is_rotation)
         if k + 1 < k_count:
-            theta, is_rotation = _rotation_angle(g_m)
             s_next = blend_at(k, theta, is_rotation & (jnp.abs(theta) > 1e-3), switch_times[k])
             carry_m, carry_v = _blend(g_m, theta, is_rotation, s_next), (1 - s_next) * g_v
-    g_m, g_v = jnp.stack(g_ms), jnp.stack(g_vs)  # (K, d, d), (K, d); segment 0 the identity
-    theta, is_rotation = _rotation_angle(g_m)
+    # (K, d, d), (K, d), (K,), (K,); segment 0 the identity (a rotation by 0)
+    g_m, g_v, theta, is_rotation = (jnp.stack(x) for x in (g_ms, g_vs, thetas, rotations))
     # per grid point, its segment's switch (segment 0's values are never used: its carry is I)
     k = jnp.maximum(seg, 1) - 1
     tau, trans = switch_times[k], transitions[k]
