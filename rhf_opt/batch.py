@@ -20,6 +20,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .environment import Environment, signed_distance
 from .errors import MissionError
+from .measures import distance, pair_distances
 from .mission import Mission
 from .objectives import Context, active_terms, context, penalty_environment, streamed_sums, terms_from_sums, total
 from .plan import Plan, initial_plan, validate_plan
@@ -33,14 +34,13 @@ def stack(items):
 
 def _summary_sums(ctx: Context, s) -> dict:
     """One sample's contributions to the summary numbers of :func:`evaluate_batch` (one item)."""
-    iu = np.triu_indices(ctx.cfg.n, 1)  # static indices (no traced float64 mask)
     env = s.const["environment"]
     # no obstacles (known from the shapes): skip a reduction XLA would constant-fold at length
     empty = all(x.shape[0] == 0 for x in (env.spheres, env.cylinders, env.boxes, env.hoops)) and ctx.cfg.d == 2
     last = s.j == ctx.cfg.steps
     return {
-        "path_m": jnp.where(last, 0.0, jnp.linalg.norm(s.dp, axis=-1)),
-        "min_pair": jnp.min(jnp.linalg.norm(s.p[iu[0]] - s.p[iu[1]], axis=-1)),
+        "path_m": jnp.where(last, 0.0, distance(s.dp)),
+        "min_pair": jnp.min(pair_distances(s.p)),
         "min_clearance": jnp.full((), jnp.inf, s.p.dtype) if empty else jnp.min(signed_distance(env, s.p)),
         "max_formation_error": jnp.max(s.err),
         "final_centre": jnp.where(last, jnp.mean(s.p, 0), 0.0),
@@ -78,7 +78,7 @@ def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothin
             min_separation_m=sums["min_pair"] - 2 * ctx.radius,
             min_clearance_m=sums["min_clearance"] - ctx.radius,
             max_formation_error_m=sums["max_formation_error"],
-            final_error_m=jnp.linalg.norm(sums["final_centre"] - ctx.scene.waypoints[-1]),
+            final_error_m=distance(sums["final_centre"] - ctx.scene.waypoints[-1]),
         )
         return out
 

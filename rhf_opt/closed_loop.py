@@ -24,6 +24,7 @@ from .disturbance import Disturbance, gusts as ou_gusts, initial_offsets
 from .errors import MissionError
 from .failures import best_survivor_set, with_failure
 from .flight_metrics import metrics as hard_metrics
+from .measures import distance
 from .mission import Mission
 from .plan import Plan, segment_formations, validate_plan
 from .references import plan_references
@@ -187,10 +188,10 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
             vel.append(v.copy())
             target = np.zeros(n)
             if fol:
-                target[fol] = np.linalg.norm(p[fol] - f.follower_map @ p[lead], axis=1)
+                target[fol] = distance(p[fol] - f.follower_map @ p[lead])
             ferr.append(np.where(alive, target, 0.0))  # a lost agent is out of the formation
             # divergence: off the plan, below the floor, non-finite, or too slow; hand over
-            err = np.linalg.norm(p - p_ref[min(k + 1, last)], axis=1)[alive]
+            err = distance(p - p_ref[min(k + 1, last)])[alive]
             bad = (not np.all(np.isfinite(p)) or err.max(initial=0.0) > off_plan
                    or (d == 3 and bool(np.any(p[alive, -1] < floor))))
             slow, lost = over_budget >= OVER_BUDGET_STEPS, failing >= FAILING_STEPS
@@ -217,14 +218,14 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         ref.t[:T], np.array(pos), np.array(vel), np.array(acc), p_ref[:T], v_ref[:T], leader_mask,
         np.asarray(plan.perms)[seg[:T]], seg[:T], ref.heading[:T], ref.shape[:T], np.array(ferr),
     )
-    final = np.linalg.norm(np.asarray(pos[-1]) - p_ref[T - 1], axis=1)[np.asarray(alive_t[-1])]
+    final = distance(np.asarray(pos[-1]) - p_ref[T - 1])[np.asarray(alive_t[-1])]
     below = d == 3 and bool(np.any(np.array(pos)[..., -1] < floor))
     diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or final.max(initial=0.0) > FINAL_M)
     sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
     met = hard_metrics(sub, plan, traj)
     lead_mask = leader_mask > 0.5
     alive_t = np.array(alive_t)
-    err = np.linalg.norm(traj.positions - p_ref[:T], axis=-1)
+    err = distance(traj.positions - p_ref[:T])
     fe = np.array(ferr)[~lead_mask & alive_t]
     lead_mask = lead_mask & alive_t
     ms = 1e3 * np.array(times)

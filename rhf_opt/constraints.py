@@ -18,23 +18,13 @@ from __future__ import annotations
 import numpy as np
 
 from .environment import obstacle_distances
+from .measures import distance, pair_distances, pairs, waypoints_reached
 from .mission import Mission
 
 #: Relative tolerance on the speed and acceleration limits (finite differences on the grid).
 LIMIT_TOLERANCE = 0.01
 #: Time samples per chunk of the O(T n^2) separation check (bounds its memory at 50 drones).
 CHUNK = 512
-
-
-def waypoints_reached(mission: Mission, centre: np.ndarray) -> list[bool]:
-    """Whether the centre (T, d) passes within the tolerance of each waypoint, in route order."""
-    near = np.linalg.norm(centre[:, None, :] - mission.waypoints[None], axis=-1) <= mission.waypoint_tolerance
-    reached, k = [], 0
-    for w in range(len(mission.waypoints)):  # each waypoint after the previous one
-        hits = np.flatnonzero(near[k:, w])
-        reached.append(bool(hits.size))
-        k = k + int(hits[0]) if hits.size else k
-    return reached
 
 
 def _entry(constraint, time_s, agents, value, limit, **extra) -> dict:
@@ -44,11 +34,11 @@ def _entry(constraint, time_s, agents, value, limit, **extra) -> dict:
 
 def _separation(mission: Mission, t, pos) -> list[dict]:
     n, r, margin = mission.n, mission.vehicle.radius, mission.vehicle.safety_margin
-    iu = np.triu_indices(n, 1)
+    iu = pairs(n)
     worst, when = np.full(len(iu[0]), np.inf), np.zeros(len(iu[0]), dtype=int)
     for s in range(0, len(t), CHUNK):
         p = pos[s : s + CHUNK]
-        gap = np.linalg.norm(p[:, iu[0]] - p[:, iu[1]], axis=-1) - 2 * r
+        gap = pair_distances(p) - 2 * r
         k = gap.argmin(axis=0)
         better = gap[k, np.arange(gap.shape[1])] < worst
         worst = np.where(better, gap[k, np.arange(gap.shape[1])], worst)
@@ -70,7 +60,7 @@ def _clearance(mission: Mission, t, pos) -> list[dict]:
 
 
 def _limits(mission: Mission, t, series, limit, name) -> list[dict]:
-    mag = np.linalg.norm(series, axis=-1)  # (T, n)
+    mag = distance(series)  # (T, n)
     out = []
     for i in np.flatnonzero(mag.max(axis=0) > limit * (1 + LIMIT_TOLERANCE)):
         k = int(mag[:, i].argmax())
@@ -81,9 +71,9 @@ def _limits(mission: Mission, t, series, limit, name) -> list[dict]:
 def _route(mission: Mission, plan, t, pos) -> list[dict]:
     centre = pos.mean(axis=1)
     out = []
-    for w, ok in enumerate(waypoints_reached(mission, centre)):
+    for w, ok in enumerate(waypoints_reached(centre, mission.waypoints, mission.waypoint_tolerance)):
         if not ok:
-            dist = np.linalg.norm(centre - mission.waypoints[w], axis=-1)
+            dist = distance(centre - mission.waypoints[w])
             k = int(dist.argmin())
             out.append(_entry("waypoint", t[k], (), dist[k], mission.waypoint_tolerance, waypoint=w))
     arrival = float(np.asarray(plan.waypoint_times)[-1])

@@ -24,19 +24,15 @@ import numpy as np
 
 from .affine import affine_rank
 from .errors import FormationError
+from .measures import near_waypoints, pair_distances, pairs, segment_at
 from .mission import Failure, Mission
 from .objectives import active_terms, context, streamed_sums, terms_from_sums, total
 from .plan import Plan
 from .scan import Events
 from .scene import as_device_plan
-from .topology import greedy_leaders
+from .topology import front_leader_sets
 
 KINDS = ("leader", "follower", "dropout")
-
-
-def segment_at(plan: Plan, t: float) -> int:
-    """Index of the plan segment in force at time ``t``."""
-    return int(np.searchsorted(np.asarray(plan.switch_times), t, side="right"))
 
 
 def detection_time(mission: Mission, failure: Failure) -> float:
@@ -54,27 +50,14 @@ def survivor_leader_sets(mission: Mission, perm, lost: int, n_candidates: int = 
             f"after losing agent {lost} the {len(keep)} survivors do not affinely span R^{d}: "
             "no viable leader set remains, the formation must land"
         )
-    k = min(mission.n_leaders, len(keep))
-    score = r[:, 0].copy()
-    out = []
-    for _ in range(n_candidates):
-        s = np.where(np.isin(np.arange(mission.n), keep), score, -1e9) - 1e-9 * np.arange(mission.n)
-        try:
-            cand = greedy_leaders(r, k, s)
-        except FormationError:
-            break
-        if lost in cand or cand in out:
-            break
-        out.append(cand)
-        score[min(cand, key=lambda i: score[i])] -= 1e3  # next: swap out the weakest leader
-    return out
+    return front_leader_sets(r, min(mission.n_leaders, len(keep)), r[:, 0], n_candidates, exclude=(lost,))
 
 
 def with_noop_switch(mission: Mission, plan: Plan, failure: Failure) -> Plan:
     """The plan with a no-op switch at the detection time (a copy of the segment active then), so
     that every scenario of a batch has the same number of segments."""
     t = failure.time + mission.heartbeat_timeout
-    seg = segment_at(plan, t)  # active at detection; its copy starts at t
+    seg = segment_at(plan.switch_times, t)  # active at detection; its copy starts at t
     return dataclasses.replace(
         plan,
         switch_times=np.insert(np.asarray(plan.switch_times, dtype=np.float64), seg, t),
@@ -90,7 +73,7 @@ def with_failure(mission: Mission, plan: Plan, failure: Failure, leaders_after=N
     first new segment, by the front-most survivor set later). Before detection the plan is
     unchanged."""
     out = with_noop_switch(mission, plan, failure)
-    first = segment_at(plan, failure.time + mission.heartbeat_timeout) + 1  # starts at detection
+    first = segment_at(plan.switch_times, failure.time + mission.heartbeat_timeout) + 1  # starts at detection
     leaders = np.array(out.leaders)
     for k in range(first, len(leaders)):
         if k == first and leaders_after is not None:
@@ -157,11 +140,11 @@ def _outcome_sample(mission: Mission, t, p, ferr, surv, t_fail) -> dict:
     ferr = ferr * surv  # leaders are 0
     after = t >= t_fail
     bad = (jnp.max(ferr) > mission.formation_error_threshold) & after
-    iu = np.triu_indices(mission.n, 1)
-    both = surv[iu[0]] * surv[iu[1]]
-    dist = jnp.linalg.norm(p[iu[0]] - p[iu[1]], axis=-1)
+    i, j = pairs(mission.n)
+    both = surv[i] * surv[j]
+    dist = pair_distances(p)
     centre = jnp.sum(p * surv[:, None], 0) / jnp.sum(surv)
-    near = jnp.linalg.norm(centre[None, :] - jnp.asarray(mission.waypoints), axis=-1) <= mission.waypoint_tolerance
+    near = near_waypoints(centre, jnp.asarray(mission.waypoints), mission.waypoint_tolerance)
     return {
         "last_bad": jnp.where(bad, t, -1.0),
         "collision": jnp.any((dist < 2 * mission.vehicle.radius) & (both > 0)).astype(p.dtype),
@@ -216,7 +199,7 @@ def score_batch(fn, mission: Mission, plans: list[Plan], failures: list, errors:
 def best_survivor_set(mission: Mission, plan: Plan, failure: Failure) -> tuple[int, ...]:
     """The survivors' leader set with the best nominal outcome, candidates scored in one batch.
     Raises :class:`FormationError` when the survivors cannot form (the formation must land)."""
-    perm = plan.perms[min(segment_at(plan, failure.time), len(plan.perms) - 1)]
+    perm = plan.perms[min(segment_at(plan.switch_times, failure.time), len(plan.perms) - 1)]
     cands = survivor_leader_sets(mission, perm, failure.agent, N_CANDIDATES)
     plans = [with_failure(mission, plan, failure, c) for c in cands]
     res = score_batch(evaluator(mission), mission, plans, [failure] * len(plans),

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .constraints import violations, waypoints_reached
+from .constraints import violations
 from .environment import signed_distance
+from .measures import det_omega_ff, distance, pair_distances, step_lengths, waypoints_reached
 from .mission import Mission
 from .plan import Plan, segment_formations
 from .trajectory import Trajectory
@@ -16,7 +17,7 @@ MAX_REPORTED = 50
 
 def _arrival_time(t: np.ndarray, centre: np.ndarray, goal: np.ndarray, tol: float) -> float | None:
     """First time after which the centre stays within ``tol`` of ``goal``, or None."""
-    far = np.linalg.norm(centre - goal, axis=1) > tol
+    far = distance(centre - goal) > tol
     if far[-1]:
         return None
     last_far = np.flatnonzero(far)
@@ -36,9 +37,7 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     """
     tr = {k: np.asarray(v) for k, v in vars(trajectory).items()}
     t, pos = tr["t"], tr["positions"]
-    n = pos.shape[1]
-    steps = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
-    lengths = steps.sum(axis=0)
+    steps = step_lengths(pos)
     centre = pos.mean(axis=1)
     tol = mission.waypoint_tolerance
     arrival = _arrival_time(t, centre, mission.waypoints[-1], min(tol, 0.25))
@@ -48,11 +47,9 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     lengths = steps[:upto].sum(axis=0)
     speeds = lengths / max(mission_time, 1e-9)
     gaps = np.asarray(signed_distance(mission.environment, pos)) - mission.vehicle.radius
-    iu = np.triu_indices(n, 1)
-    pair = np.linalg.norm(pos[:, iu[0]] - pos[:, iu[1]], axis=-1)
-    reached = waypoints_reached(mission, centre)
-    dets = [float(np.linalg.det(f.stress[np.ix_(f.followers, f.followers)])) if f.followers else 1.0
-            for f in segment_formations(mission, plan)]
+    pair = pair_distances(pos)
+    reached = waypoints_reached(centre, mission.waypoints, mission.waypoint_tolerance)
+    dets = [det_omega_ff(f) for f in segment_formations(mission, plan)]
     switches = np.asarray(plan.switch_times)
     # a switch that keeps the leader set and the roles changes nothing: not a reorganization
     leaders, perms = np.asarray(plan.leaders), np.asarray(plan.perms)
@@ -73,8 +70,8 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
         "det_omega_ff": dets,
         "det_omega_ff_min": float(min(dets)),
         "max_formation_error_m": float(tr["formation_error"].max()),
-        "max_tracking_error_m": float(np.linalg.norm(pos - tr["references"], axis=-1).max()),
-        "max_speed_mps": float(np.linalg.norm(tr["velocities"], axis=-1).max()),
+        "max_tracking_error_m": float(distance(pos - tr["references"]).max()),
+        "max_speed_mps": float(distance(tr["velocities"]).max()),
         "reached_all_waypoints": bool(all(reached)),
         "waypoints_reached": reached,
         "objective": None if objective is None else float(objective),

@@ -26,6 +26,7 @@ import numpy as np
 
 from .disturbance import gusts, initial_offsets
 from .errors import MissionError
+from .measures import distance, pair_distances
 from .io import atomic_write_text, flight_samples, prepare_output, read_run, write_json
 
 SIMULATORS = ("crazyflow",)
@@ -134,11 +135,10 @@ def validate(run_dir, out, *, sim: str = "crazyflow", drone: str = "cf2x_L250", 
     # the flight at the plan's sample times: (W, T, n, 3)
     flown_p, flown_v = (_at(t, ticks, res[key]) for key in ("pos", "vel"))
     finite = np.isfinite(flown_p).all(axis=(1, 2, 3))
-    err = np.linalg.norm(flown_p - pos[None], axis=-1)  # (W, T, n)
+    err = distance(flown_p - pos[None])  # (W, T, n)
     grounded = (flown_p[..., 2] < FLOOR_M) & (pos[None, ..., 2] > 10 * FLOOR_M)
     crashed_worlds = ~finite | grounded.any(axis=(1, 2))
-    iu = np.triu_indices(n, 1)
-    sep = np.linalg.norm(flown_p[:, :, iu[0]] - flown_p[:, :, iu[1]], axis=-1) - 2 * mission.vehicle.radius
+    sep = pair_distances(flown_p) - 2 * mission.vehicle.radius
     result = {
         "simulator": sim,
         "simulator_version": str(res["version"]),

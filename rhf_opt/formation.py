@@ -180,8 +180,7 @@ class Formation:
             perm = new_perm
         if leaders is None:
             if score is None:
-                score = np.array([1.0 if i in old_leaders else 0.0 for i in range(n)])
-                score -= 1e-6 * np.arange(n)  # deterministic tie-break: lower index first
+                score = np.array([1.0 if i in old_leaders else 0.0 for i in range(n)])  # ties: lower index
             leaders = (
                 greedy_leaders(r[list(perm)], n_l, np.asarray(score, dtype=np.float64))
                 if isinstance(score, np.ndarray) and score.shape == (n,) and np.all(np.isfinite(score))

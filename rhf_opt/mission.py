@@ -19,6 +19,7 @@ import numpy as np
 from .affine import affine_rank, rotation
 from .environment import Environment, random_forest, signed_distance
 from .errors import FormationError, MissionError
+from .measures import pair_distances
 from .schema import TableReader
 from .shapes import named_shape
 
@@ -164,7 +165,7 @@ def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
         raise f.fail("nominal", f"the {n} slots do not affinely span R^{d}")
     # the route is the path of the shape's centroid: centre the slots on it
     nominal = nominal - nominal.mean(axis=0)
-    sep = min(np.linalg.norm(nominal[i] - nominal[j]) for i in range(n) for j in range(i))
+    sep = float(pair_distances(nominal).min())
     if sep < 1e-9:
         raise f.fail("nominal", "two slots coincide")
     n_l = f.number("leaders", d + 1, integer=True)
@@ -326,7 +327,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
                                ("radius", vehicle.radius, 0.005, 10.0), ("safety_margin", vehicle.safety_margin, 0.0, 10.0)):
         if not lo <= value <= hi:
             raise v.fail(key, f"= {value} is not a physical value (expected {lo} to {hi})")
-    spacing = min(np.linalg.norm(nominal[i] - nominal[j]) for i in range(n) for j in range(i))
+    spacing = float(pair_distances(nominal).min())
     if 2 * vehicle.radius >= spacing:
         raise v.fail("radius", f"= {vehicle.radius} m: two bodies do not fit between the closest slots "
                                f"({spacing:.3f} m apart); shrink the radius or grow formation.size")

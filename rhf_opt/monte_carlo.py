@@ -26,7 +26,8 @@ import numpy as np
 from .disturbance import Disturbance, gusts, initial_offsets
 from .errors import FormationError, MissionError
 from .failures import KINDS, Failure, best_survivor_set, detection_time, evaluator, outcome, score_batch, \
-    segment_at, with_failure, with_noop_switch
+    with_failure, with_noop_switch
+from .measures import segment_at
 from .formation import Formation
 from .mission import Mission
 from .plan import Plan, validate_plan
@@ -68,7 +69,7 @@ def sample_scenarios(mission: Mission, plan: Plan, kind: str, seed: int, indices
         t_f = float(rng.uniform(0.15, 0.7) * end)
         failure = None
         if kind != "none":
-            seg = segment_at(plan, t_f)
+            seg = segment_at(plan.switch_times, t_f)
             lead = [int(i) for i in plan.leaders[seg]]
             pool = lead if kind == "leader" else [i for i in range(mission.n) if i not in lead]
             if not pool:
@@ -118,12 +119,12 @@ def run_scenarios(mission: Mission, plan: Plan, scenarios: list[Scenario], metho
         elif method == "fixed" or not f.loses_agent:  # a dropout loses nobody: no reorganization
             flown.append(with_noop_switch(mission, plan, f))
         else:
-            key = (f.agent, segment_at(plan, detection_time(mission, f)))
+            key = (f.agent, segment_at(plan.switch_times, detection_time(mission, f)))
             t0 = time.perf_counter()
             try:
                 if key not in choice:
                     choice[key] = best_survivor_set(mission, plan, f)
-                seg = min(segment_at(plan, f.time), len(plan.leaders) - 1)
+                seg = min(segment_at(plan.switch_times, f.time), len(plan.leaders) - 1)
                 Formation.create(mission.nominal, plan.leaders[seg].tolist(), plan.perms[seg].tolist()).reorganize(lost=f.agent)
             except FormationError:
                 res["landed"][j] = True

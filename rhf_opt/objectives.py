@@ -39,11 +39,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .environment import signed_distance
+from .measures import distance, leaders_ahead, pair_distances, path_lengths, shape_scale
 from .mission import DEFAULT_WEIGHTS
 from .references import prepare
 from .scan import integrate_streamed
 from .scene import Config, Scene, config, scene
-from .trajectory import Trajectory
 
 #: The penalties aim this far (m) beyond the vehicle's safety_margin, so that the optimum of the
 #: sampled, smoothed terms lands inside the hard constraint (rhf_opt.constraints), not on its edge.
@@ -61,30 +61,21 @@ class Context(NamedTuple):
     margin: float  # m: the gap the clearance and separation terms ask for
 
 
-def _norm(x):
-    return jnp.sqrt(jnp.sum(x * x, -1) + 1e-12)
-
-
-def path_lengths(traj: Trajectory):
-    """Per-drone path length (n,)."""
-    return jnp.sum(_norm(jnp.diff(traj.positions, axis=0)), axis=0)
-
-
 def mission_time(ctx, plan, traj):
     return plan.waypoint_times[-1]
 
 
 def path_length_spread(ctx, plan, traj):
-    lengths = path_lengths(traj)
+    lengths = path_lengths(traj.positions, smooth=True)
     return jnp.max(lengths) - jnp.min(lengths)
 
 
 def path_length_std(ctx, plan, traj):
-    return jnp.std(path_lengths(traj))
+    return jnp.std(path_lengths(traj.positions, smooth=True))
 
 
 def speed_spread(ctx, plan, traj):
-    speeds = path_lengths(traj) / plan.waypoint_times[-1]
+    speeds = path_lengths(traj.positions, smooth=True) / plan.waypoint_times[-1]
     return jnp.max(speeds) - jnp.min(speeds)
 
 
@@ -135,35 +126,18 @@ def _stride(cfg):
     return max(1, cfg.steps // SEPARATION_SAMPLES)
 
 
-def _pair_gaps(p):
-    """Distances (..., n(n-1)/2) of every pair of agents, p (..., n, d)."""
-    iu = np.triu_indices(p.shape[-2], 1)  # static indices (no traced float64 mask)
-    return _norm(p[..., iu[0], :] - p[..., iu[1], :])
-
-
 def _separation_shortfall(ctx, p):
     """Squared separation shortfall summed over pairs, per sample: p (..., n, d) -> (...)."""
-    return jnp.sum(jax.nn.relu(2 * ctx.radius + ctx.margin - _pair_gaps(p)) ** 2, axis=-1)
+    return jnp.sum(jax.nn.relu(2 * ctx.radius + ctx.margin - pair_distances(p, smooth=True)) ** 2, axis=-1)
 
 
 def separation(ctx, plan, traj):
     return _mean_and_peak(_separation_shortfall(ctx, traj.positions[:: _stride(ctx.cfg)]))
 
 
-def _scale(nominal):
-    return jnp.max(_norm(nominal - jnp.mean(nominal, 0)))
-
-
-def _ahead(p, heading, lead):
-    """How far the leaders are ahead of the followers along the heading, per sample:
-    p (..., n, d), heading (..., 2), lead (..., n) -> (...)."""
-    proj = jnp.sum(p[..., :2] * heading[..., None, :], -1)
-    followers = jnp.maximum(jnp.sum(1 - lead, -1), 1)
-    return jnp.sum(proj * lead, -1) / jnp.sum(lead, -1) - jnp.sum(proj * (1 - lead), -1) / followers
-
-
 def front(ctx, plan, traj):
-    return -jnp.mean(_ahead(traj.positions, traj.heading, traj.leader_mask)) / _scale(ctx.scene.nominal)
+    ahead = leaders_ahead(traj.positions, traj.heading, traj.leader_mask)
+    return -jnp.mean(ahead) / shape_scale(ctx.scene.nominal, smooth=True)
 
 
 def _comm_pairs(lead):
@@ -173,7 +147,7 @@ def _comm_pairs(lead):
 
 def _comm_excess(ctx, p, lead):
     """Squared excess of follower-leader distances over comm_range, summed per sample."""
-    dist = _norm(p[..., :, None, :] - p[..., None, :, :])  # (..., n, n)
+    dist = distance(p[..., :, None, :] - p[..., None, :, :], smooth=True)  # (..., n, n)
     return jnp.sum(_comm_pairs(lead) * jax.nn.relu(dist - ctx.comm_range) ** 2, (-2, -1))
 
 
@@ -197,10 +171,10 @@ def effort(ctx, plan, traj):
 def _limits_excess(cfg, v_ref, v, a):
     """Squared excess of the reference speed, speed and acceleration over their limits, summed
     over agents per sample: (..., n, d) -> (...)."""
-    ref = jax.nn.relu(_norm(v_ref) - 0.95 * cfg.max_speed)
-    speed = jax.nn.relu(_norm(v) - cfg.max_speed)
+    ref = jax.nn.relu(distance(v_ref, smooth=True) - 0.95 * cfg.max_speed)
+    speed = jax.nn.relu(distance(v, smooth=True) - cfg.max_speed)
     # 1% inside the acceleration limit: the hard check allows 1% for the grid's differences
-    acc = jax.nn.relu(_norm(a) - 0.99 * cfg.max_accel)
+    acc = jax.nn.relu(distance(a, smooth=True) - 0.99 * cfg.max_accel)
     return jnp.sum(ref**2 + speed**2 + acc**2, axis=-1)
 
 
@@ -280,7 +254,7 @@ def sample_sums(ctx: Context, names: tuple[str, ...], s) -> dict:
     env = s.const.get("environment", ctx.scene.environment)
     out = {}
     if names & _PATH_TERMS:
-        out["lengths"] = jnp.where(s.j < cfg.steps, _norm(s.dp), 0.0)
+        out["lengths"] = jnp.where(s.j < cfg.steps, distance(s.dp, smooth=True), 0.0)
     if "waypoints" in names:
         out["centre"] = s.aux["arrival"][:, None] * jnp.mean(s.p, 0)
     if "clearance" in names:
@@ -291,7 +265,7 @@ def sample_sums(ctx: Context, names: tuple[str, ...], s) -> dict:
                          lambda p: jnp.zeros((), p.dtype), s.p)
         out["separation"], out["separation4"] = x, x**4
     if "front" in names:
-        out["front"] = _ahead(s.p, s.aux["heading"], s.aux["lead"])
+        out["front"] = leaders_ahead(s.p, s.aux["heading"], s.aux["lead"])
     if "communication" in names:
         out["communication"] = _comm_excess(ctx, s.p, s.aux["lead"])
         out["communication_pairs"] = jnp.sum(_comm_pairs(s.aux["lead"]))
@@ -319,7 +293,7 @@ def terms_from_sums(ctx: Context, names: tuple[str, ...], plan, sums: dict) -> d
         "clearance": lambda: _mean_plus_l4(sums["clearance"] / samples, sums["clearance4"] / samples),
         "separation": lambda: _mean_plus_l4(*(sums[k] / len(range(0, samples, _stride(cfg)))
                                              for k in ("separation", "separation4"))),
-        "front": lambda: -(sums["front"] / samples) / _scale(ctx.scene.nominal),
+        "front": lambda: -(sums["front"] / samples) / shape_scale(ctx.scene.nominal, smooth=True),
         "communication": lambda: sums["communication"] / sums["communication_pairs"],
         "distortion": lambda: distortion(ctx, plan, None),
         "effort": lambda: sums["effort"] / per_agent,

@@ -49,16 +49,17 @@ from jax.flatten_util import ravel_pytree
 from . import runtime, shape_keys
 from .affine import fit_affine
 from .batch import evaluate_batch
-from .errors import FormationError, MissionError
+from .errors import MissionError
 from .formation import Formation
 from .flight_metrics import metrics as hard_metrics
+from .measures import det_omega_ff
 from .mission import Mission
 from .objectives import Context, active_terms, context, terms_of
 from .plan import Plan, _relabelling, blend_keeps_shape, initial_plan, keyframe_anchors, validate_plan
 from .references import plan_references
 from .scan import run as run_rollout
 from .scene import Config, Scene, as_device_plan, config
-from .topology import greedy_leaders, viable_role_permutations
+from .topology import front_leader_sets, greedy_leaders, viable_role_permutations
 
 METHODS = ("fixed", "heuristic", "optimized")
 #: Adam iterations per continuous fit (the CLI's --iterations default).
@@ -171,8 +172,7 @@ def heuristic_plan(mission: Mission) -> Plan:
     leaders = [base.leaders[0]]
     for k, s in zip(turns, switch):
         pos = refs[int(round(s / mission.dt))]
-        leaders.append(greedy_leaders(mission.nominal, mission.n_leaders, pos[:, :2] @ _leg_direction(mission, k)
-                                      - 1e-9 * np.arange(mission.n)))
+        leaders.append(greedy_leaders(mission.nominal, mission.n_leaders, pos[:, :2] @ _leg_direction(mission, k)))
     return _scheduled(mission, base, switch, leaders, probe.perms)
 
 
@@ -241,19 +241,8 @@ def _candidates(mission: Mission, perms: list, per_perm: int = 2):
     out = []
     for perm in perms:
         r = mission.nominal[list(perm)]
-        score = r[:, 0]  # nominal +x is the front (heading-aligned frame)
-        first = greedy_leaders(r, mission.n_leaders, score - 1e-9 * np.arange(mission.n))
-        out.append((tuple(perm), first))
-        if per_perm > 1:
-            # the runner-up: drop the lowest-scoring leader for the best spanning alternative
-            alt = score.copy()
-            alt[min(first, key=lambda i: score[i])] = -1e9
-            try:
-                second = greedy_leaders(r, mission.n_leaders, alt - 1e-9 * np.arange(mission.n))
-                if second != first:
-                    out.append((tuple(perm), second))
-            except FormationError:  # the others do not span without it: no runner-up
-                continue
+        # nominal +x is the front (heading-aligned frame); the runner-up drops the weakest leader
+        out += [(tuple(perm), lead) for lead in front_leader_sets(r, mission.n_leaders, r[:, 0], per_perm)]
     return out
 
 
@@ -563,8 +552,7 @@ def check_constraints(mission: Mission, plan: Plan) -> None:
     symmetries = set(viable_role_permutations(mission.nominal))
     for k, (lead, perm) in enumerate(zip(plan.leaders, plan.perms)):
         f = Formation.create(mission.nominal, lead.tolist(), perm.tolist())
-        fol = list(f.followers)
-        det = float(np.linalg.det(f.stress[np.ix_(fol, fol)])) if fol else 1.0
+        det = det_omega_ff(f)
         if not det > 0 or tuple(perm.tolist()) not in symmetries:
             raise MissionError(f"result segment {k}: det(Omega_FF) = {det} or roles {perm.tolist()} violate eq. (8)")
 

@@ -97,7 +97,7 @@ def front_leaders(mission: Mission, perm, direction) -> tuple[int, ...]:
     """The viable leader set furthest ahead along ``direction`` (nominal frame) for roles ``perm``."""
     r = mission.nominal[list(perm)]
     score = r[:, : len(direction)] @ np.asarray(direction, dtype=np.float64)
-    return greedy_leaders(r, mission.n_leaders, score - 1e-9 * np.arange(len(r)))
+    return greedy_leaders(r, mission.n_leaders, score)
 
 
 #: A gate or hoop this close (m) to the route gets a shape keyframe where the route passes it.

@@ -16,8 +16,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import maneuver
+from .measures import segment_at
 from .mission import Mission
 from .plan import Plan, validate_plan
+from .stress import barycentric_weights
 from .scene import Config, Scene, as_device_plan, config, scene
 
 
@@ -25,24 +27,19 @@ def role_maps(nominal, leaders, perms):
     """Per segment: ``Wn`` (K, n, n_l) with ``target_i = Wn[i] @ p_leaders`` and the leader mask (K, n).
 
     Follower rows are the minimum-norm barycentric coordinates of the agent's slot with respect to
-    the leaders' slots (the directed power-centric stress, Omega_FF = I); leader rows select the
+    the leaders' slots (:func:`rhf_opt.stress.barycentric_weights`: the directed power-centric
+    stress's, Omega_FF = I); leader rows select the
     leader itself. Traceable, so candidate leader sets can be ``vmap``-ed.
     """
 
     def one(lead, perm):
         r = nominal[perm]
-        pbar = jnp.concatenate([r, jnp.ones((r.shape[0], 1), r.dtype)], -1)
-        w = pbar @ jnp.linalg.pinv(pbar[lead])  # (n, n_l)
+        w = barycentric_weights(r[lead], r)  # (n, n_l)
         mask = jnp.zeros(r.shape[0], r.dtype).at[lead].set(1.0)
         own = (jnp.arange(r.shape[0])[:, None] == lead[None, :]).astype(r.dtype)
         return jnp.where(mask[:, None] > 0, own, w), mask
 
     return jax.vmap(one)(leaders, perms)
-
-
-def segments(t, switch_times):
-    """(T,) int: the segment active at each time (``sum(t >= switch_times)``)."""
-    return jnp.sum(t[:, None] >= switch_times[None, :], axis=1)
 
 
 def _heading(t, plan: Plan, waypoints):
@@ -68,7 +65,7 @@ def reference_positions(cfg: Config, sc: Scene, plan: Plan):
     u, u_switch = _heading(t, plan, sc.waypoints)
     shape = maneuver.shape_part(t, plan.shape_times, plan.shape_keys)
     a = _bmm(maneuver.rotation(u, cfg.d), shape) if cfg.maneuver == "heading" else shape
-    seg = segments(t, plan.switch_times)
+    seg = segment_at(plan.switch_times, t)
     mk, vk = maneuver.relabel_transforms(t, seg, plan.switch_times, sc.nominal, plan.perms, plan.transitions,
                                          (u, u_switch) if cfg.maneuver == "heading" else None)
     slots = sc.nominal[plan.perms][seg]  # (T, n, d)
@@ -109,7 +106,7 @@ class Prepared(NamedTuple):
 def segment_weights(t, switch_times, k_count: int, smoothing=None):
     """(T, K) role weights: the active segment (hard) or logistic blends of width ``smoothing``."""
     if smoothing is None:
-        return jax.nn.one_hot(segments(t, switch_times), k_count, dtype=t.dtype)
+        return jax.nn.one_hot(segment_at(switch_times, t), k_count, dtype=t.dtype)
     inf = jnp.full((1,), jnp.inf, t.dtype)
     edges = jnp.concatenate([-inf, switch_times, inf])
     sig = jax.nn.sigmoid((t[:, None] - edges[None, :]) / smoothing)

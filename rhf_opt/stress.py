@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from collections import defaultdict
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from . import _validate
@@ -34,34 +36,52 @@ def _pbar(r: np.ndarray) -> np.ndarray:
     return np.hstack([r, np.ones((len(r), 1))])
 
 
+def _normalized(anchors, points):
+    """Both centred and scaled on the anchors (a scale-free rank test and conditioning), in
+    homogeneous coordinates [x, 1]."""
+    xp = jnp if isinstance(anchors, jax.Array) else np
+    centre = anchors.mean(0)
+    scale = xp.maximum(xp.abs(anchors - centre).max(), 1e-300)
+
+    def bar(x):
+        return xp.concatenate([(x - centre) / scale, xp.ones((x.shape[0], 1), x.dtype)], 1)
+
+    return bar(anchors), bar(points)
+
+
+def barycentric_weights(anchors, points):
+    """The minimum-norm affine coordinates w (m, k) of ``points`` (m, d) in ``anchors`` (k, d):
+    ``w @ anchors = points`` and each row sums to 1 (where the anchors affinely span R^d; the
+    least-squares fit elsewhere). These are the directed stress's weights of an agent whose
+    in-neighbours are the anchors. NumPy or JAX (traceable: leader sets can be ``vmap``-ed)."""
+    xp = jnp if isinstance(anchors, jax.Array) else np
+    a, p = _normalized(anchors, points)
+    return p @ xp.linalg.pinv(a)
+
+
 def _directed(r: np.ndarray, edges) -> np.ndarray:
     n, d = r.shape
     heads: dict[int, list[int]] = defaultdict(list)
     for j, i in edges:
         heads[i].append(j)
     # Agents that listen to the same neighbours share one pseudo-inverse: the power-centric
-    # topology then costs a single SVD for all followers.
+    # topology then costs a single one for all followers.
     groups: dict[tuple[int, ...], list[int]] = defaultdict(list)
     for i, nbrs in heads.items():
         groups[tuple(sorted(nbrs))].append(i)
     omega = np.zeros((n, n))
     for nbrs, agents in groups.items():
-        # Barycentric system [r_N; 1] w = [r_i; 1], centred and scaled on the neighbours so that
-        # the rank test is scale-free; one SVD gives both the test and the pseudo-inverse.
-        centre = r[list(nbrs)].mean(axis=0)
-        scale = max(float(np.abs(r[list(nbrs)] - centre).max()), 1e-300)
-        pbar = _pbar((r - centre) / scale)
-        u, sv, vt = np.linalg.svd(pbar[list(nbrs)].T, full_matrices=False)
+        sv = np.linalg.svd(_normalized(r[list(nbrs)], r[agents])[0], compute_uv=False)
         if len(nbrs) < d + 1 or sv[-1] <= SPAN_RTOL * sv[0]:
             raise FormationError(
                 f"agent {agents[0]}: its in-neighbours {list(nbrs)} do not affinely span R^{d}, "
                 f"so its stress weights are not determined (it needs at least {d + 1} "
                 "affinely independent in-neighbours)"
             )
-        w = vt.T @ ((u.T @ pbar[agents].T) / sv[:, None])  # (k, len(agents)), minimum norm
+        w = barycentric_weights(r[list(nbrs)], r[agents])  # (len(agents), k)
         rows = np.asarray(agents)
-        omega[np.ix_(rows, list(nbrs))] = -w.T
-        omega[rows, rows] = w.sum(axis=0)
+        omega[np.ix_(rows, list(nbrs))] = -w
+        omega[rows, rows] = w.sum(axis=1)
     return omega
 
 

@@ -73,10 +73,15 @@ def best_leader_set(nominal, n_leaders: int, score) -> tuple[int, ...]:
     return greedy_leaders(r, k, s)
 
 
+#: Scores closer than this per index step count as tied: the lower index wins.
+TIE = 1e-9
+
+
 def greedy_leaders(r: np.ndarray, k: int, score: np.ndarray) -> tuple[int, ...]:
     """:func:`best_leader_set` on validated input (r (n, d), d+1 <= k <= n, finite score (n,))."""
     n, d = r.shape
-    order = [int(i) for i in np.argsort(-score, kind="stable")]
+    # near-ties (floating noise in a symmetric shape) go to the lower index, not to the noise
+    order = [int(i) for i in np.argsort(-(score - TIE * np.arange(n)), kind="stable")]
     chosen = [order[0]]
     basis = np.zeros((0, d))  # orthonormal basis of span{r_j - r_first}
     # a direction less than 1e-3 of the shape's extent is no direction: such a leader set would
@@ -96,6 +101,29 @@ def greedy_leaders(r: np.ndarray, k: int, score: np.ndarray) -> tuple[int, ...]:
     taken = set(chosen)
     rest = [i for i in order if i not in taken]
     return tuple(sorted(chosen + rest[: k - len(chosen)]))
+
+
+def front_leader_sets(r: np.ndarray, k: int, score: np.ndarray, count: int, exclude=()) -> list[tuple[int, ...]]:
+    """Up to ``count`` distinct viable leader sets of ``k`` slots ranked by ``score`` (validated
+    input as :func:`greedy_leaders`): the greedy set, then each next one with the previous set's
+    weakest leader moved behind every other slot. Slots in ``exclude`` are never chosen; fewer
+    sets come back when the others do not span R^d or no new set comes out."""
+    keep = np.setdiff1d(np.arange(len(r)), np.asarray(exclude, dtype=int))
+    s = np.asarray(score, dtype=np.float64)[keep]
+    behind = float(np.ptp(s)) + 1.0
+    out: list[tuple[int, ...]] = []
+    for _ in range(count):
+        try:
+            local = greedy_leaders(r[keep], k, s)
+        except FormationError:
+            break
+        cand = tuple(int(keep[i]) for i in local)
+        if cand in out:
+            break
+        out.append(cand)
+        s = s.copy()
+        s[min(local, key=lambda i: s[i])] -= behind
+    return out
 
 
 def _affine_basis(r: np.ndarray) -> list[int]:
