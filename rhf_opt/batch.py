@@ -32,6 +32,34 @@ def stack(items):
     return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *items)
 
 
+def _same_segment_count(mission: Mission, plans: list[Plan]) -> list[Plan]:
+    """The plans with as many segments each: a plan with fewer gets switches that change nothing
+    (its last leaders and roles again), after its last blend has ended. Plans of different shape
+    keyframe counts cannot share a batch (a clear error names the first that differs)."""
+    for i, p in enumerate(plans):
+        if len(p.shape_times) != len(plans[0].shape_times):
+            raise MissionError(f"plans[{i}] has {len(p.shape_times)} shape keyframes and plans[0] "
+                               f"{len(plans[0].shape_times)}: plans in one batch need as many keyframes")
+    most = max(p.n_segments for p in plans)
+    out = []
+    for i, p in enumerate(plans):
+        extra = most - p.n_segments
+        if extra:
+            st, tr = np.asarray(p.switch_times), np.asarray(p.transitions)
+            settled = float(st[-1] + tr[-1]) if len(st) else 0.0
+            if settled >= mission.horizon:
+                raise MissionError(f"plans[{i}]: has {p.n_segments} segments where others have {most}, and its "
+                                   f"last blend ends at {settled:.3g} s, past the horizon: no room for switches "
+                                   "that change nothing; batch it apart")
+            p = dataclasses.replace(
+                p, switch_times=np.concatenate([st, np.linspace(settled, mission.horizon, extra + 2)[1:-1]]),
+                transitions=np.concatenate([tr, np.full(extra, mission.transition)]),
+                leaders=np.concatenate([p.leaders, np.repeat(p.leaders[-1:], extra, 0)]),
+                perms=np.concatenate([p.perms, np.repeat(p.perms[-1:], extra, 0)]))
+        out.append(p)
+    return out
+
+
 def _summary_sums(ctx: Context, s) -> dict:
     """One sample's contributions to the summary numbers of :func:`evaluate_batch` (one item)."""
     env = s.const["environment"]
@@ -119,8 +147,10 @@ def evaluate_batch(
 
     Args:
         mission: the mission.
-        plans: one :class:`Plan` (shared by the batch), a list of plans, or a Plan whose every leaf
-            has a leading batch axis (see :func:`stack`). Default: the mission's initial plan.
+        plans: one :class:`Plan` (shared by the batch), a list of plans (of as many shape
+            keyframes; fewer segments are padded with switches that change nothing), or a Plan
+            whose every leaf has a leading batch axis (see :func:`stack`). Default: the
+            mission's initial plan.
         initial_errors: (B, n, d) initial position errors.
         disturbances: (B, steps, n, d) acceleration disturbances.
         environments: an Environment whose arrays have a leading batch axis (e.g. random forests
@@ -140,7 +170,7 @@ def evaluate_batch(
     if isinstance(plans, (list, tuple)):
         if not plans:
             raise MissionError("plans: the list of plans is empty")
-        plans = stack([validate_plan(mission, p) for p in plans])
+        plans = stack(_same_segment_count(mission, [validate_plan(mission, p) for p in plans]))
         plan_axis = 0
     elif np.ndim(plans.waypoint_times) == 2:
         plan_axis = 0

@@ -264,3 +264,17 @@ def test_a_new_weight_value_does_not_recompile_the_batch(small_mission):
     assert batch._batched._cache_size() == compiled
     np.testing.assert_allclose(second["objective"] - first["objective"],
                                (m.weights["effort"] + 1.0) * first["term_effort"], rtol=1e-9)
+
+
+def test_plans_of_different_schedules_batch_together(small_mission):
+    m = small_mission
+    one = initial_plan(m, switch_times=[])
+    two = _switching_plan(m)
+    out = evaluate_batch(m, [one, two])
+    for b, p in enumerate((one, two)):  # padding with switches that change nothing changes nothing
+        alone = evaluate_batch(m, [p, p])
+        for key in ("objective", "max_formation_error_m", "min_separation_m"):
+            np.testing.assert_allclose(out[key][b], alone[key][0], rtol=1e-10, atol=1e-12)
+    keys = dataclasses.replace(one, shape_times=one.shape_times[:2], shape_keys=one.shape_keys[:2])
+    with pytest.raises(MissionError, match=r"plans\[1\] has 2 shape keyframes"):
+        evaluate_batch(m, [one, keys])
