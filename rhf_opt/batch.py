@@ -113,24 +113,25 @@ def scored_batch(ctx: Context, weights: dict, plan, plan_batched: bool, smoothin
     return jax.vmap(one, in_axes=(0 if plan_batched else None, 0))(plan, sums)
 
 
-@functools.partial(jax.jit, static_argnames=("ctx_static", "names", "axes", "soft", "mesh"))
-def _batched(ctx_static, names, axes, soft, mesh, weights, scene, plan, initial_error, disturbance, environment,
+@functools.partial(jax.jit, static_argnames=("cfg", "names", "axes", "soft", "mesh"))
+def _batched(cfg, names, axes, soft, mesh, weights, bounds, scene, plan, initial_error, disturbance, environment,
              smoothing):
-    # the weights' values are traced: a new weight of the same terms does not recompile
+    # the weights' values, the radii and ranges (bounds) and the scene's gains and limits are
+    # traced: a mission that differs in them only does not recompile
     plan_axis, ie_axis, dist_axis, env_axis = axes
 
-    def local(weights, scene, plan, initial_error, disturbance, environment, smoothing):
+    def local(weights, bounds, scene, plan, initial_error, disturbance, environment, smoothing):
         # each device scores its own slice of the batch (shard_map: no cross-device traffic)
         batch = jax.tree_util.tree_leaves(environment)[0].shape[0] if env_axis == 0 else None
-        ctx = Context(ctx_static[0], scene, *ctx_static[1:])
+        ctx = Context(cfg, scene, *bounds)
         return scored_batch(ctx, dict(zip(names, weights)), plan, plan_axis == 0, smoothing if soft else None,
                             initial_error, disturbance, environment, env_axis == 0, batch, names)
 
     spec = lambda axis: PartitionSpec("batch") if axis == 0 else PartitionSpec()  # noqa: E731
-    in_specs = (PartitionSpec(), PartitionSpec(), spec(plan_axis), spec(ie_axis), spec(dist_axis), spec(env_axis),
-                PartitionSpec())
+    in_specs = (PartitionSpec(), PartitionSpec(), PartitionSpec(), spec(plan_axis), spec(ie_axis), spec(dist_axis),
+                spec(env_axis), PartitionSpec())
     return jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec("batch"), check_vma=False)(
-        weights, scene, plan, initial_error, disturbance, environment, smoothing)
+        weights, bounds, scene, plan, initial_error, disturbance, environment, smoothing)
 
 
 def evaluate_batch(
@@ -236,9 +237,7 @@ def evaluate_batch(
     names = active_terms(mission.weights)
     weights = put(np.array([mission.weights[k] for k in names]), False)
     smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
-    out = _batched(
-        (ctx.cfg, ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin), names, axes, switch_smoothing is not None, mesh,
-        weights,
-        sc, dev_plan, ie, dist, dev_env, smoothing,
-    )
+    bounds = tuple(put(np.asarray(x), False) for x in (ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin))
+    out = _batched(ctx.cfg, names, axes, switch_smoothing is not None, mesh, weights, bounds, sc, dev_plan, ie, dist,
+                   dev_env, smoothing)
     return {k: np.asarray(v)[:batch] for k, v in out.items()}

@@ -168,18 +168,18 @@ def effort(ctx, plan, traj):
     return jnp.mean(jnp.sum(traj.accelerations**2, -1))
 
 
-def _limits_excess(cfg, v_ref, v, a):
+def _limits_excess(g, v_ref, v, a):
     """Squared excess of the reference speed, speed and acceleration over their limits, summed
     over agents per sample: (..., n, d) -> (...)."""
-    ref = jax.nn.relu(distance(v_ref, smooth=True) - 0.95 * cfg.max_speed)
-    speed = jax.nn.relu(distance(v, smooth=True) - cfg.max_speed)
+    ref = jax.nn.relu(distance(v_ref, smooth=True) - 0.95 * g.max_speed)
+    speed = jax.nn.relu(distance(v, smooth=True) - g.max_speed)
     # 1% inside the acceleration limit: the hard check allows 1% for the grid's differences
-    acc = jax.nn.relu(distance(a, smooth=True) - 0.99 * cfg.max_accel)
+    acc = jax.nn.relu(distance(a, smooth=True) - 0.99 * g.max_accel)
     return jnp.sum(ref**2 + speed**2 + acc**2, axis=-1)
 
 
 def limits(ctx, plan, traj):
-    return _mean_and_peak(_limits_excess(ctx.cfg, traj.reference_velocities, traj.velocities, traj.accelerations))
+    return _mean_and_peak(_limits_excess(ctx.scene.agent, traj.reference_velocities, traj.velocities, traj.accelerations))
 
 
 def formation_error(ctx, plan, traj):
@@ -272,7 +272,7 @@ def sample_sums(ctx: Context, names: tuple[str, ...], s) -> dict:
     if "effort" in names:
         out["effort"] = jnp.sum(s.a**2)
     if "limits" in names:
-        x = _limits_excess(cfg, s.aux["v_ref"], s.v, s.a)
+        x = _limits_excess(ctx.scene.agent, s.aux["v_ref"], s.v, s.a)
         out["limits"], out["limits4"] = x, x**4
     if "formation_error" in names:
         out["formation_error"] = jnp.sum(s.err**2)
@@ -349,6 +349,6 @@ def streamed_sums(ctx: Context, names: tuple[str, ...], plan, plan_batched: bool
         return {**sample_sums(ctx, names, s), **({} if extra is None else extra(s))}
 
     dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
-    sums = integrate_streamed(cfg, prep, jnp.moveaxis(p0, 0, -1), measure, reducers or {}, aux, const or {},
+    sums = integrate_streamed(cfg, ctx.scene.agent, prep, jnp.moveaxis(p0, 0, -1), measure, reducers or {}, aux, const or {},
                               const_axes, dist, plan_batched, events)
     return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), sums)

@@ -29,7 +29,7 @@ from .errors import MissionError
 from .mission import Mission
 from .plan import Plan, validate_plan
 from .references import Prepared, prepare
-from .scene import Config, Scene, as_device_plan, config, scene
+from .scene import AgentParams, Config, Scene, as_device_plan, config, scene
 from .trajectory import Trajectory
 
 
@@ -97,14 +97,14 @@ def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool
     return jnp.concatenate(columns, axis=2)
 
 
-def _step(cfg: Config, n_l: int, with_events: bool, carry: Carry, row, dist):
+def _step(cfg: Config, n_l: int, with_events: bool, g: AgentParams, carry: Carry, row, dist):
     """One step of the closed loop from one slab row: (next carry, next positions, next
     velocities, the formation error at the step's start (n[, B]), the net acceleration
     (n, d[, B]))."""
     d = cfg.d
     x = StepInputs.of(row, d, n_l, with_events)
     p, v = carry.p, carry.v
-    a_lead = dynamics.leader_command(p, v, x.p_ref, x.v_ref, x.a_ref, cfg.kp_leader, cfg.kv_leader, cfg.max_accel)
+    a_lead = dynamics.leader_command(p, v, x.p_ref, x.v_ref, x.a_ref, g.kp_leader, g.kv_leader, g.max_accel)
     broadcast = jnp.concatenate([p, v, a_lead], axis=1)
     if x.alive is None:
         target, comms = dynamics.leader_mix(x.wn, x.select_t, broadcast), (carry.held, carry.stale, carry.age)
@@ -114,14 +114,14 @@ def _step(cfg: Config, n_l: int, with_events: bool, carry: Carry, row, dist):
                                       x.alive, x.listening[:, 0], cfg.dt)
         actual = dynamics.leader_mix(x.wn, x.select_t, p)
     a = jnp.where(x.mask > 0, a_lead,
-                  dynamics.follower_command(p, v, target, cfg.kp_follower, cfg.kv_follower, cfg.max_accel))
+                  dynamics.follower_command(p, v, target, g.kp_follower, g.kv_follower, g.max_accel))
     # formation error against the leaders' actual positions (not what a follower heard)
     err = dynamics.safe_norm(p - actual, axis=1)[:, 0]
     if x.alive is not None:
-        a = jnp.where(x.alive > 0, a, dynamics.brake(v, cfg.kv_leader, cfg.max_accel))
+        a = jnp.where(x.alive > 0, a, dynamics.brake(v, g.kv_leader, g.max_accel))
     if dist is not None:
         a = a + dist
-    p1, v1 = dynamics.plant_step(p, v, a, cfg.dt, cfg.max_speed, cfg.max_accel)
+    p1, v1 = dynamics.plant_step(p, v, a, cfg.dt, g.max_speed, g.max_accel)
     return Carry(p1, v1, *comms), p1, v1, err, (v1 - v) / cfg.dt
 
 
@@ -139,7 +139,7 @@ def _initial_carry(p0, with_events: bool):
 _checkpointed = functools.partial(jax.checkpoint, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
 
 
-def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: bool = False,
+def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=None, plan_batched: bool = False,
               events: Events | None = None):
     """The closed loop of leaders and followers over the grid, batch-last.
 
@@ -149,6 +149,7 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
     in the switch times and costs no more than a hard step.
 
     Args:
+        agent: the gains and limits (``Scene.agent``).
         prep: :func:`prepare` output, with a leading batch axis on every leaf if ``plan_batched``.
         p0: (n, d) or (n, d, B) initial positions (agents start at rest).
         disturbance: (steps, n, d[, B]) acceleration disturbance, or None.
@@ -160,7 +161,7 @@ def integrate(cfg: Config, prep: Prepared, p0, disturbance=None, plan_batched: b
         smoothed switches; 0 for a leader).
     """
     slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
-    step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None)
+    step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None, agent)
 
     def body(carry: Carry, x):
         carry, p1, v1, err, _ = step(carry, *x)
@@ -190,7 +191,7 @@ STREAM_CHUNK = 100
 REDUCERS = {"sum": (jnp.add, 0.0), "min": (jnp.minimum, jnp.inf), "max": (jnp.maximum, -jnp.inf)}
 
 
-def integrate_streamed(cfg: Config, prep: Prepared, p0, measure, reducers: dict, aux, const=None,
+def integrate_streamed(cfg: Config, agent: AgentParams, prep: Prepared, p0, measure, reducers: dict, aux, const=None,
                        const_axes=None, disturbance=None, plan_batched: bool = False,
                        events: Events | None = None) -> dict:
     """The loop of :func:`integrate`, accumulating a measure of every sample instead of
@@ -218,7 +219,7 @@ def integrate_streamed(cfg: Config, prep: Prepared, p0, measure, reducers: dict,
     than the chunked one). Both give the same sums up to rounding.
     """
     run = _Streamed(cfg, measure, tuple(sorted(reducers.items())), const_axes, plan_batched)
-    return _streamed(run, (prep, p0, aux, const, disturbance, events))
+    return _streamed(run, (agent, prep, p0, aux, const, disturbance, events))
 
 
 class _Streamed(NamedTuple):
@@ -232,9 +233,9 @@ class _Streamed(NamedTuple):
 
     def __call__(self, args, chunked: bool) -> dict:
         cfg, reducers, plan_batched = self.cfg, dict(self.reducers), self.plan_batched
-        prep, p0, aux, const, disturbance, events = args
+        agent, prep, p0, aux, const, disturbance, events = args
         slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
-        step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None)
+        step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None, agent)
         aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
         index = jnp.arange(cfg.steps + 1)
         measure = self.measure
@@ -368,7 +369,7 @@ def run(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, 
     """
     prep = prepare(cfg, sc, plan, smoothing)
     p0 = prep.p_ref[0] if initial_error is None else prep.p_ref[0] + initial_error
-    out = integrate(cfg, prep, p0, disturbance, events=events)
+    out = integrate(cfg, sc.agent, prep, p0, disturbance, events=events)
     return trajectory(cfg, prep, plan, p0, out)
 
 
@@ -390,7 +391,7 @@ def run_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=
     else:
         p0 = jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
     dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
-    out = integrate(cfg, prep, jnp.moveaxis(p0, 0, -1), dist, plan_batched, events)
+    out = integrate(cfg, sc.agent, prep, jnp.moveaxis(p0, 0, -1), dist, plan_batched, events)
     out = jnp.moveaxis(out, -1, 0)
     item = (0 if plan_batched else None)
     return jax.vmap(lambda pr, pl, q, o: trajectory(cfg, pr, pl, q, o), in_axes=(item, item, 0, 0))(prep, plan, p0, out)

@@ -1,6 +1,6 @@
 """A mission and a plan as a compiled rollout sees them: the static (hashable) numbers that
 shape the computation, and the arrays that flow through it (pytrees: batch them, differentiate
-them)."""
+them). Gains and limits are arrays, so missions that differ only in them share one compilation."""
 
 from __future__ import annotations
 
@@ -22,14 +22,20 @@ class Config(NamedTuple):
     d: int
     steps: int
     dt: float
-    kp_leader: float
-    kv_leader: float
-    kp_follower: float
-    kv_follower: float
-    max_speed: float
-    max_accel: float
     maneuver: str
     unroll: int = 2
+
+
+class AgentParams(NamedTuple):
+    """The agent model's numbers (:mod:`rhf_opt.dynamics`), traced: 0-d arrays (or arrays that
+    broadcast against the loop's (n, d[, B]) states)."""
+
+    kp_leader: jax.Array
+    kv_leader: jax.Array
+    kp_follower: jax.Array
+    kv_follower: jax.Array
+    max_speed: jax.Array
+    max_accel: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,23 +45,22 @@ class Scene:
     nominal: jax.Array  # (n, d)
     waypoints: jax.Array  # (W, d)
     environment: Environment
+    agent: AgentParams
 
 
-jax.tree_util.register_dataclass(Scene, data_fields=["nominal", "waypoints", "environment"], meta_fields=[])
+jax.tree_util.register_dataclass(Scene, data_fields=["nominal", "waypoints", "environment", "agent"], meta_fields=[])
 
 
 def config(mission: Mission, unroll: int = 2) -> Config:
-    g, v = mission.gains, mission.vehicle
-    return Config(
-        mission.n, mission.d, mission.steps, mission.dt, g.kp_leader, g.kv_leader, g.kp_follower,
-        g.kv_follower, v.max_speed, v.max_accel, mission.maneuver, unroll,
-    )
+    return Config(mission.n, mission.d, mission.steps, mission.dt, mission.maneuver, unroll)
 
 
 def scene(mission: Mission, dtype=None) -> Scene:
     dtype = dtype or jnp.result_type(float)
     cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    return Scene(cast(mission.nominal), cast(mission.waypoints), jax.tree_util.tree_map(cast, mission.environment))
+    g, v = mission.gains, mission.vehicle
+    agent = AgentParams(*map(cast, (g.kp_leader, g.kv_leader, g.kp_follower, g.kv_follower, v.max_speed, v.max_accel)))
+    return Scene(cast(mission.nominal), cast(mission.waypoints), jax.tree_util.tree_map(cast, mission.environment), agent)
 
 
 def as_device_plan(plan: Plan, dtype=None) -> Plan:

@@ -278,3 +278,29 @@ def test_plans_of_different_schedules_batch_together(small_mission):
     keys = dataclasses.replace(one, shape_times=one.shape_times[:2], shape_keys=one.shape_keys[:2])
     with pytest.raises(MissionError, match=r"plans\[1\] has 2 shape keyframes"):
         evaluate_batch(m, [one, keys])
+
+
+def test_missions_that_differ_in_gains_limits_radii_and_weights_share_one_compilation():
+    from rhf_opt import batch, optimizer, scan
+    from rhf_opt.mission import DEFAULT_WEIGHTS, mission_from_dict
+
+    from conftest import SMALL_MISSION
+
+    active = next(k for k, v in DEFAULT_WEIGHTS.items() if v > 0)
+    other = {**SMALL_MISSION, "control": {"kp_leader": 3.0, "kv_follower": 5.0},
+             "vehicle": {"max_speed": 2.5, "max_accel": 3.5, "radius": 0.09},
+             "reorganization": {**SMALL_MISSION["reorganization"], "comm_range": 7.0},
+             "objective": {active: 2 * DEFAULT_WEIGHTS[active]}}
+    missions = [mission_from_dict(SMALL_MISSION), mission_from_dict(other)]
+    calls = [
+        (scan._run_jit, lambda m: rollout(m, initial_plan(m)).positions),
+        (batch._batched, lambda m: evaluate_batch(m, [initial_plan(m)] * 2)["objective"]),
+    ]
+    for fn, call in calls:
+        first = call(missions[0])
+        size = fn._cache_size()
+        second = call(missions[1])
+        assert fn._cache_size() == size, fn  # the second mission found the first's compilation
+        assert not np.allclose(np.asarray(first), np.asarray(second))  # and its own numbers mattered
+    st = [optimizer._static(m, initial_plan(m)) for m in missions]
+    assert st[0] == st[1]  # the optimizer's static key: one compiled value-and-gradient for both
