@@ -23,12 +23,12 @@ MAX_INITIAL_ERROR = 10.0  # m
 
 @dataclasses.dataclass(frozen=True)
 class Disturbance:
-    """Seeded disturbances: Ornstein-Uhlenbeck wind gusts (m/s^2), position noise (m), initial error (m)."""
+    """Seeded disturbances: Ornstein-Uhlenbeck wind gusts, position noise, initial error."""
 
-    wind: float = 0.0
-    wind_time: float = 2.0
-    noise: float = 0.0
-    initial_error: float = 0.0
+    wind: float = 0.0  # m/s^2: the gusts' stationary standard deviation
+    wind_time: float = 2.0  # s: their correlation time
+    noise: float = 0.0  # m: standard deviation of the measured positions' noise
+    initial_error: float = 0.0  # m: standard deviation of the initial position errors
 
     def __post_init__(self):
         for name, top in (("wind", MAX_WIND), ("noise", MAX_NOISE), ("initial_error", MAX_INITIAL_ERROR),
