@@ -9,9 +9,13 @@ run before JAX creates its CPU client (i.e. before the first JAX computation).
 from __future__ import annotations
 
 import contextlib
+import glob
+import importlib.util
+import mmap
 import os
 import signal
 import threading
+import warnings
 
 YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
 #: Compile a while loop whose state fits in this many bytes as one kernel instead of one call per
@@ -20,14 +24,37 @@ YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
 SMALL_LOOP = "xla_cpu_small_while_loop_byte_threshold=1000000000"
 
 
+def xla_knows(option: str) -> bool | None:
+    """Whether jaxlib's XLA library names ``option`` (None when the library is not found).
+
+    A backend option XLA does not know is ignored without a word (an unknown XLA_FLAGS flag, by
+    contrast, stops the process), so :func:`configure` looks the name up in the library."""
+    spec = importlib.util.find_spec("jaxlib")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    libraries = [p for d in spec.submodule_search_locations for p in glob.glob(os.path.join(d, "*.so*"))]
+    if not libraries:
+        return None
+    needle = option.encode()
+    for path in sorted(libraries, key=os.path.getsize, reverse=True):  # the XLA library is the big one
+        with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+            if m.find(needle) >= 0:
+                return True
+    return False
+
+
 def configure(x64: bool = True) -> None:
     """Set XLA_FLAGS (unless the user already chose a ynn setting or backend options) and JAX's
-    float64 mode."""
+    float64 mode; warn when this jaxlib's XLA no longer knows the small-loop option."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "ynn_fusion_type" not in flags:
         flags = f"{flags} {YNN_OFF}".strip()
     if "xla_backend_extra_options" not in flags:
         flags = f"{flags} --xla_backend_extra_options={SMALL_LOOP}"
+        option = SMALL_LOOP.split("=")[0]
+        if xla_knows(option) is False:
+            warnings.warn(f"this jaxlib's XLA does not know the backend option {option}: the rollout's loop "
+                          "runs one call per operation per step (slower; results unchanged)", stacklevel=2)
     os.environ["XLA_FLAGS"] = flags
     import jax
 

@@ -304,3 +304,10 @@ def test_missions_that_differ_in_gains_limits_radii_and_weights_share_one_compil
         assert not np.allclose(np.asarray(first), np.asarray(second))  # and its own numbers mattered
     st = [optimizer._static(m, initial_plan(m)) for m in missions]
     assert st[0] == st[1]  # the optimizer's static key: one compiled value-and-gradient for both
+
+
+def test_the_small_loop_backend_option_is_known_to_this_xla():
+    from rhf_opt import runtime
+
+    assert runtime.xla_knows(runtime.SMALL_LOOP.split("=")[0]) is True  # else configure() warns
+    assert runtime.xla_knows("xla_cpu_no_such_option_anywhere_" + "x" * 8) is False
