@@ -63,7 +63,8 @@ def best_leader_set(nominal, n_leaders: int, score) -> tuple[int, ...]:
     algorithm on affine independence, so the first d+1 picks are a maximum-score affine basis;
     the rest are the best-scoring remaining agents. O(n d^2) work, no enumeration. The result
     is sorted ascending. Typical scores: position along the direction of travel (leaders at the
-    front), or ``-distance`` to a point.
+    front), or ``-distance`` to a point. Scores closer than ``TIE`` (1e-9) per index step count
+    as tied, and the lower index goes first (rounding noise of a symmetric shape decides nothing).
     """
     r = _validate.points(nominal, "nominal")
     k = _check_n_leaders(r, n_leaders)
