@@ -88,10 +88,11 @@ def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool
     """The scan's per-step inputs packed as one (steps, n, F[, B]) slab (:class:`StepInputs`):
     references, the role arrays blended by ``prep.weights``, the event masks."""
     w = prep.weights[..., :-1, :]  # (T-1, K)
-    roles = [jnp.einsum("...tk,...kij->...tij", w, prep.wn), jnp.einsum("...tk,...kij->...tij", w, prep.select_t),
-             jnp.einsum("...tk,...ki->...ti", w, prep.masks)[..., None]]
+    roles = jnp.concatenate([prep.wn, prep.select_t, prep.masks[..., None]], -1)  # (K, n, 2 n_l + 1)
+    # a broadcast-and-sum: XLA:CPU runs this tiny contraction as an einsum 1.6x slower
+    blended = jnp.sum(w[..., :, :, None, None] * jnp.expand_dims(roles, -4), axis=-3)  # (T-1, n, 2 n_l + 1)
     refs = [x[..., :-1, :, :] for x in (prep.p_ref, prep.v_ref, prep.a_ref)]
-    columns = [_last(x, plan_batched, state_batched) for x in refs + roles]
+    columns = [_last(x, plan_batched, state_batched) for x in refs + [blended]]
     if events is not None:  # (T-1, n) for one rollout, (B, T-1, n) for a batch
         columns += [_last(e[..., None], e.ndim == 3, state_batched) for e in events]
     return jnp.concatenate(columns, axis=2)
@@ -167,8 +168,7 @@ def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=N
         carry, p1, v1, err, _ = step(carry, *x)
         return carry, jnp.concatenate([p1, v1, err[:, None]], 1)
 
-    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (slab, disturbance),
-                          unroll=cfg.unroll)
+    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (slab, disturbance))
     return out
 
 
@@ -278,7 +278,7 @@ def _stepwise_loop(cfg, step, measure, kinds, reduce, const, carry0, acc0, xs):
         carry, c = advance(carry, *x)
         return (carry, reduce(acc, c)), None
 
-    return jax.lax.scan(body, (carry0, acc0), xs, unroll=cfg.unroll)[0]
+    return jax.lax.scan(body, (carry0, acc0), xs)[0]
 
 
 def _chunked_loop(cfg, step, measure, kinds, reduce, const, carry0, acc0, xs):
@@ -304,7 +304,7 @@ def _chunked_loop(cfg, step, measure, kinds, reduce, const, carry0, acc0, xs):
 
     def chunk(carry: Carry, x):
         rows, dist, aux_c, j = x
-        carry, (p, v, a, err, dp) = jax.lax.scan(_checkpointed(inner), carry, (rows, dist, j), unroll=cfg.unroll)
+        carry, (p, v, a, err, dp) = jax.lax.scan(_checkpointed(inner), carry, (rows, dist, j))
         c = over_chunk(Sample(j, p, v, a, err, dp, aux_c, const))
         valid = j < looped
         return carry, {k: totals[op](jnp.where(valid.reshape(valid.shape + (1,) * (c[k].ndim - 1)), c[k], identity),

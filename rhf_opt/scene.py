@@ -23,7 +23,6 @@ class Config(NamedTuple):
     steps: int
     dt: float
     maneuver: str
-    unroll: int = 2
 
 
 class AgentParams(NamedTuple):
@@ -51,8 +50,8 @@ class Scene:
 jax.tree_util.register_dataclass(Scene, data_fields=["nominal", "waypoints", "environment", "agent"], meta_fields=[])
 
 
-def config(mission: Mission, unroll: int = 2) -> Config:
-    return Config(mission.n, mission.d, mission.steps, mission.dt, mission.maneuver, unroll)
+def config(mission: Mission) -> Config:
+    return Config(mission.n, mission.d, mission.steps, mission.dt, mission.maneuver)
 
 
 def scene(mission: Mission, dtype=None) -> Scene:

@@ -121,10 +121,8 @@ def numpy_rollout(m, plan, prep):
     return pos, objective
 
 
-def loss_fn(m, smoothing=None, unroll=None):
+def loss_fn(m, smoothing=None):
     ctx = context(m)
-    if unroll is not None:
-        ctx = ctx._replace(cfg=config(m, unroll))
     w = dict(m.weights)
 
     def loss(plan, free):
