@@ -23,6 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
 
 from . import dynamics
 from .errors import MissionError
@@ -231,14 +232,15 @@ class _Streamed(NamedTuple):
     const_axes: object
     plan_batched: bool
 
-    def __call__(self, args, chunked: bool) -> dict:
+    def __call__(self, args, chunked: bool, keep: tuple | None = None) -> dict:
+        """The reduced contributions (only those named in ``keep``, when given)."""
         cfg, reducers, plan_batched = self.cfg, dict(self.reducers), self.plan_batched
         agent, prep, p0, aux, const, disturbance, events = args
         slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
         step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None, agent)
         aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
         index = jnp.arange(cfg.steps + 1)
-        measure = self.measure
+        measure = self.measure if keep is None else (lambda s: {k: v for k, v in self.measure(s).items() if k in keep})
         if p0.ndim == 3:
             axes = Sample(None, -1, -1, -1, -1, -1, 0 if plan_batched else None, self.const_axes)
             measure = jax.vmap(measure, in_axes=(axes,), out_axes=-1)
@@ -329,14 +331,22 @@ def _streamed(run: _Streamed, args):
 
 
 def _streamed_fwd(run: _Streamed, args):
+    args = jax.tree_util.tree_map(lambda x: x.value, args, is_leaf=lambda x: isinstance(x, CustomVJPPrimal))
     return run(args, chunked=False), args
 
 
 def _streamed_bwd(run: _Streamed, args, cotangent):
-    return jax.vjp(lambda a: run(a, chunked=True), args)[1](cotangent)
+    # recompute only the contributions that are differentiated (a batch's summary numbers ride
+    # along in the forward pass but have no cotangent: measured 20-30% of the gradient's time)
+    live = {k: c for k, c in cotangent.items() if not isinstance(c, SymbolicZero)}
+
+    def needed(a):
+        return run(a, chunked=True, keep=tuple(live))
+
+    return jax.vjp(needed, args)[1](live)
 
 
-_streamed.defvjp(_streamed_fwd, _streamed_bwd)
+_streamed.defvjp(_streamed_fwd, _streamed_bwd, symbolic_zeros=True)
 
 
 def trajectory(cfg: Config, prep: Prepared, plan: Plan, p0, out) -> Trajectory:
