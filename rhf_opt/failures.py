@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,7 +27,7 @@ from .affine import affine_rank
 from .errors import FormationError
 from .measures import near_waypoints, pair_distances, pairs, segment_at
 from .mission import Failure, Mission
-from .objectives import active_terms, context, streamed_sums, terms_from_sums, total
+from .objectives import Context, active_terms, context, streamed_sums, terms_from_sums, total
 from .plan import Plan
 from .scan import Events
 from .scene import as_device_plan
@@ -100,63 +101,83 @@ def events_for(mission: Mission, failure: Failure | None) -> tuple[np.ndarray, n
 N_CANDIDATES = 4
 
 
-@functools.lru_cache(maxsize=8)
+class Judged(NamedTuple):
+    """The numbers a scenario's outcome is judged by (traced: missions that differ only in them
+    share the evaluator's compilation)."""
+
+    threshold: jax.Array  # m: the formation error a recovered formation stays under
+    radius: jax.Array  # m: two bodies closer than two radii collide
+    waypoints: jax.Array  # (W, d)
+    tolerance: jax.Array  # m: the centre reaches a waypoint within it
+
+
+def _judged(mission: Mission) -> Judged:
+    f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731
+    return Judged(f(mission.formation_error_threshold), f(mission.vehicle.radius), f(mission.waypoints),
+                  f(mission.waypoint_tolerance))
+
+
 def evaluator(mission: Mission):
-    """The jit-compiled batch evaluator of failure scenarios for this mission (compiled once per
-    batch shape, reused by every Monte Carlo of the mission in this process). Trajectories are
-    not stored: the objective and the outcome accumulate inside the rollout's loop."""
+    """The batch evaluator of failure scenarios for this mission: ``go(plans, errors, gusts,
+    alive, listening, t_fail, t_detect)``. One jit-compiled function serves every mission of the
+    same shapes (their weights, radii, thresholds, gains and limits are traced), compiled once per
+    batch shape. Trajectories are not stored: the objective and the outcome accumulate inside the
+    rollout's loop."""
     ctx = context(mission)
-    w = dict(mission.weights)
-    names = active_terms(w)
-    reducers = {k: "max" for k in _OUTCOME_KEYS}
+    names = active_terms(mission.weights)
+    f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731
+    weights = tuple(f(mission.weights[k]) for k in names)
+    bounds = tuple(f(x) for x in (ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin))
+    return functools.partial(_evaluate, ctx.cfg, names, weights, bounds, ctx.scene, _judged(mission))
 
-    @jax.jit
-    def go(plans, errors, gusts, alive, listening, t_fail, t_detect):
-        const = {"environment": ctx.scene.environment, "alive": alive[:, -1], "t_fail": t_fail}
 
-        def outcome_sums(s):
-            return _outcome_sample(mission, s.j * ctx.cfg.dt, s.p, s.err, s.const["alive"], s.const["t_fail"])
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _evaluate(cfg, names, weights, bounds, scene, judged, plans, errors, gusts, alive, listening, t_fail, t_detect):
+    ctx = Context(cfg, scene, *bounds)
+    w = dict(zip(names, weights))
+    const = {"environment": scene.environment, "alive": alive[:, -1], "t_fail": t_fail}
 
-        sums = streamed_sums(ctx, names, plans, True, outcome_sums, reducers, const,
-                             {"environment": None, "alive": 0, "t_fail": 0}, initial_error=errors,
-                             disturbance=gusts, events=Events(alive, listening))
+    def outcome_sums(s):
+        return _outcome_sample(judged, s.j * cfg.dt, s.p, s.err, s.const["alive"], s.const["t_fail"])
 
-        def one(plan, sums, tf, td):
-            o = _outcome(mission, plan, sums, tf, td, ctx.cfg.steps * ctx.cfg.dt)
-            o["objective"] = total(w, terms_from_sums(ctx, names, plan, sums))
-            return o
+    sums = streamed_sums(ctx, names, plans, True, outcome_sums, {k: "max" for k in _OUTCOME_KEYS}, const,
+                         {"environment": None, "alive": 0, "t_fail": 0}, initial_error=errors,
+                         disturbance=gusts, events=Events(alive, listening))
 
-        return jax.vmap(one)(plans, sums, t_fail, t_detect)
+    def one(plan, sums, tf, td):
+        o = _outcome(cfg.dt, plan, sums, tf, td, cfg.steps * cfg.dt)
+        o["objective"] = total(w, terms_from_sums(ctx, names, plan, sums))
+        return o
 
-    return go
+    return jax.vmap(one)(plans, sums, t_fail, t_detect)
 
 
 _OUTCOME_KEYS = ("last_bad", "collision", "reached", "max_formation_error_m")
 
 
-def _outcome_sample(mission: Mission, t, p, ferr, surv, t_fail) -> dict:
+def _outcome_sample(judged: Judged, t, p, ferr, surv, t_fail) -> dict:
     """One sample's part of :func:`outcome`, each reduced by its maximum over the samples: t (),
     positions p (n, d), formation errors ferr (n,), survivors surv (n,)."""
     ferr = ferr * surv  # leaders are 0
     after = t >= t_fail
-    bad = (jnp.max(ferr) > mission.formation_error_threshold) & after
-    i, j = pairs(mission.n)
+    bad = (jnp.max(ferr) > judged.threshold) & after
+    i, j = pairs(p.shape[0])
     both = surv[i] * surv[j]
     dist = pair_distances(p)
     centre = jnp.sum(p * surv[:, None], 0) / jnp.sum(surv)
-    near = near_waypoints(centre, jnp.asarray(mission.waypoints), mission.waypoint_tolerance)
+    near = near_waypoints(centre, judged.waypoints, judged.tolerance)
     return {
         "last_bad": jnp.where(bad, t, -1.0),
-        "collision": jnp.any((dist < 2 * mission.vehicle.radius) & (both > 0)).astype(p.dtype),
+        "collision": jnp.any((dist < 2 * judged.radius) & (both > 0)).astype(p.dtype),
         "reached": (near & after).astype(p.dtype),  # (W,)
         "max_formation_error_m": jnp.max(ferr),
     }
 
 
-def _outcome(mission: Mission, plan, peaks: dict, t_fail, t_detect, t_end) -> dict:
+def _outcome(dt: float, plan, peaks: dict, t_fail, t_detect, t_end) -> dict:
     """:func:`outcome` from the maxima of :func:`_outcome_sample` over the samples."""
     last_bad = peaks["last_bad"]
-    recovery = jnp.maximum(t_detect - t_fail, jnp.where(last_bad < 0, 0.0, last_bad + mission.dt - t_fail))
+    recovery = jnp.maximum(t_detect - t_fail, jnp.where(last_bad < 0, 0.0, last_bad + dt - t_fail))
     settled = last_bad < t_end - 2.0  # error back under the threshold for the last 2 s at least
     collide = peaks["collision"] > 0
     needed = plan.waypoint_times >= t_fail  # waypoints still ahead at the failure are reached after it
@@ -174,9 +195,10 @@ def _outcome(mission: Mission, plan, peaks: dict, t_fail, t_detect, t_end) -> di
 def outcome(mission: Mission, plan, traj, alive_final, t_fail, t_detect) -> dict:
     """Per-scenario numbers (traceable): collisions, waypoints, the survivors' formation error
     and the recovery time (detection, then back under the threshold)."""
-    per = jax.vmap(lambda t, p, e: _outcome_sample(mission, t, p, e, alive_final, t_fail))(
+    judged = _judged(mission)
+    per = jax.vmap(lambda t, p, e: _outcome_sample(judged, t, p, e, alive_final, t_fail))(
         traj.t, traj.positions, traj.formation_error)
-    return _outcome(mission, plan, {k: jnp.max(v, axis=0) for k, v in per.items()}, t_fail, t_detect, traj.t[-1])
+    return _outcome(mission.dt, plan, {k: jnp.max(v, axis=0) for k, v in per.items()}, t_fail, t_detect, traj.t[-1])
 
 
 def score_batch(fn, mission: Mission, plans: list[Plan], failures: list, errors: np.ndarray, gusts_, pad_to: int) -> dict:

@@ -120,3 +120,16 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
         ref["objective"] = total(w, objective_terms(ctx, w, pl, traj))
         for k, v in ref.items():
             np.testing.assert_allclose(np.asarray(got[k][b], float), np.asarray(v, float), rtol=1e-12, atol=1e-12, err_msg=k)
+    # a mission that differs only in numbers (radius, threshold, a weight, gains) reuses the compilation
+    from rhf_opt import failures
+    from rhf_opt.mission import DEFAULT_WEIGHTS
+
+    active = next(k for k, v in DEFAULT_WEIGHTS.items() if v > 0)
+    other = mission_from_dict({**SMALL_3D, "vehicle": {**SMALL_3D.get("vehicle", {}), "radius": 0.09},
+                               "control": {"kp_follower": 5.0},
+                               "reorganization": {**SMALL_3D.get("reorganization", {}), "formation_error_threshold": 0.3},
+                               "objective": {active: 3 * DEFAULT_WEIGHTS[active]}})
+    size = failures._evaluate._cache_size()
+    again = evaluator(other)(stacked, errors, gusts, alive, listening, t_fail, t_detect)
+    assert failures._evaluate._cache_size() == size
+    assert not np.allclose(np.asarray(again["objective"]), np.asarray(got["objective"]))
