@@ -111,10 +111,14 @@ class Judged(NamedTuple):
     tolerance: jax.Array  # m: the centre reaches a waypoint within it
 
 
+def _traced(x):
+    """A mission number as an array in JAX's default float (an argument of the compiled code)."""
+    return jnp.asarray(x, jnp.result_type(float))
+
+
 def _judged(mission: Mission) -> Judged:
-    f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731
-    return Judged(f(mission.formation_error_threshold), f(mission.vehicle.radius), f(mission.waypoints),
-                  f(mission.waypoint_tolerance))
+    return Judged(*map(_traced, (mission.formation_error_threshold, mission.vehicle.radius, mission.waypoints,
+                                 mission.waypoint_tolerance)))
 
 
 def evaluator(mission: Mission):
@@ -125,9 +129,8 @@ def evaluator(mission: Mission):
     rollout's loop."""
     ctx = context(mission)
     names = active_terms(mission.weights)
-    f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731
-    weights = tuple(f(mission.weights[k]) for k in names)
-    bounds = tuple(f(x) for x in (ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin))
+    weights = tuple(_traced(mission.weights[k]) for k in names)
+    bounds = tuple(map(_traced, (ctx.radius, ctx.comm_range, ctx.horizon, ctx.margin)))
     return functools.partial(_evaluate, ctx.cfg, names, weights, bounds, ctx.scene, _judged(mission))
 
 
