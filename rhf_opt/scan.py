@@ -117,8 +117,10 @@ def _step(cfg: Config, n_l: int, with_events: bool, g: AgentParams, carry: Carry
         target, comms = dynamics.hear(broadcast, carry.held, carry.stale, carry.age, x.wn, x.select_t,
                                       x.alive, x.listening[:, 0], cfg.dt)
         actual = dynamics.leader_mix(x.wn, x.select_t, p)
-    a = jnp.where(x.mask > 0, a_lead,
-                  dynamics.follower_command(p, v, target, g.kp_follower, g.kv_follower, g.max_accel))
+    a_follow = dynamics.follower_command(p, v, target, g.kp_follower, g.kv_follower, g.max_accel)
+    # the commands blended by the leader mask: exact for hard roles (0 or 1); a smoothed mask is
+    # positive (if tiny) long before a switch, so a test mask > 0 would fly future leaders as leaders
+    a = x.mask * a_lead + (1.0 - x.mask) * a_follow
     # formation error against the leaders' actual positions (not what a follower heard)
     err = dynamics.safe_norm(p - actual, axis=1)[:, 0]
     if x.alive is not None:

@@ -56,15 +56,21 @@ def test_role_maps_match_numpy_formation(small_mission):
         np.testing.assert_allclose(np.asarray(wn[k])[list(f.leaders)], np.eye(3), atol=1e-12)
 
 
-def test_the_rollout_matches_a_per_step_numpy_loop():
-    # the benchmark's NumPy baseline on its own mission: the same agent model stepped in NumPy,
-    # with follower maps from the NumPy stress code; three reorganizations, one relabelling by
-    # a symmetry, 4000 steps
+def _bench():
+    """The rollout benchmark's module (its mission, plan and NumPy loop)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("bench_rollout", ROOT / "scripts" / "bench_rollout.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
+    return bench
+
+
+def test_the_rollout_matches_a_per_step_numpy_loop():
+    # the benchmark's NumPy baseline on its own mission: the same agent model stepped in NumPy,
+    # with follower maps from the NumPy stress code; three reorganizations, one relabelling by
+    # a symmetry, 4000 steps
+    bench = _bench()
     m = bench.bench_mission(4000)
     plan = bench.bench_plan(m)
     prep = plan_references(m, plan)
@@ -140,6 +146,21 @@ def test_gradients_match_central_differences(small_mission):
         fd = (loss(keys, switch + e) - loss(keys, switch - e)) / (2 * h)
         np.testing.assert_allclose(gs[i], fd, rtol=2e-3, atol=1e-7)
         assert abs(float(gs[i])) > 1e-6  # the smoothed switch really reaches the switch times
+
+
+def test_smoothed_switches_converge_to_the_hard_ones():
+    # the smoothed rollout blends the neighbouring segments' roles (for gradients in the switch
+    # times): as the blend's width shrinks it must become the hard-switch rollout, about linearly.
+    # An agent that leads only in a later segment has a tiny positive blended mask long before
+    # its switch; it must fly as the follower it is then, not as a leader (on the benchmark's
+    # mission that made the gap 0.43 m at every width down to 0.03 s).
+    bench = _bench()
+    m = bench.bench_mission(4000)
+    ctx, plan = context(m), as_device_plan(bench.bench_plan(m))
+    hard = run(ctx.cfg, ctx.scene, plan, None).positions
+    gaps = [float(jnp.abs(run(ctx.cfg, ctx.scene, plan, tau).positions - hard).max()) for tau in (0.1, 0.03, 0.01)]
+    assert gaps[1] < 0.5 * gaps[0] and gaps[2] < 0.5 * gaps[1], gaps
+    assert gaps[2] < 2.0 * 0.01, gaps  # under 2 m per second of blend width
 
 
 def test_sharded_path_on_two_cpu_devices():
