@@ -11,6 +11,8 @@ hearing of leader states are JAX (the scan's).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,11 +32,34 @@ def saturate(x, limit, axis: int = -1):
     """Smooth norm limit x / (1 + (|x|/limit)^8)^(1/8) of the vectors along ``axis``: identity
     well below ``limit``, tends to ``limit`` above it. Written with squares and square roots (no
     fractional power: this runs in the scan body)."""
+    if _is_jax(x):
+        return _saturate(axis, x, limit)
     q = (x * x).sum(axis, keepdims=True) / (limit * limit)
     q = q * q
-    if _is_jax(x):
-        return x * jax.lax.rsqrt(jnp.sqrt(jnp.sqrt(1.0 + q * q)))
     return x / np.sqrt(np.sqrt(np.sqrt(1.0 + q * q)))
+
+
+def _saturation(x, limit, axis: int):
+    """(q, 1 + q^4, the scale (1 + q^4)^(-1/8)) with q = |x|^2 / limit^2."""
+    q = (x * x).sum(axis, keepdims=True) / (limit * limit)
+    u = 1.0 + (q * q) * (q * q)
+    return q, u, jax.lax.rsqrt(jnp.sqrt(jnp.sqrt(u)))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _saturate(axis, x, limit):
+    return x * _saturation(x, limit, axis)[2]
+
+
+@_saturate.defjvp
+def _saturate_jvp(axis, primals, tangents):
+    # the derivative in closed form, dc/dq = -c q^3 / (2 (1 + q^4)): autodiff's chain through
+    # the three roots made six small kernels per limit in the loop's backward pass
+    x, limit = primals
+    dx, dlimit = tangents
+    q, u, c = _saturation(x, limit, axis)
+    dq = 2.0 * ((x * dx).sum(axis, keepdims=True) / (limit * limit) - q * dlimit / limit)
+    return x * c, c * dx - x * (0.5 * c * q * q * q / u * dq)
 
 
 def clip_norm(x, limit, axis: int = -1):

@@ -34,6 +34,30 @@ def test_numpy_and_jax_plants_agree():
     np.testing.assert_allclose(v_np, np.asarray(v_j), atol=1e-12)
 
 
+@given(st.floats(0.01, 100.0), st.integers(0, 2**31 - 1))
+def test_the_smooth_limits_closed_form_derivative_is_the_chain_rules(scale, seed):
+    # saturate's JAX path carries its derivative in closed form (fewer kernels in the loop's
+    # backward pass): it must equal autodiff of the plain formula, in the vectors and the limit,
+    # forward and reverse, from far below the limit to far above it
+    import jax
+    import jax.numpy as jnp
+
+    def plain(x, limit):
+        q = (x * x).sum(1, keepdims=True) / (limit * limit)
+        return x / jnp.sqrt(jnp.sqrt(jnp.sqrt(1.0 + q**4)))
+
+    rng = np.random.default_rng(seed)
+    x, limit = jnp.asarray(rng.normal(size=(4, 3, 2)) * scale), jnp.asarray(rng.uniform(0.5, 5.0))
+    tx, tl = jnp.asarray(rng.normal(size=x.shape)), jnp.asarray(rng.normal())
+    cot = jnp.asarray(rng.normal(size=x.shape))
+    ours = lambda x, limit: dynamics.saturate(x, limit, axis=1)  # noqa: E731
+    np.testing.assert_allclose(ours(x, limit), plain(x, limit), rtol=1e-14, atol=1e-300)
+    for f, g in [(jax.jvp(ours, (x, limit), (tx, tl))[1], jax.jvp(plain, (x, limit), (tx, tl))[1]),
+                 (jax.vjp(ours, x, limit)[1](cot), jax.vjp(plain, x, limit)[1](cot))]:
+        for a, b in zip(jax.tree_util.tree_leaves(f), jax.tree_util.tree_leaves(g)):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * max(1.0, float(jnp.abs(b).max())))
+
+
 #: How closely the closed loop with the PD controller follows the rollout (m). Both step the same
 #: plant and leader law; the rollout's limits are smooth (differentiable; they discount speed a
 #: little everywhere), the flown vehicle's hard, which moves leaders by a few millimetres over
