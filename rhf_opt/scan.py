@@ -87,16 +87,17 @@ class Events(NamedTuple):
 
 
 def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool, events: Events | None):
-    """The scan's per-step inputs packed as one (steps, n, F[, B]) slab (:class:`StepInputs`):
-    references, the role arrays blended by ``prep.weights``, the event masks."""
-    w = prep.weights[..., :-1, :]  # (T-1, K)
+    """The loop's inputs at every grid sample packed as one (T, n, F[, B]) slab
+    (:class:`StepInputs`): references, the role arrays blended by ``prep.weights``, the event
+    masks ((T, n[, B]) each)."""
+    w = prep.weights  # (T, K)
     # the small role table computed once, not for every element of the blend (see materialize)
     roles = materialize(jnp.concatenate([prep.wn, prep.select_t, prep.masks[..., None]], -1))  # (K, n, 2 n_l + 1)
     # a broadcast-and-sum: XLA:CPU runs this tiny contraction as an einsum 1.6x slower
-    blended = jnp.sum(w[..., :, :, None, None] * jnp.expand_dims(roles, -4), axis=-3)  # (T-1, n, 2 n_l + 1)
-    refs = [x[..., :-1, :, :] for x in (prep.p_ref, prep.v_ref, prep.a_ref)]
+    blended = jnp.sum(w[..., :, :, None, None] * jnp.expand_dims(roles, -4), axis=-3)  # (T, n, 2 n_l + 1)
+    refs = [prep.p_ref, prep.v_ref, prep.a_ref]
     columns = [_last(x, plan_batched, state_batched) for x in refs + [blended]]
-    if events is not None:  # (T-1, n) for one rollout, (B, T-1, n) for a batch
+    if events is not None:  # (T, n) for one rollout, (B, T, n) for a batch
         columns += [_last(e[..., None], e.ndim == 3, state_batched) for e in events]
     return jnp.concatenate(columns, axis=2)
 
@@ -145,6 +146,13 @@ def _initial_carry(p0, with_events: bool):
 _checkpointed = functools.partial(jax.checkpoint, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
 
 
+def _events_on_the_grid(events: Events | None) -> Events | None:
+    """Per-step events (T-1, n[, B]) at every grid sample (T, n[, B]): the last step's repeat."""
+    if events is None:
+        return None
+    return Events(*(jnp.concatenate([e, e[..., -1:, :]], axis=-2) for e in events))
+
+
 def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=None, plan_batched: bool = False,
               events: Events | None = None):
     """The closed loop of leaders and followers over the grid, batch-last.
@@ -162,19 +170,26 @@ def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=N
         events: failures and communication dropouts (:class:`Events`), or None.
 
     Returns:
-        (steps, n, 2d + 1[, B]): positions and velocities after each step, and the formation
-        error |p_i - sum_l w_il p_l| at the step's start (the roles in force then, blended with
-        smoothed switches; 0 for a leader).
+        (T, n, 3d + 1[, B]) at each of the T = steps + 1 grid samples: positions, velocities,
+        the net acceleration over the next step and the formation error |p_i - sum_l w_il p_l|
+        (the roles in force then, blended with smoothed switches; 0 for a leader); the last
+        sample repeats the acceleration and error of the one before.
     """
+    d = cfg.d
+    # the loop runs one step past the grid, so that it emits every sample itself: prepending the
+    # initial state afterwards copied the whole trajectory, and its gradient again
+    events = _events_on_the_grid(events)
+    if disturbance is not None:
+        disturbance = jnp.concatenate([disturbance, jnp.zeros_like(disturbance[:1])])
     slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
     step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None, agent)
 
     def body(carry: Carry, x):
-        carry, p1, v1, err, _ = step(carry, *x)
-        return carry, jnp.concatenate([p1, v1, err[:, None]], 1)
+        new, _, _, err, a = step(carry, *x)
+        return new, jnp.concatenate([carry.p, carry.v, a, err[:, None]], 1)
 
     _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (slab, disturbance))
-    return out
+    return out.at[-1, :, 2 * d :].set(out[-2, :, 2 * d :])  # the step past the grid is not kept
 
 
 class Sample(NamedTuple):
@@ -240,6 +255,7 @@ class _Streamed(NamedTuple):
         """The reduced contributions (only those named in ``keep``, when given)."""
         cfg, reducers, plan_batched = self.cfg, dict(self.reducers), self.plan_batched
         agent, prep, p0, aux, const, disturbance, events = args
+        events = _events_on_the_grid(events)
         slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
         step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None, agent)
         aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
@@ -262,8 +278,8 @@ class _Streamed(NamedTuple):
         dist = None if disturbance is None else disturbance[:-1]
         loop = _chunked_loop if chunked else _stepwise_loop
         carry, acc = loop(cfg, step, measure, kinds, reduce, const, carry0, acc0,
-                          (slab[:-1], dist, at(aux_t, slice(0, -2)), index[:-2]))
-        last, _, _, err, a = step(carry, slab[-1], None if disturbance is None else disturbance[-1])
+                          (slab[:-2], dist, at(aux_t, slice(0, -2)), index[:-2]))
+        last, _, _, err, a = step(carry, slab[-2], None if disturbance is None else disturbance[-1])
         for sample in (Sample(index[-2], carry.p, carry.v, a, err, last.p - carry.p, at(aux_t, -2), const),
                        Sample(index[-1], last.p, last.v, a, err, jnp.zeros_like(last.p), at(aux_t, -1), const)):
             acc = reduce(acc, measure(sample))
@@ -353,18 +369,13 @@ def _streamed_bwd(run: _Streamed, args, cotangent):
 _streamed.defvjp(_streamed_fwd, _streamed_bwd, symbolic_zeros=True)
 
 
-def trajectory(cfg: Config, prep: Prepared, plan: Plan, p0, out) -> Trajectory:
-    """Assemble one item's :class:`Trajectory` from its (steps, n, 2d + 1) integration output."""
+def trajectory(cfg: Config, prep: Prepared, plan: Plan, out) -> Trajectory:
+    """Assemble one item's :class:`Trajectory` from its (T, n, 3d + 1) integration output."""
     d = cfg.d
-    pos = jnp.concatenate([p0[None], out[:, :, :d]])
-    vel = jnp.concatenate([jnp.zeros_like(p0)[None], out[:, :, d : 2 * d]])
-    acc = jnp.diff(vel, axis=0) / cfg.dt
-    acc = jnp.concatenate([acc, acc[-1:]])
-    ferr = jnp.concatenate([out[:, :, 2 * d], out[-1:, :, 2 * d]])  # the last sample repeats
     seg = prep.seg
     mask = prep.weights @ prep.masks
-    return Trajectory(prep.t, pos, vel, acc, prep.p_ref, prep.v_ref, mask, plan.perms[seg], seg,
-                      prep.heading, prep.shape, ferr)
+    return Trajectory(prep.t, out[:, :, :d], out[:, :, d : 2 * d], out[:, :, 2 * d : 3 * d], prep.p_ref, prep.v_ref,
+                      mask, plan.perms[seg], seg, prep.heading, prep.shape, out[:, :, 3 * d])
 
 
 def run(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, disturbance=None,
@@ -383,8 +394,7 @@ def run(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, 
     """
     prep = prepare(cfg, sc, plan, smoothing)
     p0 = prep.p_ref[0] if initial_error is None else prep.p_ref[0] + initial_error
-    out = integrate(cfg, sc.agent, prep, p0, disturbance, events=events)
-    return trajectory(cfg, prep, plan, p0, out)
+    return trajectory(cfg, prep, plan, integrate(cfg, sc.agent, prep, p0, disturbance, events=events))
 
 
 def run_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=None,
@@ -408,7 +418,7 @@ def run_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=
     out = integrate(cfg, sc.agent, prep, jnp.moveaxis(p0, 0, -1), dist, plan_batched, events)
     out = jnp.moveaxis(out, -1, 0)
     item = (0 if plan_batched else None)
-    return jax.vmap(lambda pr, pl, q, o: trajectory(cfg, pr, pl, q, o), in_axes=(item, item, 0, 0))(prep, plan, p0, out)
+    return jax.vmap(lambda pr, pl, o: trajectory(cfg, pr, pl, o), in_axes=(item, item, 0))(prep, plan, out)
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "soft"))
