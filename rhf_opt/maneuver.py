@@ -38,6 +38,13 @@ def smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
+def interval(knots, t):
+    """The interval j (T,) of sorted ``knots`` (K,) that holds each time t, knots[j] <= t <
+    knots[j + 1], clamped to [0, K - 2]: the count of interior knots <= t. A plain compare and
+    sum (``searchsorted``'s NaN-safe total order made it several times costlier per element)."""
+    return jnp.sum(knots[None, 1:-1] <= t[:, None], axis=1, dtype=jnp.int32)
+
+
 def corner_knots(knots, points, corner: float, apex: bool = True):
     """Split every interior waypoint into three knots: ``corner`` metres before it on the
     incoming leg, the waypoint, and as far after it on the outgoing leg (at most 45% of
@@ -80,7 +87,7 @@ def route(t, knots, points, corner: float = None, apex: bool = True):
         inner = leg_v[i - (i % 2)]
     tangents = jnp.concatenate([jnp.zeros_like(points[:1]), inner, jnp.zeros_like(points[:1])])
     tc = jnp.clip(t, knots[0], knots[-1])
-    j = jnp.clip(jnp.searchsorted(knots, tc, side="right", method="compare_all") - 1, 0, w - 2)
+    j = interval(knots, tc)
     h = knots[j + 1] - knots[j]
     s = ((tc - knots[j]) / h)[:, None]
     p0, p1, m0, m1 = points[j], points[j + 1], tangents[j] * h[:, None], tangents[j + 1] * h[:, None]
@@ -116,7 +123,7 @@ def shape_part(t, times, keys):
     q = keys.shape[0]
     if q == 1:
         return jnp.broadcast_to(keys[0], (t.shape[0],) + keys.shape[1:])
-    j = jnp.clip(jnp.searchsorted(times, t, side="right", method="compare_all") - 1, 0, q - 2)
+    j = interval(times, t)
     s = smoothstep((t - times[j]) / (times[j + 1] - times[j]))[:, None, None]
     return keys[j] + s * (keys[j + 1] - keys[j])
 
@@ -164,12 +171,16 @@ def _follow_fraction(t, psi, tau, psi0, theta, usable):
 
 
 def _bracket(t, x):
-    """The grid points j, j + 1 (T,) around the time x and x's weight on j + 1 (clamped to the grid)."""
+    """The grid points j, j + 1 (T,) around the time x and x's weight on j + 1 (clamped to the
+    grid). ``t`` is a uniform grid: j = #{t <= x} - 1 read off x / dt, then moved by one where
+    rounding put it on the wrong side of a grid point (no pass over the grid)."""
     last = t.shape[0] - 1
-    j = jnp.clip(jnp.sum(t <= x) - 1, 0, max(last - 1, 0))
-    j1 = jnp.minimum(j + 1, last)
-    span = t[j1] - t[j]
-    return j, j1, jnp.clip((x - t[j]) / jnp.where(span > 0, span, 1.0), 0.0, 1.0)
+    if last == 0:
+        return 0, 0, jnp.zeros_like(x)
+    guess = jnp.clip(jnp.floor((x - t[0]) / (t[1] - t[0])).astype(jnp.int32), 0, last - 1)
+    j = jnp.clip(guess + (t[jnp.minimum(guess + 1, last)] <= x) - (t[guess] > x), 0, last - 1)
+    j1 = j + 1
+    return j, j1, jnp.clip((x - t[j]) / (t[j1] - t[j]), 0.0, 1.0)
 
 
 def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, heading=None):
@@ -206,8 +217,10 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
             on_grid = smoothstep((t[jnp.stack([j, j1])] - tau) / trans)
         else:
             follow = _follow_fraction(t, psi, tau, psi0[k - 1], theta, usable)
-            # its running maximum at j and j + 1 as masked reductions (no scan per switch)
-            run = jnp.stack([jnp.max(jnp.where(index <= i, follow, 0.0)) for i in (j, j1)])
+            # its running maximum at j as a masked reduction (no scan per switch), at j1 <= j + 1
+            # from it (follow >= 0)
+            run_j = jnp.max(jnp.where(index <= j, follow, 0.0))
+            run = jnp.stack([run_j, jnp.maximum(run_j, follow[j1])])
             late = jnp.where(usable, trans, 0.0)
             on_grid = jnp.maximum(run, smoothstep((t[jnp.stack([j, j1])] - tau - late) / trans))
         return (1 - w) * on_grid[0] + w * on_grid[1]
