@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 #: Metres before and after an interior waypoint where the route leaves its straight legs.
 ROUTE_CORNER = 2.0
@@ -43,6 +44,15 @@ def interval(knots, t):
     knots[j + 1], clamped to [0, K - 2]: the count of interior knots <= t. A plain compare and
     sum (``searchsorted``'s NaN-safe total order made it several times costlier per element)."""
     return jnp.sum(knots[None, 1:-1] <= t[:, None], axis=1, dtype=jnp.int32)
+
+
+def rows(table, j):
+    """table[j] (T, ...) for an index array j (T,) into a small table (K, ...), as a one-hot dot:
+    exact for finite values, and its transpose is a dot too, where a gather's is a scatter (on
+    CPU one serialized kernel per gathered array in the backward pass)."""
+    flat = table.reshape(table.shape[0], -1)
+    out = jax.nn.one_hot(j, table.shape[0], dtype=table.dtype) @ flat
+    return out.reshape(j.shape + table.shape[1:])
 
 
 def corner_knots(knots, points, corner: float, apex: bool = True):
@@ -87,10 +97,14 @@ def route(t, knots, points, corner: float = None, apex: bool = True):
         inner = leg_v[i - (i % 2)]
     tangents = jnp.concatenate([jnp.zeros_like(points[:1]), inner, jnp.zeros_like(points[:1])])
     tc = jnp.clip(t, knots[0], knots[-1])
-    j = interval(knots, tc)
-    h = knots[j + 1] - knots[j]
-    s = ((tc - knots[j]) / h)[:, None]
-    p0, p1, m0, m1 = points[j], points[j + 1], tangents[j] * h[:, None], tangents[j + 1] * h[:, None]
+    # each grid point's section: its two knots, points and tangents read in one dot
+    d = points.shape[1]
+    section = rows(jnp.concatenate([knots[:-1, None], knots[1:, None], points[:-1], points[1:], tangents[:-1],
+                                    tangents[1:]], 1), interval(knots, tc))
+    k0, h = section[:, 0], section[:, 1] - section[:, 0]
+    p0, p1, m0, m1 = (section[:, 2 + i * d : 2 + (i + 1) * d] for i in range(4))
+    s = ((tc - k0) / h)[:, None]
+    m0, m1 = m0 * h[:, None], m1 * h[:, None]
     b = (2 * s**3 - 3 * s**2 + 1) * p0 + (s**3 - 2 * s**2 + s) * m0 + (-2 * s**3 + 3 * s**2) * p1 + (s**3 - s**2) * m1
     db = ((6 * s**2 - 6 * s) * p0 + (3 * s**2 - 4 * s + 1) * m0 + (6 * s - 6 * s**2) * p1 + (3 * s**2 - 2 * s) * m1) / h[:, None]
     moving = ((t >= knots[0]) & (t <= knots[-1]))[:, None]
@@ -123,9 +137,12 @@ def shape_part(t, times, keys):
     q = keys.shape[0]
     if q == 1:
         return jnp.broadcast_to(keys[0], (t.shape[0],) + keys.shape[1:])
-    j = interval(times, t)
-    s = smoothstep((t - times[j]) / (times[j + 1] - times[j]))[:, None, None]
-    return keys[j] + s * (keys[j + 1] - keys[j])
+    d2 = keys.shape[1] * keys.shape[2]
+    flat = keys.reshape(q, d2)
+    pair = rows(jnp.concatenate([times[:-1, None], times[1:, None], flat[:-1], flat[1:]], 1), interval(times, t))
+    s = smoothstep((t - pair[:, 0]) / (pair[:, 1] - pair[:, 0]))[:, None]
+    start = pair[:, 2 : 2 + d2]
+    return (start + s * (pair[:, 2 + d2 :] - start)).reshape((t.shape[0],) + keys.shape[1:])
 
 
 def relabel_maps(nominal, perms):
@@ -241,13 +258,19 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
             carry_m, carry_v = _blend(g_m, theta, is_rotation, s_next), (1 - s_next) * g_v
     # (K, d, d), (K, d), (K,), (K,); segment 0 the identity (a rotation by 0)
     g_m, g_v, theta, is_rotation = (jnp.stack(x) for x in (g_ms, g_vs, thetas, rotations))
-    # per grid point, its segment's switch (segment 0's values are never used: its carry is I)
-    k = jnp.maximum(seg, 1) - 1
-    tau, trans = switch_times[k], transitions[k]
+    # per grid point, its segment's carry and switch (segment 0's switch values are never used:
+    # its carry is I), read in one dot
+    k = np.maximum(np.arange(k_count), 1) - 1
+    per_segment = [g_m.reshape(k_count, d * d), g_v, theta[:, None], switch_times[k, None], transitions[k, None]]
+    if heading is not None:
+        per_segment.append(psi0[k, None])
+    at = rows(jnp.concatenate(per_segment, 1), seg)
+    g_m_t, g_v_t = at[:, : d * d].reshape(-1, d, d), at[:, d * d : d * d + d]
+    theta_t, tau, trans = (at[:, d * d + d + i] for i in range(3))
     sig_timed = smoothstep((t - tau) / trans)
     if heading is not None:
         usable = (is_rotation & (jnp.abs(theta) > 1e-3))[seg]
-        follow = _follow_fraction(t, psi, tau, psi0[k], theta[seg], usable)
+        follow = _follow_fraction(t, psi, tau, at[:, -1], theta_t, usable)
         # one running maximum for all segments: the offset 2 seg keeps each segment's own
         follow = jax.lax.cummax(follow + 2 * seg) - 2 * seg
         sig_timed = smoothstep((t - tau - jnp.where(usable, trans, 0.0)) / trans)
@@ -255,4 +278,4 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
     else:
         sig = sig_timed
     sig = jnp.where(seg > 0, sig, 0.0)
-    return _blend(g_m[seg], theta[seg], is_rotation[seg], sig), (1 - sig[:, None]) * g_v[seg]
+    return _blend(g_m_t, theta_t, is_rotation[seg], sig), (1 - sig[:, None]) * g_v_t
