@@ -101,7 +101,19 @@ def brake(v, kv: float, max_accel: float):
 
 def leader_command(p, v, p_ref, v_ref, a_ref, kp: float, kv: float, max_accel: float, limit=saturate):
     """A leader's PD tracking of its reference plus the reference's feed-forward acceleration."""
-    return limit(a_ref + kp * (p_ref - p) + kv * (v_ref - v), max_accel, axis=1)
+    return driven_command(p, v, reference_drive(p_ref, v_ref, a_ref, kp, kv), kp, kv, max_accel, limit)
+
+
+def reference_drive(p_ref, v_ref, a_ref, kp: float, kv: float):
+    """a_ref + kp p_ref + kv v_ref: the terms of the leader law that depend on the reference
+    alone (the rollout forms them for the whole grid before its loop: one array instead of three
+    per step, and one cotangent)."""
+    return a_ref + kp * p_ref + kv * v_ref
+
+
+def driven_command(p, v, drive, kp: float, kv: float, max_accel: float, limit=saturate):
+    """The leader law from its :func:`reference_drive`: limit(drive - kp p - kv v)."""
+    return limit(drive - kp * p - kv * v, max_accel, axis=1)
 
 
 def leader_mix(wn, select_t, x):

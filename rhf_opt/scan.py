@@ -52,9 +52,7 @@ class StepInputs(NamedTuple):
     :func:`_inputs`. One slab, sliced once per step: as separate scanned arrays the gradient of
     the batched loop measured 7x slower (their cotangents are stacked one by one)."""
 
-    p_ref: jax.Array  # (n, d[, B])
-    v_ref: jax.Array  # (n, d[, B])
-    a_ref: jax.Array  # (n, d[, B])
+    drive: jax.Array  # (n, d[, B]) the leader law's reference terms (dynamics.reference_drive)
     wn: jax.Array  # (n, n_l[, B]) follower weights, blended by the segment weights
     select_t: jax.Array  # (n, n_l[, B]) transposed leader selection, blended the same way
     mask: jax.Array  # (n, 1[, B]) leader mask, blended the same way
@@ -64,7 +62,7 @@ class StepInputs(NamedTuple):
     @classmethod
     def of(cls, row, d: int, n_l: int, with_events: bool) -> "StepInputs":
         """The named views of one slab row (n, F[, B])."""
-        edges = np.cumsum([0, d, d, d, n_l, n_l, 1] + ([1, 1] if with_events else []))
+        edges = np.cumsum([0, d, n_l, n_l, 1] + ([1, 1] if with_events else []))
         parts = [row[:, a:b] for a, b in zip(edges[:-1], edges[1:])]
         return cls(*parts, *([] if with_events else [None, None]))
 
@@ -86,17 +84,19 @@ class Events(NamedTuple):
     listening: jax.Array
 
 
-def _inputs(cfg: Config, prep: Prepared, plan_batched: bool, state_batched: bool, events: Events | None):
+def _inputs(cfg: Config, agent: AgentParams, prep: Prepared, plan_batched: bool, state_batched: bool,
+            events: Events | None):
     """The loop's inputs at every grid sample packed as one (T, n, F[, B]) slab
-    (:class:`StepInputs`): references, the role arrays blended by ``prep.weights``, the event
-    masks ((T, n[, B]) each)."""
+    (:class:`StepInputs`): the leaders' reference drive, the role arrays blended by
+    ``prep.weights``, the event masks ((T, n[, B]) each)."""
     w = prep.weights  # (T, K)
     # the small role table computed once, not for every element of the blend (see materialize)
     roles = materialize(jnp.concatenate([prep.wn, prep.select_t, prep.masks[..., None]], -1))  # (K, n, 2 n_l + 1)
     # a broadcast-and-sum: XLA:CPU runs this tiny contraction as an einsum 1.6x slower
     blended = jnp.sum(w[..., :, :, None, None] * jnp.expand_dims(roles, -4), axis=-3)  # (T, n, 2 n_l + 1)
-    refs = [prep.p_ref, prep.v_ref, prep.a_ref]
-    columns = [_last(x, plan_batched, state_batched) for x in refs + [blended]]
+    p_ref, v_ref, a_ref = (_last(x, plan_batched, state_batched) for x in (prep.p_ref, prep.v_ref, prep.a_ref))
+    drive = dynamics.reference_drive(p_ref, v_ref, a_ref, agent.kp_leader, agent.kv_leader)
+    columns = [drive, _last(blended, plan_batched, state_batched)]
     if events is not None:  # (T, n) for one rollout, (B, T, n) for a batch
         columns += [_last(e[..., None], e.ndim == 3, state_batched) for e in events]
     return jnp.concatenate(columns, axis=2)
@@ -109,7 +109,7 @@ def _step(cfg: Config, n_l: int, with_events: bool, g: AgentParams, carry: Carry
     d = cfg.d
     x = StepInputs.of(row, d, n_l, with_events)
     p, v = carry.p, carry.v
-    a_lead = dynamics.leader_command(p, v, x.p_ref, x.v_ref, x.a_ref, g.kp_leader, g.kv_leader, g.max_accel)
+    a_lead = dynamics.driven_command(p, v, x.drive, g.kp_leader, g.kv_leader, g.max_accel)
     broadcast = jnp.concatenate([p, v, a_lead], axis=1)
     if x.alive is None:
         target, comms = dynamics.leader_mix(x.wn, x.select_t, broadcast), (carry.held, carry.stale, carry.age)
@@ -181,7 +181,7 @@ def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=N
     events = _events_on_the_grid(events)
     if disturbance is not None:
         disturbance = jnp.concatenate([disturbance, jnp.zeros_like(disturbance[:1])])
-    slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
+    slab = _inputs(cfg, agent, prep, plan_batched, p0.ndim == 3, events)
     step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None, agent)
 
     def body(carry: Carry, x):
@@ -256,7 +256,7 @@ class _Streamed(NamedTuple):
         cfg, reducers, plan_batched = self.cfg, dict(self.reducers), self.plan_batched
         agent, prep, p0, aux, const, disturbance, events = args
         events = _events_on_the_grid(events)
-        slab = _inputs(cfg, prep, plan_batched, p0.ndim == 3, events)
+        slab = _inputs(cfg, agent, prep, plan_batched, p0.ndim == 3, events)
         step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None, agent)
         aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
         index = jnp.arange(cfg.steps + 1)
