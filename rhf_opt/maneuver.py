@@ -187,6 +187,17 @@ def _follow_fraction(t, psi, tau, psi0, theta, usable):
     return jnp.where(usable, frac * smoothstep((t - tau) / HEADING_EASE), 0.0)
 
 
+def _segmented_running_max(x, seg):
+    """The running maximum of x (T,) in [0, 1] within each segment (``seg`` (T,) non-decreasing),
+    as x at the latest running argmax: one running maximum for all segments (the offset 2 seg
+    keeps each segment's own), and its derivative a gather of x's (lax.cummax's own derivative
+    runs an associative scan: ~90 kernels over the grid)."""
+    shifted = jax.lax.stop_gradient(x) + 2 * seg
+    index = jnp.arange(x.shape[0])
+    peak = jax.lax.cummax(jnp.where(shifted >= jax.lax.cummax(shifted), index, 0))
+    return x[peak]
+
+
 def _bracket(t, x):
     """The grid points j, j + 1 (T,) around the time x and x's weight on j + 1 (clamped to the
     grid). ``t`` is a uniform grid: j = #{t <= x} - 1 read off x / dt, then moved by one where
@@ -271,8 +282,7 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
     if heading is not None:
         usable = (is_rotation & (jnp.abs(theta) > 1e-3))[seg]
         follow = _follow_fraction(t, psi, tau, at[:, -1], theta_t, usable)
-        # one running maximum for all segments: the offset 2 seg keeps each segment's own
-        follow = jax.lax.cummax(follow + 2 * seg) - 2 * seg
+        follow = _segmented_running_max(follow, seg)
         sig_timed = smoothstep((t - tau - jnp.where(usable, trans, 0.0)) / trans)
         sig = jnp.maximum(follow, sig_timed)
     else:

@@ -126,3 +126,21 @@ def test_plan_blend_times_round_trip_and_validate():
         validate_plan(m, dataclasses.replace(plan, transitions=np.array([2.5, -1.0])))
     with pytest.raises(MissionError, match="plan.transitions: expected shape"):
         validate_plan(m, dataclasses.replace(plan, transitions=np.array([2.5])))
+
+
+@given(st.integers(0, 2**31 - 1), st.integers(2, 60), st.integers(1, 4))
+def test_the_segmented_running_maximum_and_its_derivative(seed, length, segments):
+    # the heading-following blend's monotone envelope: each segment's own running maximum, and
+    # its derivative that of x at the running argmax (exact values: no offset round trip)
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0, 1, length)
+    seg = np.sort(rng.integers(0, segments, length))
+    expected, argmax = np.empty(length), np.empty(length, int)
+    for t in range(length):
+        inside = np.flatnonzero((seg == seg[t]) & (np.arange(length) <= t))
+        argmax[t] = inside[np.argmax(x[inside])]
+        expected[t] = x[argmax[t]]
+    got = maneuver._segmented_running_max(jnp.asarray(x), jnp.asarray(seg))
+    np.testing.assert_array_equal(np.asarray(got), expected)
+    jac = jax.jacobian(maneuver._segmented_running_max)(jnp.asarray(x), jnp.asarray(seg))
+    np.testing.assert_array_equal(np.asarray(jac), np.eye(length)[argmax])
