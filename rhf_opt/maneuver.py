@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .spd_solve import least_squares
+
 #: Metres before and after an interior waypoint where the route leaves its straight legs.
 ROUTE_CORNER = 2.0
 #: The same for the heading: the formation turns over a longer stretch than its centre does, so
@@ -148,7 +150,7 @@ def relabel_maps(nominal, perms):
     """(T_k, c_k) for k >= 1 with r[perm_{k-1}] = r[perm_k] T_k^T + c_k (least squares, exact for symmetries)."""
     slots = nominal[perms]  # (K, n, d)
     pbar = jnp.concatenate([slots, jnp.ones(slots.shape[:2] + (1,), slots.dtype)], -1)
-    x = jnp.linalg.pinv(pbar[1:]) @ slots[:-1]  # (K-1, d+1, d)
+    x = least_squares(pbar[1:], slots[:-1])  # (K-1, d+1, d), without LAPACK (see rhf_opt.spd_solve)
     d = nominal.shape[1]
     return jnp.swapaxes(x[:, :d], 1, 2), x[:, d]
 

@@ -27,6 +27,7 @@ import numpy as np
 from . import _validate
 from .affine import SPAN_RTOL, affine_rank
 from .errors import FormationError
+from .spd_solve import spd_solve
 
 #: Condition number of Omega_FF above which it is treated as singular.
 SINGULAR_COND = 1e12
@@ -54,9 +55,11 @@ def barycentric_weights(anchors, points):
     ``w @ anchors = points`` and each row sums to 1 (where the anchors affinely span R^d; the
     least-squares fit elsewhere). These are the directed stress's weights of an agent whose
     in-neighbours are the anchors. NumPy or JAX (traceable: leader sets can be ``vmap``-ed)."""
-    xp = jnp if isinstance(anchors, jax.Array) else np
     a, p = _normalized(anchors, points)
-    return p @ xp.linalg.pinv(a)
+    if not isinstance(anchors, jax.Array):
+        return p @ np.linalg.pinv(a)
+    # p pinv(a) = p (a^T a)^{-1} a^T without LAPACK (see rhf_opt.spd_solve); a spans here
+    return jnp.swapaxes(spd_solve(jnp.swapaxes(a, -1, -2) @ a, jnp.swapaxes(p, -1, -2)), -1, -2) @ jnp.swapaxes(a, -1, -2)
 
 
 def _directed(r: np.ndarray, edges) -> np.ndarray:

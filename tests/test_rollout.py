@@ -163,6 +163,16 @@ def test_smoothed_switches_converge_to_the_hard_ones():
     assert gaps[2] < 2.0 * 0.01, gaps  # under 2 m per second of blend width
 
 
+def test_the_compiled_rollout_gradient_calls_no_lapack(small_mission):
+    # jaxlib 0.10's batched LAPACK kernels can deadlock XLA:CPU's thread pool when two fits run
+    # them at once (rhf_opt.spd_solve): the rollout, its objective and their gradient use none
+    m = small_mission
+    text = jax.jit(jax.value_and_grad(_loss(m, 0.1), argnums=(0, 1))).lower(
+        as_device_plan(_switching_plan(m)).shape_keys, as_device_plan(_switching_plan(m)).switch_times).compile().as_text()
+    calls = [line for line in text.splitlines() if "custom-call(" in line]  # LAPACK is reached by custom calls
+    assert not calls, calls[:3]
+
+
 def test_sharded_path_on_two_cpu_devices():
     code = (
         "import numpy as np, jax\n"
