@@ -98,7 +98,7 @@ def route(t, knots, points, corner: float = None, apex: bool = True):
         inner = leg_v[i - (i % 2)]
     tangents = jnp.concatenate([jnp.zeros_like(points[:1]), inner, jnp.zeros_like(points[:1])])
     tc = jnp.clip(t, knots[0], knots[-1])
-    # each grid point's section: its two knots, points and tangents read in one dot
+    # each grid point's section: its two knots, points and tangents read in one gather
     d = points.shape[1]
     section = rows(jnp.concatenate([knots[:-1, None], knots[1:, None], points[:-1], points[1:], tangents[:-1],
                                     tangents[1:]], 1), interval(knots, tc))
@@ -271,7 +271,7 @@ def relabel_transforms(t, seg, switch_times, nominal, perms, transitions, headin
     # (K, d, d), (K, d), (K,), (K,); segment 0 the identity (a rotation by 0)
     g_m, g_v, theta, is_rotation = (jnp.stack(x) for x in (g_ms, g_vs, thetas, rotations))
     # per grid point, its segment's carry and switch (segment 0's switch values are never used:
-    # its carry is I), read in one dot
+    # its carry is I), read in one gather
     k = np.maximum(np.arange(k_count), 1) - 1
     per_segment = [g_m.reshape(k_count, d * d), g_v, theta[:, None], switch_times[k, None], transitions[k, None]]
     if heading is not None:

@@ -59,7 +59,8 @@ def barycentric_weights(anchors, points):
     if not isinstance(anchors, jax.Array):
         return p @ np.linalg.pinv(a)
     # p pinv(a) = p (a^T a)^{-1} a^T without LAPACK (see rhf_opt.spd_solve); a spans here
-    return jnp.swapaxes(spd_solve(jnp.swapaxes(a, -1, -2) @ a, jnp.swapaxes(p, -1, -2)), -1, -2) @ jnp.swapaxes(a, -1, -2)
+    at = jnp.swapaxes(a, -1, -2)
+    return jnp.swapaxes(spd_solve(at @ a, jnp.swapaxes(p, -1, -2)), -1, -2) @ at
 
 
 def _directed(r: np.ndarray, edges) -> np.ndarray:
