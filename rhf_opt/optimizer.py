@@ -453,7 +453,10 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
 
     def key(th):
         _, j, g = _scored(_unpacked(th, data, st), data, st)
-        return (bool(jnp.max(g) > VIOLATION_TOL), float(j))
+        j, worst = float(j), float(jnp.max(g))
+        if not (math.isfinite(j) and math.isfinite(worst)):
+            return (True, math.inf)  # never the best seen (NaN > tol is False: it read as "met")
+        return (worst > VIOLATION_TOL, j)
 
     best = (key(theta), theta)
     interrupted = False
@@ -467,6 +470,8 @@ def fit_continuous(mission: Mission, plan: Plan, *, iterations: int = DEFAULT_IT
             if stop():
                 raise KeyboardInterrupt
             (value, (_, g)), grad = _value_and_grad(theta, data, st)
+            if not math.isfinite(float(value)):
+                break  # a non-finite step: polish from the best point seen instead
             lr = learning_rate * 0.5 * (1 + math.cos(math.pi * it / iterations))
             theta, state = _adam_step(theta, state, grad, lr)
             if (it + 1) % per_phase == 0 and it + 1 < iterations:  # method of multipliers
