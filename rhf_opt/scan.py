@@ -170,12 +170,13 @@ def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=N
         events: failures and communication dropouts (:class:`Events`), or None.
 
     Returns:
-        (T, n, 3d + 1[, B]) at each of the T = steps + 1 grid samples: positions, velocities,
-        the net acceleration over the next step and the formation error |p_i - sum_l w_il p_l|
-        (the roles in force then, blended with smoothed switches; 0 for a leader); the last
-        sample repeats the acceleration and error of the one before.
+        At each of the T = steps + 1 grid samples: positions (T, n, d[, B]), velocities
+        (T, n, d[, B]), the net acceleration over the next step (T, n, d[, B]) and the
+        formation error |p_i - sum_l w_il p_l| (T, n[, B]) (the roles in force then, blended
+        with smoothed switches; 0 for a leader); the last sample repeats the acceleration and
+        error of the one before. Separate arrays: slices of one stacked output cost, in the
+        gradient, a zero-padded copy of the whole stack per slice.
     """
-    d = cfg.d
     # the loop runs one step past the grid, so that it emits every sample itself: prepending the
     # initial state afterwards copied the whole trajectory, and its gradient again
     events = _events_on_the_grid(events)
@@ -183,13 +184,21 @@ def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=N
         disturbance = jnp.concatenate([disturbance, jnp.zeros_like(disturbance[:1])])
     slab = _inputs(cfg, agent, prep, plan_batched, p0.ndim == 3, events)
     step = functools.partial(_step, cfg, prep.wn.shape[-1], events is not None, agent)
+    last = jnp.arange(cfg.steps + 1) == cfg.steps
 
-    def body(carry: Carry, x):
-        new, _, _, err, a = step(carry, *x)
-        return new, jnp.concatenate([carry.p, carry.v, a, err[:, None]], 1)
+    def body(state, x):
+        carry, a_before, err_before = state
+        row, dist, past = x
+        new, _, _, err, a = step(carry, row, dist)
+        # the step past the grid is not kept: its sample repeats the acceleration and error of
+        # the one before (a select in the loop; fixing the output up afterwards cost a pass over
+        # the whole trajectory in the gradient)
+        a, err = jnp.where(past, a_before, a), jnp.where(past, err_before, err)
+        return (new, a, err), (carry.p, carry.v, a, err)
 
-    _, out = jax.lax.scan(_checkpointed(body), _initial_carry(p0, events is not None), (slab, disturbance))
-    return out.at[-1, :, 2 * d :].set(out[-2, :, 2 * d :])  # the step past the grid is not kept
+    carry0 = _initial_carry(p0, events is not None)
+    state0 = (carry0, jnp.zeros_like(p0), jnp.zeros_like(p0[:, 0]))
+    return jax.lax.scan(_checkpointed(body), state0, (slab, disturbance, last))[1]
 
 
 class Sample(NamedTuple):
@@ -370,12 +379,11 @@ _streamed.defvjp(_streamed_fwd, _streamed_bwd, symbolic_zeros=True)
 
 
 def trajectory(cfg: Config, prep: Prepared, plan: Plan, out) -> Trajectory:
-    """Assemble one item's :class:`Trajectory` from its (T, n, 3d + 1) integration output."""
-    d = cfg.d
+    """Assemble one item's :class:`Trajectory` from its :func:`integrate` output (p, v, a, err)."""
+    p, v, a, err = out
     seg = prep.seg
     mask = prep.weights @ prep.masks
-    return Trajectory(prep.t, out[:, :, :d], out[:, :, d : 2 * d], out[:, :, 2 * d : 3 * d], prep.p_ref, prep.v_ref,
-                      mask, plan.perms[seg], seg, prep.heading, prep.shape, out[:, :, 3 * d])
+    return Trajectory(prep.t, p, v, a, prep.p_ref, prep.v_ref, mask, plan.perms[seg], seg, prep.heading, prep.shape, err)
 
 
 def run(cfg: Config, sc: Scene, plan: Plan, smoothing=None, initial_error=None, disturbance=None,
@@ -416,7 +424,7 @@ def run_batch(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=
         p0 = jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
     dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
     out = integrate(cfg, sc.agent, prep, jnp.moveaxis(p0, 0, -1), dist, plan_batched, events)
-    out = jnp.moveaxis(out, -1, 0)
+    out = tuple(jnp.moveaxis(x, -1, 0) for x in out)
     item = (0 if plan_batched else None)
     return jax.vmap(lambda pr, pl, o: trajectory(cfg, pr, pl, o), in_axes=(item, item, 0))(prep, plan, out)
 
