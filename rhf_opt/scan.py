@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
 
-from . import dynamics
+from . import dynamics, loop_step
 from .errors import MissionError
 from .materialize import materialize
 from .mission import Mission
@@ -109,23 +109,20 @@ def _step(cfg: Config, n_l: int, with_events: bool, g: AgentParams, carry: Carry
     d = cfg.d
     x = StepInputs.of(row, d, n_l, with_events)
     p, v = carry.p, carry.v
+    if x.alive is None:  # the common case, with its hand-written derivative
+        p1, v1, a, err = loop_step.step(cfg.dt, p, v, x.drive, x.wn, x.select_t, x.mask, dist, g)
+        return Carry(p1, v1, carry.held, carry.stale, carry.age), p1, v1, err, a
     a_lead = dynamics.driven_command(p, v, x.drive, g.kp_leader, g.kv_leader, g.max_accel)
     broadcast = jnp.concatenate([p, v, a_lead], axis=1)
-    if x.alive is None:
-        target, comms = dynamics.leader_mix(x.wn, x.select_t, broadcast), (carry.held, carry.stale, carry.age)
-        actual = target[:, :d]
-    else:
-        target, comms = dynamics.hear(broadcast, carry.held, carry.stale, carry.age, x.wn, x.select_t,
-                                      x.alive, x.listening[:, 0], cfg.dt)
-        actual = dynamics.leader_mix(x.wn, x.select_t, p)
+    target, comms = dynamics.hear(broadcast, carry.held, carry.stale, carry.age, x.wn, x.select_t,
+                                  x.alive, x.listening[:, 0], cfg.dt)
     a_follow = dynamics.follower_command(p, v, target, g.kp_follower, g.kv_follower, g.max_accel)
     # the commands blended by the leader mask: exact for hard roles (0 or 1); a smoothed mask is
     # positive (if tiny) long before a switch, so a test mask > 0 would fly future leaders as leaders
     a = x.mask * a_lead + (1.0 - x.mask) * a_follow
     # formation error against the leaders' actual positions (not what a follower heard)
-    err = dynamics.safe_norm(p - actual, axis=1)[:, 0]
-    if x.alive is not None:
-        a = jnp.where(x.alive > 0, a, dynamics.brake(v, g.kv_leader, g.max_accel))
+    err = dynamics.safe_norm(p - dynamics.leader_mix(x.wn, x.select_t, p), axis=1)[:, 0]
+    a = jnp.where(x.alive > 0, a, dynamics.brake(v, g.kv_leader, g.max_accel))
     if dist is not None:
         a = a + dist
     p1, v1 = dynamics.plant_step(p, v, a, cfg.dt, g.max_speed, g.max_accel)

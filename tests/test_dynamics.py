@@ -85,3 +85,50 @@ def test_the_rollout_and_the_closed_loop_with_pd_fly_the_same_plan():
         assert not met["diverged"]
     # not trivially small because nothing moved
     assert np.linalg.norm(np.asarray(planned.positions[-1] - planned.positions[0]), axis=-1).min() > 3.0
+
+
+def _model_step(dt, p, v, drive, wn, select_t, mask, dist, g):
+    """One closed-loop step composed from rhf_opt.dynamics (the model's definition)."""
+    import jax.numpy as jnp
+
+    a_lead = dynamics.driven_command(p, v, drive, g.kp_leader, g.kv_leader, g.max_accel)
+    target = dynamics.leader_mix(wn, select_t, jnp.concatenate([p, v, a_lead], axis=1))
+    a_follow = dynamics.follower_command(p, v, target, g.kp_follower, g.kv_follower, g.max_accel)
+    a = mask * a_lead + (1.0 - mask) * a_follow + (0.0 if dist is None else dist)
+    p1, v1 = dynamics.plant_step(p, v, a, dt, g.max_speed, g.max_accel)
+    return p1, v1, (v1 - v) / dt, dynamics.safe_norm(p - target[:, : p.shape[1]], axis=1)[:, 0]
+
+
+@given(st.integers(0, 2**31 - 1), st.sampled_from([2, 3]), st.sampled_from([None, "states", "all"]),
+       st.booleans(), st.floats(0.05, 20.0))
+def test_the_loop_steps_hand_written_derivative_is_the_models(seed, d, batch, disturbed, scale):
+    # the rollout's step carries a hand-written reverse-mode rule (rhf_opt.loop_step): its value
+    # and its derivative in every input (states, the slab row, the disturbance, gains and limits)
+    # must be the model's, one rollout or a batch-last one, inputs broadcast or not, below and
+    # far above the limits
+    import jax
+    import jax.numpy as jnp
+
+    from rhf_opt import loop_step
+    from rhf_opt.scene import AgentParams
+
+    rng = np.random.default_rng(seed)
+    n, n_l = 5, 3
+    tail = () if batch is None else (4,)
+    row_tail = (4,) if batch == "all" else (1,) if batch == "states" else ()
+    normal = lambda *shape: jnp.asarray(rng.normal(size=shape))  # noqa: E731
+    wn = jnp.asarray(rng.dirichlet(np.ones(n_l), size=(n,) + row_tail))
+    wn = jnp.moveaxis(wn, -1, 1) if row_tail else wn
+    args = (normal(n, d, *tail) * scale, normal(n, d, *tail) * scale, normal(n, d, *row_tail) * scale * 4, wn,
+            jnp.asarray(rng.uniform(size=(n, n_l) + row_tail)), jnp.asarray(rng.uniform(size=(n, 1) + row_tail)),
+            normal(n, d, *tail) if disturbed else None,
+            AgentParams(*(jnp.asarray(x) for x in rng.uniform([0.5, 0.5, 0.5, 0.5, 0.5, 1.0], [4, 4, 4, 4, 3, 6]))))
+    ours, theirs = (lambda *a: loop_step.step(0.05, *a)), (lambda *a: _model_step(0.05, *a))  # noqa: E731
+    out, vjp = jax.vjp(ours, *args)
+    ref, ref_vjp = jax.vjp(theirs, *args)
+    for a, b in zip(out, ref):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * scale)
+    cot = tuple(normal(*x.shape) for x in ref)
+    for a, b in zip(jax.tree_util.tree_leaves(vjp(cot)), jax.tree_util.tree_leaves(ref_vjp(cot))):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10 * max(1.0, float(jnp.abs(b).max())))
