@@ -195,7 +195,11 @@ def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=N
 
     carry0 = _initial_carry(p0, events is not None)
     state0 = (carry0, jnp.zeros_like(p0), jnp.zeros_like(p0[:, 0]))
-    return jax.lax.scan(_checkpointed(body), state0, (slab, disturbance, last))[1]
+    # one rollout keeps its steps' intermediates for the gradient (the hand-written rule's
+    # residuals, ~2 KB a step at n = 5: measured 4-15% faster than recomputing each step); a
+    # batch recomputes them, its memory O(n d B) a step instead
+    body = body if p0.ndim == 2 else _checkpointed(body)
+    return jax.lax.scan(body, state0, (slab, disturbance, last))[1]
 
 
 class Sample(NamedTuple):
