@@ -21,7 +21,15 @@ Every module is named apart from the functions exported here, so no function sha
 ``flight_validation`` (``validate``), ``export`` (``export_crazyswarm2``).
 """
 
+import os
 from importlib.metadata import PackageNotFoundError, version
+
+# XLA:CPU logs an error for every executable loaded from the persistent compilation cache that
+# runtime.configure() turns on: its tuning pseudo-features (+prefer-no-gather and the like) are not
+# among the host CPU's features (the same machine; the cache is kept per CPU type). The level is
+# read once, when jaxlib loads, so it is set here, before JAX is imported; a user's setting wins
+# (TF_CPP_MIN_LOG_LEVEL=0 shows XLA's C++ log again).
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 from .affine import affinely_spans, fit_affine, heading_aligned, in_affine_image
 from .batch import evaluate_batch

@@ -1,18 +1,27 @@
-"""Process set-up for entry points (the CLI, benchmark scripts); the library itself sets nothing.
+"""Process set-up for entry points (the CLI, benchmark scripts); the library itself sets only the
+level of XLA's C++ log (see ``rhf_opt/__init__.py``).
 
 XLA's CPU backend maps small broadcast-and-sum reductions to XNNPACK ("ynn") fusions, which on
 the batch-last rollout loop measured about 4x slower than XLA's own loop fusions (2 cores,
 256 x 5 agents x 4000 steps). ``configure()`` turns that fusion off and enables float64, and must
 run before JAX creates its CPU client (i.e. before the first JAX computation).
+
+It also points JAX's persistent compilation cache at a directory of the user's (see
+:func:`compilation_cache_dir`): most of a first ``rhf-opt optimize`` is XLA compiling the
+rollout, its gradient and the batched scorers for the mission's shape, and a rerun on a mission
+of the same shape (another weight, another forest of the same size) loads them instead
+(paper_sim3d: 43 -> 16 s).
 """
 
 from __future__ import annotations
 
 import contextlib
 import glob
+import hashlib
 import importlib.util
 import mmap
 import os
+import platform
 import signal
 import threading
 import warnings
@@ -24,6 +33,10 @@ YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
 SMALL_LOOP = "xla_cpu_small_while_loop_byte_threshold=1000000000"
 #: The XLA flag that splits the host CPU into several devices.
 HOST_DEVICES = "--xla_force_host_platform_device_count"
+#: Environment variable naming the compilation cache's directory, or ``off`` for none.
+CACHE_ENV = "RHF_OPT_COMPILATION_CACHE"
+#: The cache's size cap; the least recently used entries go first (a mission shape takes ~1.5 MB).
+CACHE_MAX_BYTES = 2 * 1024**3
 
 
 def xla_knows(option: str) -> bool | None:
@@ -50,10 +63,36 @@ def usable_cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+def compilation_cache_dir() -> str | None:
+    """The compilation cache's directory: ``$RHF_OPT_COMPILATION_CACHE`` when set (``off``, ``0``
+    or empty: no cache), else ``$XDG_CACHE_HOME/rhf-opt/jax`` (``~/.cache/rhf-opt/jax``), in
+    either case in a subdirectory for this CPU's instruction sets: XLA:CPU compiles for the host
+    it runs on, and an executable loaded on a CPU without its instructions (a home directory
+    shared by a cluster's nodes) would crash. Deleting it is always safe: entries are recompiled
+    on demand."""
+    value = os.environ.get(CACHE_ENV)
+    if value is not None and value.strip().lower() in ("", "0", "off", "no", "false"):
+        return None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    root = os.path.expanduser(value) if value is not None else os.path.join(base, "rhf-opt", "jax")
+    return os.path.join(root, _machine())
+
+
+def _machine() -> str:
+    """A name for this CPU type: its architecture and a digest of its feature flags."""
+    flags = ""
+    with contextlib.suppress(OSError):
+        with open("/proc/cpuinfo") as f:
+            flags = next((line for line in f if line.startswith(("flags", "Features"))), "")
+    features = " ".join(sorted(flags.split(":", 1)[-1].split())) or platform.processor()
+    return f"{platform.machine() or 'cpu'}-{hashlib.sha256(features.encode()).hexdigest()[:12]}"
+
+
 def configure(x64: bool = True) -> None:
     """Set XLA_FLAGS (unless the user already chose a ynn setting, backend options or a host
-    device count) and JAX's float64 mode; warn when this jaxlib's XLA no longer knows the
-    small-loop option.
+    device count), JAX's float64 mode and its persistent compilation cache (unless
+    ``JAX_COMPILATION_CACHE_DIR`` already names one; see :func:`compilation_cache_dir`); warn
+    when this jaxlib's XLA no longer knows the small-loop option or the cache cannot be made.
 
     The CPU is split into one XLA device per usable core (``HOST_DEVICES``): batched
     evaluation shards its batch over the local devices, and one loop per core measured 1.4-1.6x
@@ -75,6 +114,17 @@ def configure(x64: bool = True) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", x64)
+    cache = None if os.environ.get("JAX_COMPILATION_CACHE_DIR") else compilation_cache_dir()
+    if cache is not None:
+        try:
+            os.makedirs(cache, exist_ok=True)
+        except OSError as e:
+            warnings.warn(f"no compilation cache ({CACHE_ENV} to choose a directory, 'off' for none): {e}",
+                          stacklevel=2)
+            return
+        jax.config.update("jax_compilation_cache_dir", cache)
+        if importlib.util.find_spec("filelock") is not None:  # JAX's size cap locks the directory with it
+            jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
 
 
 @contextlib.contextmanager

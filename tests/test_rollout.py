@@ -356,6 +356,38 @@ def test_configure_splits_the_cpu_into_one_device_per_core():
     assert devices == cores
 
 
+
+def test_the_compilation_cache_directory_follows_the_environment(monkeypatch, tmp_path):
+    from rhf_opt import runtime
+
+    for off in ("off", "0", "", "False"):
+        monkeypatch.setenv(runtime.CACHE_ENV, off)
+        assert runtime.compilation_cache_dir() is None
+    monkeypatch.setenv(runtime.CACHE_ENV, str(tmp_path / "mine"))
+    chosen = runtime.compilation_cache_dir()
+    assert os.path.dirname(chosen) == str(tmp_path / "mine")  # in a subdirectory per CPU type
+    monkeypatch.delenv(runtime.CACHE_ENV)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert runtime.compilation_cache_dir() == os.path.join(tmp_path, "xdg", "rhf-opt", "jax", os.path.basename(chosen))
+
+
+def test_a_second_process_loads_its_compilations_from_the_cache_quietly(tmp_path):
+    # the CLI's set-up (runtime.configure) keeps compiled programs on disk for the next run, and
+    # XLA's error notice on each load (tuning pseudo-features, same machine) stays off stderr
+    code = ("from rhf_opt import runtime; runtime.configure()\nimport jax, jax.numpy as jnp\n"
+            "print(float(jax.jit(lambda x: jnp.sin(x).sum())(jnp.ones(3))))\n")
+    drop = ("JAX_COMPILATION_CACHE_DIR", "TF_CPP_MIN_LOG_LEVEL")
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    env.update({"RHF_OPT_COMPILATION_CACHE": str(tmp_path), "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"})
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+            for _ in range(2)]
+    for res in runs:
+        assert res.returncode == 0, res.stderr[-3000:]
+        assert "cpu_aot_loader" not in res.stderr, res.stderr[-3000:]
+    assert runs[0].stdout == runs[1].stdout
+    (machine,) = os.listdir(tmp_path)
+    assert any(f.endswith("-cache") for f in os.listdir(tmp_path / machine))
+
 @settings(max_examples=20)
 @given(st.integers(1, 5), st.integers(2, 6), st.integers(0, 2**31 - 1))
 def test_materialize_is_exact_and_stays_a_dot(rows, k, seed):
