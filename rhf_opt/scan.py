@@ -138,8 +138,9 @@ def _initial_carry(p0, with_events: bool):
     return Carry(p0, zeros, broadcast0, broadcast0, jnp.zeros_like(p0[:1, :1]))
 
 
-# Recompute each step in the backward pass instead of stacking every intermediate: fewer,
-# larger kernels per step (measured faster for value-and-gradient on CPU).
+# Recompute each step in the backward pass instead of stacking every intermediate: memory O(one
+# step) and, for a batch, fewer, larger kernels per step (measured faster on CPU; one rollout,
+# whose intermediates are small, keeps them: see integrate).
 _checkpointed = functools.partial(jax.checkpoint, policy=jax.checkpoint_policies.nothing_saveable, prevent_cse=False)
 
 
