@@ -180,8 +180,10 @@ def _cmd_simulate(args) -> int:
                                           "formation_err_mean_m", "solver_ms_per_drone_median",
                                           "solver_failures", "diverged", "fallbacks", "collisions", "interrupted")}))
     if met["diverged"]:
-        print(f"rhf-opt: the closed loop left its plan ({met['divergences']} divergences, fallbacks "
-              f"{[f['to'] for f in met['fallbacks']]}, still off at the end); wrote the flight to {out}", file=sys.stderr)
+        when = "" if met["left_plan_at_s"] is None else f" at t = {met['left_plan_at_s']:.2f} s"
+        end = "still off it at the end" if met["ended_off_plan"] else "back on it at the end"
+        print(f"rhf-opt: the closed loop left its plan{when} ({met['divergences']} divergences, fallbacks "
+              f"{[f['to'] for f in met['fallbacks']]}, {end}); wrote the flight to {out}", file=sys.stderr)
         return 3
     if met["interrupted"] or held:
         print(f"rhf-opt: interrupted; wrote the flight so far ({met['mission_time_s']:.1f} s) to {out}", file=sys.stderr)

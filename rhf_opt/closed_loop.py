@@ -96,7 +96,10 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
              reorganize: bool = True, initial_offset=None, gusts=None) -> tuple[Trajectory, dict]:
     """Fly ``plan`` in closed loop. Returns the trajectory and metrics: everything
     :func:`rhf_opt.flight_metrics` reports plus tracking and formation errors, solver time per step per
-    drone (median, p95, max, ms) and solver failures.
+    drone (median, p95, max, ms) and solver failures, and the verdict: ``diverged`` when a drone
+    left its plan (farther than ``DIVERGENCE_M`` beyond its initial error, ``left_plan_at_s`` the
+    first time), went below the floor, became non-finite or ended more than ``FINAL_M`` off
+    (``ended_off_plan``), whether or not a fallback controller brought it back.
 
     ``failure`` (:class:`rhf_opt.failures.Failure`) injects a lost agent (it brakes to a hover,
     its last broadcast is held) or a follower's dropout (it dead-reckons its leaders). With
@@ -131,7 +134,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     v = np.zeros((n, d))
     # the loop has left its plan when a drone is this far off (its initial error allowed for)
     off_plan = DIVERGENCE_M + float(np.linalg.norm(offset, axis=1).max())
-    fallbacks, divergences, over_budget, failing, settle_until = [], 0, 0, 0, 0.0
+    fallbacks, divergences, over_budget, failing, settle_until, left_at = [], 0, 0, 0, 0.0, None
     g_hat = np.zeros((n, d))  # each drone's estimate of the gust acting on it
     pos, vel, acc, times, ferr = [p.copy()], [v.copy()], [], [], [np.zeros(n)]
     failures = 0
@@ -194,6 +197,8 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
             err = distance(p - p_ref[min(k + 1, last)])[alive]
             bad = (not np.all(np.isfinite(p)) or err.max(initial=0.0) > off_plan
                    or (d == 3 and bool(np.any(p[alive, -1] < floor))))
+            if bad and left_at is None:
+                left_at = round(t + dt, 4)
             slow, lost = over_budget >= OVER_BUDGET_STEPS, failing >= FAILING_STEPS
             if (bad or slow or lost) and t >= settle_until:
                 divergences += 1
@@ -220,7 +225,10 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     )
     final = distance(np.asarray(pos[-1]) - p_ref[T - 1])[np.asarray(alive_t[-1])]
     below = d == 3 and bool(np.any(np.array(pos)[..., -1] < floor))
-    diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or final.max(initial=0.0) > FINAL_M)
+    # a flight that left its plan failed, even where a fallback brought it back: a drone metres
+    # off its place in the formation is what the plan was to prevent
+    diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or final.max(initial=0.0) > FINAL_M
+                    or left_at is not None)
     sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
     met = hard_metrics(sub, plan, traj)
     lead_mask = leader_mask > 0.5
@@ -241,6 +249,8 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         solver_ms_per_drone_max=float(ms.max()),
         solver_failures=int(failures),
         diverged=diverged,
+        left_plan_at_s=left_at,
+        ended_off_plan=bool(final.max(initial=0.0) > FINAL_M),
         divergences=int(divergences),
         fallbacks=fallbacks,
         final_controller=ctrl.name,

@@ -177,3 +177,30 @@ def test_library_edge_cases_are_clean_errors():
     with pytest.raises(MissionError) as exc:
         mission_from_dict(dense, "f.toml")
     assert str(exc.value).startswith("f.toml: forest.count:") and "\n" not in str(exc.value)
+
+
+def test_simulate_fails_a_flight_that_left_its_plan_even_when_a_fallback_brought_it_back(
+        exp4_plan, tmp_path, capsys, monkeypatch):
+    import importlib
+
+    sim = importlib.import_module("rhf_opt.closed_loop")
+    real = sim.make_controller
+
+    class Runaway:  # every drone off at full acceleration, posing as OSQP
+        name = "osqp"
+
+        def __init__(self, max_accel):
+            self.max_accel = max_accel
+
+        def __call__(self, p, v, p_ref, v_ref, a_ref):
+            a = np.zeros_like(p)
+            a[:, 0] = self.max_accel
+            return a, True
+
+    monkeypatch.setattr(sim, "make_controller", lambda name, mission, horizon=20: (
+        Runaway(mission.vehicle.max_accel) if name == "osqp" else real(name, mission, horizon)))
+    rc, err = run(["simulate", EXP4, "--plan", str(exp4_plan), "--controller", "osqp", "--out", str(tmp_path / "s"),
+                   "--no-figures"], capsys)
+    met = json.loads((tmp_path / "s" / "metrics.json").read_text())
+    assert met["fallbacks"][0]["to"] == "pd" and not met["ended_off_plan"]  # PD brought every drone back
+    assert rc == 3 and met["diverged"] and "left its plan at t = " in err and "back on it at the end" in err

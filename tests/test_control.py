@@ -103,7 +103,7 @@ def _runaway(name):
     return Runaway
 
 
-def test_divergence_is_detected_and_the_fallback_recovers(small_mission, monkeypatch):
+def test_divergence_is_detected_the_fallback_recovers_and_the_flight_still_failed(small_mission, monkeypatch):
     import importlib
 
     sim = importlib.import_module("rhf_opt.closed_loop")
@@ -119,7 +119,9 @@ def test_divergence_is_detected_and_the_fallback_recovers(small_mission, monkeyp
     _, met = sim.simulate(small_mission, plan, "osqp")
     assert met["divergences"] >= 1
     assert met["fallbacks"][0]["from"] == "osqp" and met["fallbacks"][0]["to"] == "pd"
-    assert not met["diverged"] and met["final_controller"] == "pd"  # the PD tracker brought it back
+    assert met["final_controller"] == "pd" and not met["ended_off_plan"]  # the PD tracker brought it back
+    # and the flight is still a failure: it left its plan on the way
+    assert met["diverged"] and met["left_plan_at_s"] == met["fallbacks"][0]["time_s"]
 
 
 def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatch, tmp_path):
@@ -128,7 +130,7 @@ def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatc
     sim = importlib.import_module("rhf_opt.closed_loop")
     monkeypatch.setattr(sim, "make_controller", lambda name, mission, horizon=20: _runaway(name)(mission.vehicle.max_accel))
     _, met = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
-    assert met["diverged"] and met["final_controller"] == "pd"
+    assert met["diverged"] and met["ended_off_plan"] and met["final_controller"] == "pd"
     assert [f["to"] for f in met["fallbacks"]] == ["pd"]
 
 
