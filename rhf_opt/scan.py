@@ -197,8 +197,8 @@ def integrate(cfg: Config, agent: AgentParams, prep: Prepared, p0, disturbance=N
     carry0 = _initial_carry(p0, events is not None)
     state0 = (carry0, jnp.zeros_like(p0), jnp.zeros_like(p0[:, 0]))
     # one rollout keeps its steps' intermediates for the gradient (the hand-written rule's
-    # residuals, ~2 KB a step at n = 5: measured 4-15% faster than recomputing each step); a
-    # batch recomputes them, its memory O(n d B) a step instead
+    # residuals: the compiled value and gradient's temporaries +10-17% at 5 and 50 agents; 4-15%
+    # faster than recomputing each step); a batch recomputes them, its memory O(n d B) a step
     body = body if p0.ndim == 2 else _checkpointed(body)
     return jax.lax.scan(body, state0, (slab, disturbance, last))[1]
 
