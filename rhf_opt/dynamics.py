@@ -122,8 +122,13 @@ def leader_mix(wn, select_t, x):
     ``select_t`` (n, n_l[, B]) is the transposed one-hot selection of the leaders, ``wn``
     (n, n_l[, B]) the follower weights (:func:`rhf_opt.references.role_maps`): O(n n_l F B), on
     CPU several times cheaper inside the loop than dots or gathers."""
-    lead = jnp.sum(jnp.expand_dims(select_t, 2) * jnp.expand_dims(x, 1), axis=0)  # (n_l, F[, B])
-    return jnp.sum(jnp.expand_dims(wn, 2) * lead[None], axis=1)
+    return leader_states_and_mix(wn, select_t, x)[1]
+
+
+def leader_states_and_mix(wn, select_t, x):
+    """(the leaders' rows x[leader l] (n_l, F[, B]), :func:`leader_mix`)."""
+    lead = jnp.sum(jnp.expand_dims(select_t, 2) * jnp.expand_dims(x, 1), axis=0)
+    return lead, jnp.sum(jnp.expand_dims(wn, 2) * lead[None], axis=1)
 
 
 def follower_command(p, v, target, kp: float, kv: float, max_accel: float):

@@ -23,13 +23,6 @@ import jax.numpy as jnp
 from . import dynamics
 
 
-def _mix(wn, select_t, x):
-    """(leader states (n_l, F[, B]), sum_l wn[i, l] x[leader l] (n, F[, B])): dynamics.leader_mix
-    keeping its intermediate."""
-    lead = jnp.sum(jnp.expand_dims(select_t, 2) * jnp.expand_dims(x, 1), axis=0)
-    return lead, jnp.sum(jnp.expand_dims(wn, 2) * lead[None], axis=1)
-
-
 def _outer(a, b):
     """sum_f a[i, f] b[l, f] (n, n_l[, B]) for a (n, F[, B]), b (n_l, F[, B])."""
     return jnp.sum(jnp.expand_dims(a, 1) * jnp.expand_dims(b, 0), axis=2)
@@ -64,7 +57,7 @@ def _forward(dt, p, v, drive, wn, select_t, mask, dist, g):
     d = p.shape[1]
     a_lead, sat_lead = _limited(drive - g.kp_leader * p - g.kv_leader * v, g.max_accel)
     broadcast = jnp.concatenate([p, v, a_lead], axis=1)
-    lead, target = _mix(wn, select_t, broadcast)
+    lead, target = dynamics.leader_states_and_mix(wn, select_t, broadcast)
     tp, tv, ta = target[:, :d], target[:, d : 2 * d], target[:, 2 * d :]
     a_follow, sat_follow = _limited(g.kp_follower * (tp - p) + g.kv_follower * (tv - v) + ta, g.max_accel)
     a = mask * a_lead + (1.0 - mask) * a_follow
@@ -91,10 +84,6 @@ def step(dt: float, p, v, drive, wn, select_t, mask, dist, g):
     Returns (next positions, next velocities, the net acceleration over the step (n, d[, B]),
     the formation error |p_i - sum_l w_il p_l| at the step's start (n[, B]))."""
     return _forward(dt, p, v, drive, wn, select_t, mask, dist, g)[0]
-
-
-def _step_fwd(dt, p, v, drive, wn, select_t, mask, dist, g):
-    return _forward(dt, p, v, drive, wn, select_t, mask, dist, g)
 
 
 def _step_bwd(dt, saved, cotangents):
@@ -145,4 +134,4 @@ def _step_bwd(dt, saved, cotangents):
     return (gp, gv, *rows, None if dist is None else _sum_to(ga, dist), gg)
 
 
-step.defvjp(_step_fwd, _step_bwd)
+step.defvjp(_forward, _step_bwd)
