@@ -11,11 +11,16 @@ It also points JAX's persistent compilation cache at a directory of the user's (
 rollout, its gradient and the batched scorers for the mission's shape, and a rerun on a mission
 of the same shape (another weight, another forest of the same size) loads them instead
 (paper_sim3d: 43 -> 16 s).
+
+And it sets glibc's malloc thresholds (:func:`tune_malloc`): XLA:CPU allocates each call's
+temporaries afresh, aligned, and for such blocks glibc's adaptive threshold never lifts, so a
+3.5 MB block was mapped, page-faulted in and unmapped on every call of a single rollout.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import glob
 import hashlib
 import importlib.util
@@ -37,6 +42,9 @@ HOST_DEVICES = "--xla_force_host_platform_device_count"
 CACHE_ENV = "RHF_OPT_COMPILATION_CACHE"
 #: The cache's size cap; the least recently used entries go first (a mission shape takes ~1.5 MB).
 CACHE_MAX_BYTES = 2 * 1024**3
+#: Environment variable that leaves the C library's allocator alone when ``off``.
+MALLOC_ENV = "RHF_OPT_MALLOC_TUNING"
+_OFF = ("", "0", "off", "no", "false")
 
 
 def xla_knows(option: str) -> bool | None:
@@ -71,7 +79,7 @@ def compilation_cache_dir() -> str | None:
     shared by a cluster's nodes) would crash. Deleting it is always safe: entries are recompiled
     on demand."""
     value = os.environ.get(CACHE_ENV)
-    if value is not None and value.strip().lower() in ("", "0", "off", "no", "false"):
+    if value is not None and value.strip().lower() in _OFF:
         return None
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     root = os.path.expanduser(value) if value is not None else os.path.join(base, "rhf-opt", "jax")
@@ -88,6 +96,32 @@ def _machine() -> str:
     return f"{platform.machine() or 'cpu'}-{hashlib.sha256(features.encode()).hexdigest()[:12]}"
 
 
+def tune_malloc() -> bool:
+    """Make glibc's malloc keep freed blocks of up to 32 MB for reuse; True when it took effect.
+
+    XLA:CPU allocates a call's temporaries (one aligned block per executable) when the call
+    starts and frees them when it ends. glibc serves a block above its mmap threshold (128 kB at
+    first) with a fresh mapping, and lifts the threshold to the size of a freed mapping, but an
+    aligned request asks for more than the freed block's size, so it is mapped again each time:
+    a forward rollout of the bench mission page-faulted its 3.5 MB in on every call (870 faults,
+    about 1 ms of 4.5). With a fixed 32 MB threshold (glibc's largest), a 256 MB trim threshold
+    and a 64 MB top pad, the block stays in the heap between calls (4.5 -> 3.5 ms, alternating
+    processes). The process may keep up to about 300 MB freed but unreturned to the system.
+    Does nothing (False) with another C library or with ``RHF_OPT_MALLOC_TUNING=off``."""
+    if os.environ.get(MALLOC_ENV, "on").strip().lower() in _OFF:
+        return False
+    try:
+        if not os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc"):
+            return False
+        mallopt = ctypes.CDLL(None).mallopt
+    except (AttributeError, OSError, ValueError):  # no confstr name, no glibc, no symbol
+        return False
+    m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3  # <malloc.h>
+    settings = ((m_mmap_threshold, 4 * 1024**2 * ctypes.sizeof(ctypes.c_long)),
+                (m_trim_threshold, 256 * 1024**2), (m_top_pad, 64 * 1024**2))
+    return all([mallopt(option, value) == 1 for option, value in settings])
+
+
 def configure(x64: bool = True) -> None:
     """Set XLA_FLAGS (unless the user already chose a ynn setting, backend options or a host
     device count), JAX's float64 mode and its persistent compilation cache (unless
@@ -98,7 +132,8 @@ def configure(x64: bool = True) -> None:
     evaluation shards its batch over the local devices, and one loop per core measured 1.4-1.6x
     the throughput of one loop whose operations are split over the cores (B = 256 forward and
     gradient, 2 cores); a single rollout runs on the first device as before. GPUs, when JAX
-    uses them, are unaffected."""
+    uses them, are unaffected. It also calls :func:`tune_malloc`."""
+    tune_malloc()
     flags = os.environ.get("XLA_FLAGS", "")
     if "ynn_fusion_type" not in flags:
         flags = f"{flags} {YNN_OFF}".strip()

@@ -388,6 +388,46 @@ def test_a_second_process_loads_its_compilations_from_the_cache_quietly(tmp_path
     (machine,) = os.listdir(tmp_path)
     assert any(f.endswith("-cache") for f in os.listdir(tmp_path / machine))
 
+_ALIGNED_CYCLES = """
+import ctypes, resource, sys
+from rhf_opt import runtime
+print(runtime.tune_malloc())
+libc = ctypes.CDLL(None)
+libc.posix_memalign.argtypes = [ctypes.POINTER(ctypes.c_void_p), ctypes.c_size_t, ctypes.c_size_t]
+libc.free.argtypes = [ctypes.c_void_p]
+size = 4 << 20
+def cycle():  # what XLA:CPU does with a call's temporaries: an aligned block, written, freed
+    p = ctypes.c_void_p()
+    assert libc.posix_memalign(ctypes.byref(p), 4096, size) == 0
+    ctypes.memset(p, 1, size)
+    libc.free(p)
+cycle(); cycle()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    cycle()
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 10 / (size / 4096))
+"""
+
+
+@pytest.mark.skipif(not (hasattr(os, "confstr") and (os.confstr("CS_GNU_LIBC_VERSION") or "").startswith("glibc")),
+                    reason="the malloc tuning is for glibc")
+def test_tuned_malloc_reuses_a_freed_aligned_block_instead_of_faulting_it_in_again():
+    def pages_faulted_per_cycle(setting):
+        env = dict(os.environ, RHF_OPT_MALLOC_TUNING=setting)
+        res = subprocess.run([sys.executable, "-c", _ALIGNED_CYCLES], capture_output=True, text=True, env=env,
+                             timeout=120)
+        assert res.returncode == 0, res.stderr[-3000:]
+        took, share = res.stdout.split()
+        return took, float(share)
+
+    took, tuned = pages_faulted_per_cycle("on")
+    assert took == "True" and tuned < 0.05, (took, tuned)
+    took, untuned = pages_faulted_per_cycle("off")
+    assert took == "False", took
+    # glibc's own adaptive threshold maps such a block afresh each time: every page faults again
+    assert untuned > 0.5, untuned
+
+
 @settings(max_examples=20)
 @given(st.integers(1, 5), st.integers(2, 6), st.integers(0, 2**31 - 1))
 def test_materialize_is_exact_and_stays_a_dot(rows, k, seed):
