@@ -4,7 +4,8 @@ error and 2 m/s^2 wind gusts; prints one JSON line per flight, then one JSON obj
 A flight *failed* when, judged here from its trajectory alone (not by the closed loop's own
 monitor), a drone ended more than ``FAILED_M`` from its planned position, went below the floor,
 or a state became non-finite. An *undetected divergence* is a failed flight whose
-``metrics["diverged"]`` is false: the number that must be 0.
+``metrics["diverged"]`` is false: the number that must be 0. A *recovered* flight left its plan
+on the way (``"diverged"``, as the closed loop reports it) but ended on it.
 
     python scripts/bench_flights.py [--missions A.toml B.toml ...] [--controllers pd osqp ...]
         [--plans DIR] [--steps N] [--iterations I] [--seed S]
@@ -87,6 +88,8 @@ def main() -> None:
         "failed": sum(f["failed"] for f in flights),
         "diverged": sum(f["diverged"] for f in flights),
         "undetected_divergences": sum(f["undetected"] for f in flights),
+        # left the plan on the way (reported as diverged) but ended on it: a fallback brought it back
+        "recovered": sum(f["diverged"] and not f["failed"] for f in flights),
         "with_collisions": sum(f["collisions"] > 0 for f in flights),
         "rti_p95_over_median_max": max(rti) if rti else None,
     }))
