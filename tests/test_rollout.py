@@ -409,8 +409,14 @@ print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 10 / (size
 """
 
 
-@pytest.mark.skipif(not (hasattr(os, "confstr") and (os.confstr("CS_GNU_LIBC_VERSION") or "").startswith("glibc")),
-                    reason="the malloc tuning is for glibc")
+def _on_glibc() -> bool:
+    try:
+        return (os.confstr("CS_GNU_LIBC_VERSION") or "").startswith("glibc")
+    except (AttributeError, ValueError, OSError):  # no confstr (Windows), no such name (macOS, musl)
+        return False
+
+
+@pytest.mark.skipif(not _on_glibc(), reason="the malloc tuning is for glibc")
 def test_tuned_malloc_reuses_a_freed_aligned_block_instead_of_faulting_it_in_again():
     def pages_faulted_per_cycle(setting):
         env = dict(os.environ, RHF_OPT_MALLOC_TUNING=setting)
