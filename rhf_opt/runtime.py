@@ -12,7 +12,7 @@ rollout, its gradient and the batched scorers for the mission's shape, and a rer
 of the same shape (another weight, another forest of the same size) loads them instead
 (paper_sim3d: 43 -> 16 s).
 
-And it sets glibc's malloc thresholds (:func:`tune_malloc`): XLA:CPU allocates each call's
+It also sets glibc's malloc thresholds (:func:`tune_malloc`): XLA:CPU allocates each call's
 temporaries afresh, aligned, and for such blocks glibc's adaptive threshold never lifts, so a
 3.5 MB block was mapped, page-faulted in and unmapped on every call of a single rollout.
 """
@@ -96,6 +96,14 @@ def _machine() -> str:
     return f"{platform.machine() or 'cpu'}-{hashlib.sha256(features.encode()).hexdigest()[:12]}"
 
 
+def on_glibc() -> bool:
+    """Whether this process runs on glibc (False on musl, macOS and Windows)."""
+    try:
+        return (os.confstr("CS_GNU_LIBC_VERSION") or "").startswith("glibc")
+    except (AttributeError, ValueError, OSError):  # no confstr (Windows), no such name (macOS, musl)
+        return False
+
+
 def tune_malloc() -> bool:
     """Make glibc's malloc keep freed blocks of up to 32 MB for reuse; True when it took effect.
 
@@ -108,13 +116,11 @@ def tune_malloc() -> bool:
     and a 64 MB top pad, the block stays in the heap between calls (4.5 -> 3.5 ms, alternating
     processes). The process may keep up to about 300 MB freed but unreturned to the system.
     Does nothing (False) with another C library or with ``RHF_OPT_MALLOC_TUNING=off``."""
-    if os.environ.get(MALLOC_ENV, "on").strip().lower() in _OFF:
+    if os.environ.get(MALLOC_ENV, "on").strip().lower() in _OFF or not on_glibc():
         return False
     try:
-        if not os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc"):
-            return False
         mallopt = ctypes.CDLL(None).mallopt
-    except (AttributeError, OSError, ValueError):  # no confstr name, no glibc, no symbol
+    except (AttributeError, OSError):  # no symbol table to search, no such symbol
         return False
     m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3  # <malloc.h>
     settings = ((m_mmap_threshold, 4 * 1024**2 * ctypes.sizeof(ctypes.c_long)),

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rhf_opt import Formation, viable_role_permutations
+from rhf_opt import Formation, runtime, viable_role_permutations
 from rhf_opt.batch import evaluate_batch, stack
 from rhf_opt.errors import MissionError
 from rhf_opt.flight_metrics import metrics
@@ -340,8 +340,6 @@ def test_missions_that_differ_in_gains_limits_radii_and_weights_share_one_compil
 
 
 def test_the_small_loop_backend_option_is_known_to_this_xla():
-    from rhf_opt import runtime
-
     assert runtime.xla_knows(runtime.SMALL_LOOP.split("=")[0]) is True  # else configure() warns
     assert runtime.xla_knows("xla_cpu_no_such_option_anywhere_" + "x" * 8) is False
 
@@ -358,8 +356,6 @@ def test_configure_splits_the_cpu_into_one_device_per_core():
 
 
 def test_the_compilation_cache_directory_follows_the_environment(monkeypatch, tmp_path):
-    from rhf_opt import runtime
-
     for off in ("off", "0", "", "False"):
         monkeypatch.setenv(runtime.CACHE_ENV, off)
         assert runtime.compilation_cache_dir() is None
@@ -388,6 +384,7 @@ def test_a_second_process_loads_its_compilations_from_the_cache_quietly(tmp_path
     (machine,) = os.listdir(tmp_path)
     assert any(f.endswith("-cache") for f in os.listdir(tmp_path / machine))
 
+
 _ALIGNED_CYCLES = """
 import ctypes, resource, sys
 from rhf_opt import runtime
@@ -409,14 +406,7 @@ print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 10 / (size
 """
 
 
-def _on_glibc() -> bool:
-    try:
-        return (os.confstr("CS_GNU_LIBC_VERSION") or "").startswith("glibc")
-    except (AttributeError, ValueError, OSError):  # no confstr (Windows), no such name (macOS, musl)
-        return False
-
-
-@pytest.mark.skipif(not _on_glibc(), reason="the malloc tuning is for glibc")
+@pytest.mark.skipif(not runtime.on_glibc(), reason="the malloc tuning is for glibc")
 def test_tuned_malloc_reuses_a_freed_aligned_block_instead_of_faulting_it_in_again():
     def pages_faulted_per_cycle(setting):
         env = dict(os.environ, RHF_OPT_MALLOC_TUNING=setting)
