@@ -227,8 +227,8 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
     below = d == 3 and bool(np.any(np.array(pos)[..., -1] < floor))
     # a flight that left its plan failed, even where a fallback brought it back: a drone metres
     # off its place in the formation is what the plan was to prevent
-    diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or final.max(initial=0.0) > FINAL_M
-                    or left_at is not None)
+    ended_off = bool(final.max(initial=0.0) > FINAL_M)
+    diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or ended_off or left_at is not None)
     sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
     met = hard_metrics(sub, plan, traj)
     lead_mask = leader_mask > 0.5
@@ -250,7 +250,7 @@ def simulate(mission: Mission, plan: Plan, controller: str = "osqp", disturbance
         solver_failures=int(failures),
         diverged=diverged,
         left_plan_at_s=left_at,
-        ended_off_plan=bool(final.max(initial=0.0) > FINAL_M),
+        ended_off_plan=ended_off,
         divergences=int(divergences),
         fallbacks=fallbacks,
         final_controller=ctrl.name,
