@@ -64,6 +64,7 @@ import numpy as np  # noqa: E402
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P  # noqa: E402
 
 from rhf_opt import Formation, best_leader_set, dynamics, viable_role_permutations  # noqa: E402
+from rhf_opt.errors import MissionError  # noqa: E402
 from rhf_opt.mission import mission_from_dict  # noqa: E402
 from rhf_opt.objectives import context, objective_terms, total  # noqa: E402
 from rhf_opt.plan import initial_plan, validate_plan  # noqa: E402
@@ -160,13 +161,20 @@ def loss_fn(m, smoothing=None):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repeats (the issue's settings)")
-    parser.add_argument("--steps", type=int, default=4000)
-    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--steps", type=_positive_int, default=4000,
+                        help="time steps of 0.01 s (default 4000); the bench route needs about 3700")
+    parser.add_argument("--batch", type=_positive_int, default=256)
     parser.add_argument("--threads", type=_positive_int, default=None,
                         help="set the process up with runtime.configure(threads=N) (default: one device per core)")
     parser.add_argument("--only", choices=("fwd", "grad", "single"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     steps, batch = args.steps, max(args.batch, 256 if args.quick else args.batch)
+    try:
+        bench_mission(steps)
+    except MissionError as e:  # a horizon too short for the bench route: say so, not a traceback
+        parser.error(f"--steps {steps}: {e}")
+    if args.batch % jax.device_count():  # the batch is split evenly over the devices
+        parser.error(f"--batch {args.batch}: must be a multiple of the {jax.device_count()} local devices")
     repeats = 10 if args.quick else 30
     if args.only == "single":
         m = bench_mission(steps)

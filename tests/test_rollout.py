@@ -1,5 +1,6 @@
 import dataclasses
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -76,6 +77,19 @@ def test_the_rollout_matches_a_per_step_numpy_loop():
     prep = plan_references(m, plan)
     pos, _ = bench.numpy_rollout(m, plan, prep)
     np.testing.assert_allclose(np.asarray(rollout(m, plan).positions), pos, atol=1e-9)
+
+
+def test_the_benchmark_stops_on_bad_arguments_with_a_message_not_a_traceback():
+    bench = ROOT / "scripts" / "bench_rollout.py"
+    cases = [(["--steps", "1000"], "--steps 1000: .*route.speed: the route is 43.5 m long"),
+             (["--threads", "0"], "argument --threads: must be at least 1, got 0")]
+    if len(os.sched_getaffinity(0)) >= 2:  # one device per core: an odd batch cannot be split
+        cases.append((["--batch", "257"], "--batch 257: must be a multiple of the [0-9]+ local devices"))
+    for args, message in cases:
+        res = subprocess.run([sys.executable, str(bench), *args], capture_output=True, text=True, timeout=120)
+        assert res.returncode == 2, (args, res.stderr[-2000:])
+        assert re.search("bench_rollout.py: error: " + message, res.stderr), (args, res.stderr[-2000:])
+        assert "Traceback" not in res.stderr
 
 
 def test_relabelling_keeps_references_continuous(small_mission):
