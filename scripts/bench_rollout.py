@@ -170,23 +170,21 @@ def main() -> None:
     args = parser.parse_args()
     steps, batch = args.steps, max(args.batch, 256 if args.quick else args.batch)
     try:
-        bench_mission(steps)
+        m = bench_mission(steps)
     except MissionError as e:  # a horizon too short for the bench route: say so, not a traceback
         parser.error(f"--steps {steps}: {e}")
-    if args.batch % jax.device_count():  # the batch is split evenly over the devices
-        parser.error(f"--batch {args.batch}: must be a multiple of the {jax.device_count()} local devices")
+    if batch % jax.device_count():  # the batch is split evenly over the devices
+        parser.error(f"--batch {batch}: must be a multiple of the {jax.device_count()} local devices")
     repeats = 10 if args.quick else 30
     if args.only == "single":
-        m = bench_mission(steps)
         fwd, vg = single_rollout_fns(m)
         plan = bench_plan(m)
         inputs = (as_device_plan(plan), _free(plan))
         return print(json.dumps({"jax_fwd_s": median_s(fwd, *inputs, repeats=repeats),
                                  "jax_value_and_grad_s": median_s(vg, *inputs, repeats=repeats)}))
     if args.only:
-        return only(args.steps, args.batch, args.only)
+        return only(m, batch, args.only)
 
-    m = bench_mission(steps)
     plan = bench_plan(m)
     dplan, free = as_device_plan(plan), _free(plan)
     fwd, vg = single_rollout_fns(m)
@@ -304,8 +302,7 @@ def _in_subprocess(steps, batch, mode, extra=()):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def only(steps, batch, mode):
-    m = bench_mission(steps)
+def only(m, batch, mode):
     objective, keys, errors = batched_objective(m, bench_plan(m), batch)
     fn = jax.jit(objective if mode == "fwd" else jax.grad(objective))
     seconds = median_s(fn, keys, errors, repeats=2)
