@@ -79,17 +79,18 @@ def test_the_rollout_matches_a_per_step_numpy_loop():
     np.testing.assert_allclose(np.asarray(rollout(m, plan).positions), pos, atol=1e-9)
 
 
-def test_the_benchmark_stops_on_bad_arguments_with_a_message_not_a_traceback():
-    bench = ROOT / "scripts" / "bench_rollout.py"
+def test_the_benchmark_stops_on_bad_arguments_with_a_message_not_a_traceback(monkeypatch, capsys):
+    bench = _bench()
     cases = [(["--steps", "1000"], "--steps 1000: .*route.speed: the route is 43.5 m long"),
              (["--threads", "0"], "argument --threads: must be at least 1, got 0")]
-    if len(os.sched_getaffinity(0)) >= 2:  # one device per core: an odd batch cannot be split
+    if jax.device_count() >= 2:  # the batch is split over the devices: an odd one cannot be
         cases.append((["--batch", "257"], "--batch 257: must be a multiple of the [0-9]+ local devices"))
     for args, message in cases:
-        res = subprocess.run([sys.executable, str(bench), *args], capture_output=True, text=True, timeout=120)
-        assert res.returncode == 2, (args, res.stderr[-2000:])
-        assert re.search("bench_rollout.py: error: " + message, res.stderr), (args, res.stderr[-2000:])
-        assert "Traceback" not in res.stderr
+        monkeypatch.setattr(sys, "argv", ["bench_rollout.py", *args])
+        with pytest.raises(SystemExit) as stopped:
+            bench.main()
+        assert stopped.value.code == 2, args
+        assert re.search("bench_rollout.py: error: " + message, capsys.readouterr().err), args
 
 
 def test_relabelling_keeps_references_continuous(small_mission):
