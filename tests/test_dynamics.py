@@ -1,5 +1,8 @@
 """The one agent model: the rollout and the closed loop fly a plan on the same plant."""
 
+import functools
+
+import jax
 import numpy as np
 from hypothesis import given, strategies as st
 
@@ -99,6 +102,14 @@ def _model_step(dt, p, v, drive, wn, select_t, mask, dist, g):
     return p1, v1, (v1 - v) / dt, dynamics.safe_norm(p - target[:, : p.shape[1]], axis=1)[:, 0]
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _value_and_vjp(step, args, cot):
+    """A step's value at ``args`` and its reverse-mode derivative applied to ``cot``, compiled
+    once per input shape (the examples differ in values)."""
+    out, vjp = jax.vjp(lambda *a: step(0.05, *a), *args)
+    return out, vjp(cot)
+
+
 @given(st.integers(0, 2**31 - 1), st.sampled_from([2, 3]), st.sampled_from([None, "states", "all"]),
        st.booleans(), st.floats(0.05, 20.0))
 def test_the_loop_steps_hand_written_derivative_is_the_models(seed, d, batch, disturbed, scale):
@@ -123,12 +134,10 @@ def test_the_loop_steps_hand_written_derivative_is_the_models(seed, d, batch, di
             jnp.asarray(rng.uniform(size=(n, n_l) + row_tail)), jnp.asarray(rng.uniform(size=(n, 1) + row_tail)),
             normal(n, d, *tail) if disturbed else None,
             AgentParams(*(jnp.asarray(x) for x in rng.uniform([0.5, 0.5, 0.5, 0.5, 0.5, 1.0], [4, 4, 4, 4, 3, 6]))))
-    ours, theirs = (lambda *a: loop_step.step(0.05, *a)), (lambda *a: _model_step(0.05, *a))  # noqa: E731
-    out, vjp = jax.vjp(ours, *args)
-    ref, ref_vjp = jax.vjp(theirs, *args)
+    cot = tuple(normal(*x.shape) for x in jax.eval_shape(functools.partial(_model_step, 0.05), *args))
+    (out, grads), (ref, ref_grads) = (_value_and_vjp(step, args, cot) for step in (loop_step.step, _model_step))
     for a, b in zip(out, ref):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * scale)
-    cot = tuple(normal(*x.shape) for x in ref)
-    for a, b in zip(jax.tree_util.tree_leaves(vjp(cot)), jax.tree_util.tree_leaves(ref_vjp(cot))):
+    for a, b in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(ref_grads)):
         assert a.shape == b.shape
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10 * max(1.0, float(jnp.abs(b).max())))
