@@ -77,6 +77,7 @@ def test_blend_times_are_differentiable_and_change_the_blend():
     # a relabelling that does not match the turn (180 degrees): its blend is timed
     base = as_device_plan(initial_plan(m, switch_times=[5.0], perms=[list(range(m.n)), _rotation_perm(m, 180.0)]))
 
+    @jax.jit
     def spread(blend):
         traj = run(ctx.cfg, ctx.scene, dataclasses.replace(base, transitions=blend))
         ref = traj.references
@@ -84,7 +85,7 @@ def test_blend_times_are_differentiable_and_change_the_blend():
         return jnp.std(lengths)
 
     blend = jnp.array([6.0])
-    g = jax.grad(spread)(blend)
+    g = jax.jit(jax.grad(spread))(blend)
     h = 1e-5
     fd = (spread(blend + h) - spread(blend - h)) / (2 * h)
     np.testing.assert_allclose(g, fd, rtol=1e-4)
