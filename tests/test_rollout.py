@@ -172,8 +172,9 @@ def test_smoothed_switches_converge_to_the_hard_ones():
     bench = _bench()
     m = bench.bench_mission(4000)
     ctx, plan = context(m), as_device_plan(bench.bench_plan(m))
-    hard = run(ctx.cfg, ctx.scene, plan, None).positions
-    gaps = [float(jnp.abs(run(ctx.cfg, ctx.scene, plan, tau).positions - hard).max()) for tau in (0.1, 0.03, 0.01)]
+    hard = jax.jit(lambda p: run(ctx.cfg, ctx.scene, p, None).positions)(plan)
+    smoothed = jax.jit(lambda p, tau: run(ctx.cfg, ctx.scene, p, tau).positions)  # one compilation for every width
+    gaps = [float(jnp.abs(smoothed(plan, tau) - hard).max()) for tau in (0.1, 0.03, 0.01)]
     assert gaps[1] < 0.5 * gaps[0] and gaps[2] < 0.5 * gaps[1], gaps
     assert gaps[2] < 2.0 * 0.01, gaps  # under 2 m per second of blend width
 
