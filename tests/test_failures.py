@@ -112,12 +112,16 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
     t_detect = jnp.asarray([detection_time(m, f) for f in fails])
     got = evaluator(m)(stacked, errors, gusts, alive, listening, t_fail, t_detect)
     ctx, w = context(m), dict(m.weights)
-    trajs = run_batch(ctx.cfg, ctx.scene, stacked, True, None, errors, gusts, events=Events(alive, listening))
+    trajs = jax.jit(lambda pl, e, g, al, li: run_batch(ctx.cfg, ctx.scene, pl, True, None, e, g, events=Events(al, li)))(
+        stacked, errors, gusts, alive, listening)
+
+    @jax.jit  # compiled once for the three scenarios (op by op it took most of this test's time)
+    def materialized(pl, traj, alive_final, t_fail_, t_detect_):
+        return {**outcome(m, pl, traj, alive_final, t_fail_, t_detect_), "objective": total(w, objective_terms(ctx, w, pl, traj))}
+
     for b in range(3):
-        traj = jax.tree_util.tree_map(lambda x: x[b], trajs)
-        pl = jax.tree_util.tree_map(lambda x: x[b], stacked)
-        ref = outcome(m, pl, traj, alive[b, -1], t_fail[b], t_detect[b])
-        ref["objective"] = total(w, objective_terms(ctx, w, pl, traj))
+        item = jax.tree_util.tree_map(lambda x: x[b], (stacked, trajs))
+        ref = materialized(*item, alive[b, -1], t_fail[b], t_detect[b])
         for k, v in ref.items():
             np.testing.assert_allclose(np.asarray(got[k][b], float), np.asarray(v, float), rtol=1e-12, atol=1e-12, err_msg=k)
     # a mission that differs only in numbers (radius, threshold, a weight, gains) reuses the compilation
