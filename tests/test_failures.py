@@ -1,5 +1,6 @@
 """Failures: survivors' leader sets, inserted reorganizations, events, the closed loop's failures."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -81,8 +82,8 @@ def test_follower_in_dropout_dead_reckons_its_leaders():
     follower = next(i for i in range(m.n) if i not in plan.leaders[0])
     f = Failure("dropout", follower, 5.0, 2.0)
     alive, listening = events_for(m, f)
-    traj = run_rollout(config(m), scene(m), as_device_plan(plan),
-                            events=Events(jnp.asarray(alive), jnp.asarray(listening)))
+    traj = jax.jit(lambda p, ev: run_rollout(config(m), scene(m), p, events=ev))(
+        as_device_plan(plan), Events(jnp.asarray(alive), jnp.asarray(listening)))
     during = (np.asarray(traj.t) >= 5.0) & (np.asarray(traj.t) < 7.0)
     err = np.asarray(traj.formation_error)[during, follower]
     # holding the last heard positions instead leaves it 1.35 m behind
@@ -92,8 +93,6 @@ def test_follower_in_dropout_dead_reckons_its_leaders():
 def test_streamed_scenario_scores_equal_the_materialized_outcome():
     # the Monte Carlo evaluator accumulates outcome and objective inside the loop; the same
     # scenarios rolled out whole and scored by `outcome` and the objective agree
-    import jax
-
     from rhf_opt.failures import detection_time, evaluator, outcome, with_noop_switch
     from rhf_opt.objectives import context, objective_terms, total
     from rhf_opt.scan import run_batch
@@ -117,7 +116,8 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
 
     @jax.jit  # compiled once for the three scenarios (op by op it took most of this test's time)
     def materialized(pl, traj, alive_final, t_fail_, t_detect_):
-        return {**outcome(m, pl, traj, alive_final, t_fail_, t_detect_), "objective": total(w, objective_terms(ctx, w, pl, traj))}
+        ref = outcome(m, pl, traj, alive_final, t_fail_, t_detect_)
+        return {**ref, "objective": total(w, objective_terms(ctx, w, pl, traj))}
 
     for b in range(3):
         item = jax.tree_util.tree_map(lambda x: x[b], (stacked, trajs))
