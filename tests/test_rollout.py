@@ -111,9 +111,10 @@ def test_batch_matches_single(small_mission):
     errors = np.random.default_rng(0).normal(scale=0.05, size=(3, m.n, m.d))
     out = evaluate_batch(m, plan, initial_errors=errors)
     ctx, w = context(m), dict(m.weights)
+    objective = jax.jit(lambda pl, traj: total(w, objective_terms(ctx, w, pl, traj)))
     for b in range(3):
         traj = rollout(m, plan, initial_error=errors[b])
-        j = total(w, objective_terms(ctx, w, as_device_plan(plan), traj))
+        j = objective(as_device_plan(plan), traj)
         np.testing.assert_allclose(out["objective"][b], float(j), rtol=1e-10)
         np.testing.assert_allclose(out["max_formation_error_m"][b], float(traj.formation_error.max()), rtol=1e-10)
     # rotations only: a plan may not relabel by a reflection (its blend would collapse the shape)
