@@ -141,7 +141,8 @@ def test_the_segmented_running_maximum_and_its_derivative(seed, length, segments
         inside = np.flatnonzero((seg == seg[t]) & (np.arange(length) <= t))
         argmax[t] = inside[np.argmax(x[inside])]
         expected[t] = x[argmax[t]]
-    got = maneuver._segmented_running_max(jnp.asarray(x), jnp.asarray(seg))
+    # jitted: one compilation per example's length, not one per operation
+    got = jax.jit(maneuver._segmented_running_max)(jnp.asarray(x), jnp.asarray(seg))
     np.testing.assert_array_equal(np.asarray(got), expected)
-    jac = jax.jacobian(maneuver._segmented_running_max)(jnp.asarray(x), jnp.asarray(seg))
+    jac = jax.jit(jax.jacobian(maneuver._segmented_running_max))(jnp.asarray(x), jnp.asarray(seg))
     np.testing.assert_array_equal(np.asarray(jac), np.eye(length)[argmax])
