@@ -22,7 +22,7 @@ def test_pair_distances_are_every_pair_once_on_numpy_and_jax(seed, n, d):
     brute = [[np.linalg.norm(p[t, i] - p[t, j]) for i, j in itertools.combinations(range(n), 2)] for t in range(4)]
     np.testing.assert_allclose(got, brute, rtol=1e-12)
     assert isinstance(got, np.ndarray)
-    np.testing.assert_allclose(measures.pair_distances(jnp.asarray(p)), got, rtol=1e-12)
+    np.testing.assert_allclose(jax.jit(measures.pair_distances)(jnp.asarray(p)), got, rtol=1e-12)
 
 
 def test_smooth_distances_have_a_finite_gradient_where_points_meet():
@@ -98,7 +98,7 @@ def test_barycentric_weights_reproduce_the_points_and_are_affine_invariant(seed,
     moved = barycentric_weights(scale * anchors @ a.T + b, scale * points @ a.T + b)
     np.testing.assert_allclose(moved @ (scale * anchors @ a.T + b), scale * points @ a.T + b,
                                atol=1e-8 * scale * (1 + np.abs(points).max()))
-    np.testing.assert_allclose(barycentric_weights(jnp.asarray(anchors), jnp.asarray(points)), w, atol=1e-10)
+    np.testing.assert_allclose(jax.jit(barycentric_weights)(jnp.asarray(anchors), jnp.asarray(points)), w, atol=1e-10)
 
 
 def test_det_omega_ff_is_one_for_the_power_centric_stress():
