@@ -178,6 +178,7 @@ def test_bad_kind_and_leaders(zhao):
 
 @given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.integers(1, 9))
 def test_the_unrolled_spd_solve_and_least_squares_match_lapack(seed, c, extra):
+    import jax
     import jax.numpy as jnp
 
     from rhf_opt.spd_solve import least_squares, spd_solve
@@ -186,6 +187,8 @@ def test_the_unrolled_spd_solve_and_least_squares_match_lapack(seed, c, extra):
     a = rng.normal(size=(3, c + extra, c))  # a batch of tall, full-column-rank matrices
     b = rng.normal(size=(3, c + extra, 2))
     g = np.swapaxes(a, 1, 2) @ a
-    np.testing.assert_allclose(spd_solve(jnp.asarray(g), jnp.asarray(b[:, :c])), np.linalg.solve(g, b[:, :c]),
+    # jitted: one compilation per example's shapes, not one per operation of the unrolled solve
+    np.testing.assert_allclose(jax.jit(spd_solve)(jnp.asarray(g), jnp.asarray(b[:, :c])), np.linalg.solve(g, b[:, :c]),
                                rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(least_squares(jnp.asarray(a), jnp.asarray(b)), np.linalg.pinv(a) @ b, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(jax.jit(least_squares)(jnp.asarray(a), jnp.asarray(b)), np.linalg.pinv(a) @ b,
+                               rtol=1e-8, atol=1e-10)
