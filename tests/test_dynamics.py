@@ -42,7 +42,6 @@ def test_the_smooth_limits_closed_form_derivative_is_the_chain_rules(scale, seed
     # saturate's JAX path carries its derivative in closed form (fewer kernels in the loop's
     # backward pass): it must equal autodiff of the plain formula, in the vectors and the limit,
     # forward and reverse, from far below the limit to far above it
-    import jax
     import jax.numpy as jnp
 
     def plain(x, limit):
@@ -117,7 +116,6 @@ def test_the_loop_steps_hand_written_derivative_is_the_models(seed, d, batch, di
     # and its derivative in every input (states, the slab row, the disturbance, gains and limits)
     # must be the model's, one rollout or a batch-last one, inputs broadcast or not, below and
     # far above the limits
-    import jax
     import jax.numpy as jnp
 
     from rhf_opt import loop_step
