@@ -176,20 +176,16 @@ def main() -> None:
     if batch % jax.device_count():  # the batch is split evenly over the devices
         parser.error(f"--batch {batch}: must be a multiple of the {jax.device_count()} local devices")
     repeats = 10 if args.quick else 30
-    if args.only == "single":
-        fwd, vg = single_rollout_fns(m)
-        plan = bench_plan(m)
-        inputs = (as_device_plan(plan), _free(plan))
-        return print(json.dumps({"jax_fwd_s": median_s(fwd, *inputs, repeats=repeats),
-                                 "jax_value_and_grad_s": median_s(vg, *inputs, repeats=repeats)}))
-    if args.only:
+    if args.only in ("fwd", "grad"):
         return only(m, batch, args.only)
 
     plan = bench_plan(m)
     dplan, free = as_device_plan(plan), _free(plan)
-    fwd, vg = single_rollout_fns(m)
+    fwd, vg = jax.jit(loss_fn(m)), jax.jit(jax.value_and_grad(loss_fn(m, smoothing=0.1), argnums=1))
     jax_fwd = median_s(fwd, dplan, free, repeats=repeats)
     jax_vg = median_s(vg, dplan, free, repeats=repeats)
+    if args.only == "single":  # the one-thread child
+        return print(json.dumps({"jax_fwd_s": jax_fwd, "jax_value_and_grad_s": jax_vg}))
     one_thread = _in_subprocess(steps, batch, "single", ["--threads", "1"] + (["--quick"] if args.quick else []))
 
     cfg, sc = config(m), scene(m)
@@ -258,12 +254,6 @@ def main() -> None:
         "one_thread_jax_value_and_grad_s": one_thread["jax_value_and_grad_s"],
     }
     print(json.dumps(out))
-
-
-def single_rollout_fns(m):
-    """The jitted forward (rollout and objective) and value and gradient (smoothed switches) that
-    ``jax_fwd_s`` and ``jax_value_and_grad_s`` time, as functions of (device plan, free part)."""
-    return jax.jit(loss_fn(m)), jax.jit(jax.value_and_grad(loss_fn(m, smoothing=0.1), argnums=1))
 
 
 def batched_objective(m, plan, batch):
