@@ -1,79 +1,90 @@
 """rhf-opt: multi-drone affine formations with hierarchical reorganization.
 
 Public API (NumPy in, NumPy out, 0-based agent indices; bad input raises
-:class:`FormationError` or :class:`MissionError`, both ``ValueError`` subclasses):
+:class:`FormationError` or :class:`MissionError`, both ``ValueError`` subclasses, or a
+``TypeError`` naming the argument):
 
-Geometry and stress (paper Sections III-IV, MODEL.md sections 1-3)
+Geometry and stress (:mod:`rhf_opt.geometry`; docs/design.md sections 1-3)
     affinely_spans, fit_affine, in_affine_image, heading_aligned, stress_matrix, follower_map,
     stability_margin, power_centric_edges, viable_leader_sets, best_leader_set,
-    viable_role_permutations, reexpress, Formation, named_shape, regular_polygon
-Missions, plans and rollouts (MODEL.md sections 3-5)
-    load_mission, mission_from_dict, Mission, Plan, initial_plan, rollout, Trajectory, metrics,
-    evaluate_batch, Environment, random_forest
-Optimization, safety, closed loop, resilience
-    optimize, solve, Result, violations, random_mission, simulate, Disturbance, montecarlo, Failure
-Leaving the house: real drones, an independent simulator, many machines
-    export_crazyswarm2, validate, sweep, load_sweep, SweepSpec
+    viable_role_permutations, reexpress, Formation, named_shape, regular_polygon, SHAPES
+Missions and plans (:mod:`rhf_opt.mission`, :mod:`rhf_opt.plan`)
+    load_mission, mission_from_dict, Mission, Environment, random_forest, random_mission,
+    Disturbance, Failure, Plan, initial_plan
+Rollouts and scores (:mod:`rhf_opt.simulation`, :mod:`rhf_opt.score`)
+    rollout, Trajectory, metrics, violations, evaluate_batch
+Planning (:mod:`rhf_opt.planning`)
+    optimize, solve, Options, Result
+Flying it (:mod:`rhf_opt.flight`, :mod:`rhf_opt.interop`)
+    simulate, montecarlo, sweep, load_sweep, SweepSpec, export_crazyswarm2, validate
 
-Every module is named apart from the functions exported here, so no function shadows its module:
-``scan`` (``rollout``), ``flight_metrics`` (``metrics``), ``optimizer`` (``optimize``, ``solve``),
-``closed_loop`` (``simulate``), ``monte_carlo`` (``montecarlo``), ``sweeps`` (``sweep``),
-``flight_validation`` (``validate``), ``export`` (``export_crazyswarm2``).
+Importing the package loads nothing heavy and changes no process state: each name is imported
+from its subpackage on first use. Call :func:`rhf_opt.runtime.configure` first (before JAX is
+imported) for the command line's set-up: float64, XLA's CPU options, the compilation cache.
 """
 
-import os
+from __future__ import annotations
+
+import importlib
 from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING
 
-# XLA:CPU logs an error for every executable loaded from the persistent compilation cache that
-# runtime.configure() turns on: its tuning pseudo-features (+prefer-no-gather and the like) are not
-# among the host CPU's features (the same machine; the cache is kept per CPU type). The level is
-# read once, when jaxlib loads, so it is set here, before JAX is imported; a user's setting wins
-# (TF_CPP_MIN_LOG_LEVEL=0 shows XLA's C++ log again).
-os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
-
-from .affine import affinely_spans, fit_affine, heading_aligned, in_affine_image
-from .batch import evaluate_batch
-from .environment import Environment, random_forest
 from .errors import FormationError, MissionError
-from .export import export_crazyswarm2
-from .flight_validation import validate
-from .formation import Formation
-from .flight_metrics import metrics
-from .mission import Mission, load_mission, mission_from_dict
-from .constraints import violations
-from .optimizer import Result, optimize, solve
-from .random_missions import random_mission
-from .plan import Plan, initial_plan
-from .failures import Failure
-from .monte_carlo import montecarlo
-from .scan import rollout
-from .trajectory import Trajectory
-from .shapes import SHAPES, named_shape, regular_polygon
-from .disturbance import Disturbance
-from .closed_loop import simulate
-from .stress import follower_map, stability_margin, stress_matrix
-from .sweeps import SweepSpec, load_sweep, sweep
-from .topology import (
-    best_leader_set,
-    power_centric_edges,
-    reexpress,
-    viable_leader_sets,
-    viable_role_permutations,
-)
 
 try:
     __version__ = version("rhf-opt")
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0+unknown"
 
+#: Each public name and the subpackage it lives in.
+_EXPORTS = {
+    "geometry": (
+        "SHAPES",
+        "Formation",
+        "affinely_spans",
+        "best_leader_set",
+        "fit_affine",
+        "follower_map",
+        "heading_aligned",
+        "in_affine_image",
+        "named_shape",
+        "power_centric_edges",
+        "reexpress",
+        "regular_polygon",
+        "stability_margin",
+        "stress_matrix",
+        "viable_leader_sets",
+        "viable_role_permutations",
+    ),
+    "mission": (
+        "Disturbance",
+        "Environment",
+        "Failure",
+        "Mission",
+        "load_mission",
+        "mission_from_dict",
+        "random_forest",
+        "random_mission",
+    ),
+    "plan": ("Plan", "initial_plan"),
+    "simulation": ("Trajectory", "rollout"),
+    "score": ("evaluate_batch", "metrics", "violations"),
+    "planning": ("Options", "Result", "optimize", "solve"),
+    "flight": ("SweepSpec", "load_sweep", "montecarlo", "simulate", "sweep"),
+    "interop": ("export_crazyswarm2", "validate"),
+}
+_HOME = {name: package for package, names in _EXPORTS.items() for name in names}
+
 __all__ = [
+    "FormationError",
+    "MissionError",
+    "__version__",
     "Disturbance",
     "Environment",
     "Failure",
     "Formation",
-    "FormationError",
     "Mission",
-    "MissionError",
+    "Options",
     "Plan",
     "Result",
     "SHAPES",
@@ -95,9 +106,9 @@ __all__ = [
     "montecarlo",
     "named_shape",
     "optimize",
-    "random_mission",
     "power_centric_edges",
     "random_forest",
+    "random_mission",
     "reexpress",
     "regular_polygon",
     "rollout",
@@ -106,8 +117,58 @@ __all__ = [
     "stability_margin",
     "stress_matrix",
     "sweep",
-    "viable_leader_sets",
     "validate",
-    "violations",
+    "viable_leader_sets",
     "viable_role_permutations",
+    "violations",
 ]
+
+
+def __getattr__(name: str):
+    if name in _HOME or name in _EXPORTS or name in ("cli", "runtime"):
+        module = importlib.import_module(f".{_HOME.get(name, name)}", __name__)
+        value = getattr(module, name) if name in _HOME else module
+        globals()[name] = value  # later lookups skip this function
+        return value
+    raise AttributeError(f"module 'rhf_opt' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from .flight import SweepSpec, load_sweep, montecarlo, simulate, sweep
+    from .geometry import (
+        SHAPES,
+        Formation,
+        affinely_spans,
+        best_leader_set,
+        fit_affine,
+        follower_map,
+        heading_aligned,
+        in_affine_image,
+        named_shape,
+        power_centric_edges,
+        reexpress,
+        regular_polygon,
+        stability_margin,
+        stress_matrix,
+        viable_leader_sets,
+        viable_role_permutations,
+    )
+    from .interop import export_crazyswarm2, validate
+    from .mission import (
+        Disturbance,
+        Environment,
+        Failure,
+        Mission,
+        load_mission,
+        mission_from_dict,
+        random_forest,
+        random_mission,
+    )
+    from .plan import Plan, initial_plan
+    from .planning import Options, Result, optimize, solve
+    from .score import evaluate_batch, metrics, violations
+    from .simulation import Trajectory, rollout

@@ -1,5 +1,5 @@
-"""Process set-up for entry points (the CLI, benchmark scripts); the library itself sets only the
-level of XLA's C++ log (see ``rhf_opt/__init__.py``).
+"""Process set-up for entry points (the CLI, benchmark scripts, sweep workers): importing
+rhf_opt changes nothing; :func:`configure` does it all, and must run before JAX is imported.
 
 XLA's CPU backend maps small broadcast-and-sum reductions to XNNPACK ("ynn") fusions, which on
 the batch-last rollout loop measured about 4x slower than XLA's own loop fusions (2 cores,
@@ -11,6 +11,11 @@ It also points JAX's persistent compilation cache at a directory of the user's (
 rollout, its gradient and the batched scorers for the mission's shape, and a rerun on a mission
 of the same shape (another weight, another forest of the same size) loads them instead
 (paper_sim3d: 43 -> 16 s).
+
+It sets XLA's C++ log level (``TF_CPP_MIN_LOG_LEVEL=3`` unless the user chose one): XLA:CPU logs
+an error for every executable loaded from the cache (its tuning pseudo-features, such as
++prefer-no-gather, are not among the host CPU's features, on the same machine), and the level is
+read once, when jaxlib loads.
 
 It also sets glibc's malloc thresholds (:func:`tune_malloc`): XLA:CPU allocates each call's
 temporaries afresh, aligned, and for such blocks glibc's adaptive threshold never lifts, so a
@@ -30,8 +35,7 @@ import importlib.util
 import mmap
 import os
 import platform
-import signal
-import threading
+import sys
 import warnings
 
 YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
@@ -129,8 +133,11 @@ def tune_malloc() -> bool:
     except (AttributeError, OSError):  # no symbol table to search, no such symbol
         return False
     m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3  # <malloc.h>
-    settings = ((m_mmap_threshold, 4 * 1024**2 * ctypes.sizeof(ctypes.c_long)),
-                (m_trim_threshold, 256 * 1024**2), (m_top_pad, 64 * 1024**2))
+    settings = (
+        (m_mmap_threshold, 4 * 1024**2 * ctypes.sizeof(ctypes.c_long)),
+        (m_trim_threshold, 256 * 1024**2),
+        (m_top_pad, 64 * 1024**2),
+    )
     return all([mallopt(option, value) == 1 for option, value in settings])
 
 
@@ -158,9 +165,16 @@ def configure(x64: bool = True, threads: int | None = None) -> None:
     measured slower with it (paper_sim3d 13.0 -> 14.7 s), so the CLI keeps the default.
     Raises ValueError when ``threads`` is not a positive integer or disagrees with a device
     count or ``NPROC`` the user already set. Like the flags, it takes effect only before JAX
-    creates its CPU client."""
+    creates its CPU client, and the log level only before JAX is imported."""
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise ValueError(f"configure: threads must be a positive integer or None, got {threads!r}")
+    if "jaxlib" in sys.modules and "TF_CPP_MIN_LOG_LEVEL" not in os.environ:
+        warnings.warn(
+            "rhf_opt.runtime.configure() runs after JAX was imported: XLA's flags and log level may "
+            "not take effect (call it first)",
+            stacklevel=2,
+        )
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
     tune_malloc()
     flags = os.environ.get("XLA_FLAGS", "")
     if "ynn_fusion_type" not in flags:
@@ -177,8 +191,11 @@ def configure(x64: bool = True, threads: int | None = None) -> None:
         flags = f"{flags} --xla_backend_extra_options={SMALL_LOOP}"
         option = SMALL_LOOP.split("=")[0]
         if xla_knows(option) is False:
-            warnings.warn(f"this jaxlib's XLA does not know the backend option {option}: the rollout's loop "
-                          "runs one call per operation per step (slower; results unchanged)", stacklevel=2)
+            warnings.warn(
+                f"this jaxlib's XLA does not know the backend option {option}: the rollout's loop "
+                "runs one call per operation per step (slower; results unchanged)",
+                stacklevel=2,
+            )
     os.environ["XLA_FLAGS"] = flags
     import jax
 
@@ -188,8 +205,9 @@ def configure(x64: bool = True, threads: int | None = None) -> None:
         try:
             os.makedirs(cache, exist_ok=True)
         except OSError as e:
-            warnings.warn(f"no compilation cache ({CACHE_ENV} to choose a directory, 'off' for none): {e}",
-                          stacklevel=2)
+            warnings.warn(
+                f"no compilation cache ({CACHE_ENV} to choose a directory, 'off' for none): {e}", stacklevel=2
+            )
             return
         jax.config.update("jax_compilation_cache_dir", cache)
         if importlib.util.find_spec("filelock") is not None:  # JAX's size cap locks the directory with it
@@ -200,41 +218,3 @@ def _flag_value(flags: str, name: str) -> str | None:
     """The value of ``name=value`` in an XLA_FLAGS string (the last one given), or None."""
     values = [f.split("=", 1)[1] for f in flags.split() if f.startswith(f"{name}=")]
     return values[-1] if values else None
-
-
-@contextlib.contextmanager
-def deferred_interrupts():
-    """Hold Ctrl-C (SIGINT) until the block ends; yields a list that records each one held.
-
-    Used around the last evaluation and the writing of results, so that a second Ctrl-C cannot
-    leave a run folder half-written. Outside the main thread (where no handler can be set) it
-    changes nothing.
-    """
-    held: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield held
-        return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
-    try:
-        yield held
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-@contextlib.contextmanager
-def cooperative_interrupts():
-    """Turn Ctrl-C (SIGINT) into a request that long loops poll: yields a function that is True
-    once one arrived. Raising KeyboardInterrupt wherever the signal lands can hit a JAX garbage
-    collection callback, where Python prints the exception and carries on; polling stops the
-    work at the next safe point instead (a fit's iteration, a beam stage). Outside the main
-    thread the returned function is always False."""
-    held: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield lambda: False
-        return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
-    try:
-        yield lambda: bool(held)
-    finally:
-        signal.signal(signal.SIGINT, previous)
-

@@ -41,11 +41,11 @@ def main() -> None:
         f = Formation.create(r, list(range(d + 1)))
         heading = rng.normal(size=d)
         score = f.agent_nominal @ heading
-        out["reorganization_ms"][str(n)] = median_ms(lambda: f.reorganize(score=score), args.repeats)
+        out["reorganization_ms"][str(n)] = median_ms(lambda f=f, score=score: f.reorganize(score=score), args.repeats)
     shapes = {"6": regular_polygon(6, 1.0), "12": regular_polygon(12, 1.0), "12_3d_generic": rng.normal(size=(12, 3))}
     for key, r in shapes.items():
         reps = max(5, args.repeats // 20)
-        out["role_permutations_ms"][key] = median_ms(lambda: viable_role_permutations(r), reps)
+        out["role_permutations_ms"][key] = median_ms(lambda r=r: viable_role_permutations(r), reps)
     out["targets_ms"] = {"reorganization_5": 0.2, "reorganization_100": 10.0, "paper_slowest": 47.0}
     print(json.dumps(out))
 

@@ -27,11 +27,10 @@ from rhf_opt import runtime
 
 runtime.configure()
 
-from rhf_opt.disturbance import Disturbance  # noqa: E402
-from rhf_opt.io import read_plan  # noqa: E402
-from rhf_opt.mission import load_mission  # noqa: E402
-from rhf_opt.optimizer import optimize  # noqa: E402
-from rhf_opt.closed_loop import simulate  # noqa: E402
+from rhf_opt.flight import simulate
+from rhf_opt.interop import read_plan
+from rhf_opt.mission import Disturbance, load_mission
+from rhf_opt.planning import optimize
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLERS = ("pd", "osqp", "casadi_rti", "casadi")
@@ -45,9 +44,12 @@ def judged(mission, traj) -> dict:
     pos, ref = np.asarray(traj.positions), np.asarray(traj.references)
     finite = bool(np.all(np.isfinite(pos)))
     final = float(np.linalg.norm(pos[-1] - ref[-1], axis=-1).max()) if finite else float("inf")
-    below = mission.d == 3 and finite and bool(np.any(pos[..., -1] < mission.environment.bounds[0] - mission.vehicle.radius))
-    return {"final_error_m": final, "below_floor": below,
-            "failed": (not finite) or below or final > FAILED_M}
+    below = (
+        mission.d == 3
+        and finite
+        and bool(np.any(pos[..., -1] < mission.environment.bounds[0] - mission.vehicle.radius))
+    )
+    return {"final_error_m": final, "below_floor": below, "failed": (not finite) or below or final > FAILED_M}
 
 
 def main() -> None:
@@ -66,33 +68,53 @@ def main() -> None:
         if args.plans and saved.exists():
             plan = read_plan(saved, mission)
         else:
-            plan = optimize(mission, "optimized", **({} if args.iterations is None else {"iterations": args.iterations})).plan
+            plan = optimize(
+                mission, "optimized", **({} if args.iterations is None else {"iterations": args.iterations})
+            ).plan
         for condition, dist in CONDITIONS.items():
             for controller in args.controllers:
                 t0 = time.perf_counter()
                 traj, met = simulate(mission, plan, controller, dist, seed=args.seed, steps=args.steps)
                 verdict = judged(mission, traj)
-                row = {"mission": mission.name, "n": mission.n, "controller": controller, "condition": condition,
-                       "diverged": met["diverged"], **verdict, "undetected": verdict["failed"] and not met["diverged"],
-                       "divergences": met["divergences"], "fallbacks": [f"{f['from']}->{f['to']}" for f in met["fallbacks"]],
-                       "final_controller": met["final_controller"], "solver_failures": met["solver_failures"],
-                       "collisions": met["collisions"], "tracking_err_max_m": met["tracking_err_max_m"],
-                       "solver_ms_per_drone_median": met["solver_ms_per_drone_median"],
-                       "solver_ms_per_drone_p95": met["solver_ms_per_drone_p95"], "wall_s": round(time.perf_counter() - t0, 1)}
+                row = {
+                    "mission": mission.name,
+                    "n": mission.n,
+                    "controller": controller,
+                    "condition": condition,
+                    "diverged": met["diverged"],
+                    **verdict,
+                    "undetected": verdict["failed"] and not met["diverged"],
+                    "divergences": met["divergences"],
+                    "fallbacks": [f"{f['from']}->{f['to']}" for f in met["fallbacks"]],
+                    "final_controller": met["final_controller"],
+                    "solver_failures": met["solver_failures"],
+                    "collisions": met["collisions"],
+                    "tracking_err_max_m": met["tracking_err_max_m"],
+                    "solver_ms_per_drone_median": met["solver_ms_per_drone_median"],
+                    "solver_ms_per_drone_p95": met["solver_ms_per_drone_p95"],
+                    "wall_s": round(time.perf_counter() - t0, 1),
+                }
                 flights.append(row)
                 print(json.dumps(row), flush=True)
-    rti = [f["solver_ms_per_drone_p95"] / f["solver_ms_per_drone_median"] for f in flights
-           if f["controller"] == "casadi_rti" and f["final_controller"] == "casadi_rti"]
-    print(json.dumps({
-        "flights": len(flights),
-        "failed": sum(f["failed"] for f in flights),
-        "diverged": sum(f["diverged"] for f in flights),
-        "undetected_divergences": sum(f["undetected"] for f in flights),
-        # left the plan on the way (reported as diverged) but ended on it: a fallback brought it back
-        "recovered": sum(f["diverged"] and not f["failed"] for f in flights),
-        "with_collisions": sum(f["collisions"] > 0 for f in flights),
-        "rti_p95_over_median_max": max(rti) if rti else None,
-    }))
+    rti = [
+        f["solver_ms_per_drone_p95"] / f["solver_ms_per_drone_median"]
+        for f in flights
+        if f["controller"] == "casadi_rti" and f["final_controller"] == "casadi_rti"
+    ]
+    print(
+        json.dumps(
+            {
+                "flights": len(flights),
+                "failed": sum(f["failed"] for f in flights),
+                "diverged": sum(f["diverged"] for f in flights),
+                "undetected_divergences": sum(f["undetected"] for f in flights),
+                # left the plan on the way (reported as diverged) but ended on it: a fallback brought it back
+                "recovered": sum(f["diverged"] and not f["failed"] for f in flights),
+                "with_collisions": sum(f["collisions"] > 0 for f in flights),
+                "rti_p95_over_median_max": max(rti) if rti else None,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

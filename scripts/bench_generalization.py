@@ -3,7 +3,7 @@
     python scripts/bench_generalization.py [--missions N] [--seed S] [--iterations I]
                                            [--save DIR] [--load DIR]
 
-Missions come from :func:`rhf_opt.random_missions.random_mission` (seeds S, S+1, ...; 2D and 3D,
+Missions come from :func:`rhf_opt.random_mission` (seeds S, S+1, ...; 2D and 3D,
 4-20 drones, named and custom shapes, 2-6 turns of 20-150 degrees, gates and forests), or from
 the TOML files in ``--load DIR`` (e.g. a folder written by ``--save``, to replay). One JSON line
 per mission goes to stderr; the last line on stdout is the summary:
@@ -31,9 +31,8 @@ from rhf_opt import runtime
 
 runtime.configure()
 
-from rhf_opt.mission import load_mission, mission_from_dict  # noqa: E402
-from rhf_opt.optimizer import solve  # noqa: E402
-from rhf_opt.random_missions import random_mission, to_toml  # noqa: E402
+from rhf_opt.mission import load_mission, mission_from_dict, random_mission, to_toml
+from rhf_opt.planning import solve
 
 
 def _missions(args):
@@ -64,13 +63,17 @@ def main() -> None:
         res = solve(mission, **kw)
         fixed, heur, opt = (res[k].metrics for k in ("fixed", "heuristic", "optimized"))
         row = {
-            "mission": mission.name, "n": mission.n, "d": mission.d, "turns": len(mission.waypoints) - 2,
+            "mission": mission.name,
+            "n": mission.n,
+            "d": mission.d,
+            "turns": len(mission.waypoints) - 2,
             "obstacles": len(mission.obstacle_names),
             "objective": {k: res[k].metrics["objective"] for k in res},
             "feasible": {k: res[k].metrics["feasible"] for k in res},
             "spread": {k: res[k].metrics["path_length_spread_m"] for k in res},
             "not_worse": opt["objective"] <= min(fixed["objective"], heur["objective"]) + 1e-12,
-            "optimize_s": round(opt["wall_time_s"], 2), "start": opt["start"],
+            "optimize_s": round(opt["wall_time_s"], 2),
+            "start": opt["start"],
             "violations": opt["violations"][:3],
         }
         rows.append(row)
@@ -85,7 +88,9 @@ def main() -> None:
         "optimized_not_worse": sum(r["not_worse"] for r in rows),
         "optimized_infeasible": sum(not r["feasible"]["optimized"] for r in rows),
         "baseline_feasible": sum(r["feasible"]["fixed"] for r in rows),
-        "optimized_infeasible_where_fixed_feasible": sum(r["feasible"]["fixed"] and not r["feasible"]["optimized"] for r in rows),
+        "optimized_infeasible_where_fixed_feasible": sum(
+            r["feasible"]["fixed"] and not r["feasible"]["optimized"] for r in rows
+        ),
         "median_objective_ratio_vs_fixed": float(np.median(ratio)) if ratio else None,
         "median_spread_ratio_vs_fixed": float(np.median(spread)) if spread else None,
         "median_optimize_s": float(np.median(times)) if times else None,

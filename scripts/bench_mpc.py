@@ -18,10 +18,10 @@ from rhf_opt import runtime
 
 runtime.configure()
 
-from rhf_opt.io import read_plan  # noqa: E402
-from rhf_opt.mission import load_mission  # noqa: E402
-from rhf_opt.optimizer import optimize  # noqa: E402
-from rhf_opt.closed_loop import simulate  # noqa: E402
+from rhf_opt.flight import simulate
+from rhf_opt.interop import read_plan
+from rhf_opt.mission import load_mission
+from rhf_opt.planning import optimize
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -33,7 +33,11 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=20)
     args = parser.parse_args()
     mission = load_mission(ROOT / "problems" / "paper_sim3d.toml")
-    plan = read_plan(args.plan, mission) if args.plan else optimize(mission, "optimized", iterations=30 if args.quick else 100).plan
+    plan = (
+        read_plan(args.plan, mission)
+        if args.plan
+        else optimize(mission, "optimized", iterations=30 if args.quick else 100).plan
+    )
     casadi_steps = 300 if args.quick else None
     runs = {}
     for name in ("osqp", "casadi", "casadi_rti"):
@@ -50,7 +54,8 @@ def main() -> None:
         "casadi_ms_per_drone_p95": runs["casadi"]["solver_ms_per_drone_p95"],
         "casadi_rti_ms_per_drone_median": runs["casadi_rti"]["solver_ms_per_drone_median"],
         "casadi_rti_ms_per_drone_p95": runs["casadi_rti"]["solver_ms_per_drone_p95"],
-        "casadi_rti_p95_over_median": runs["casadi_rti"]["solver_ms_per_drone_p95"] / runs["casadi_rti"]["solver_ms_per_drone_median"],
+        "casadi_rti_p95_over_median": runs["casadi_rti"]["solver_ms_per_drone_p95"]
+        / runs["casadi_rti"]["solver_ms_per_drone_median"],
         "tracking_err_mean_m": o["tracking_err_mean_m"],
         "tracking_err_max_m": o["tracking_err_max_m"],
         "formation_err_mean_m": o["formation_err_mean_m"],

@@ -6,12 +6,13 @@ symmetry), the follower law, and a forest of cylinders entering the objective:
 * ``jax_fwd_s``: the jit-compiled rollout and its full objective (float64), median of repeats.
 * ``jax_value_and_grad_s``: objective and its gradient with respect to the shape keyframes,
   waypoint times and switch times, with smoothed switches (float64).
-* ``numpy_fwd_s``: a plain NumPy loop over the steps of the same model (``rhf_opt.dynamics``
-  on NumPy arrays, the follower map from the NumPy stress code) plus the same objective terms. It integrates the references that rhf_opt computes once, and
+* ``numpy_fwd_s``: a plain NumPy loop over the steps of the same model
+  (``rhf_opt.simulation.dynamics`` on NumPy arrays, the follower map from the NumPy stress code)
+  plus the same objective terms. It integrates the references that rhf_opt computes once, and
   their cost is not counted: the speedup is conservative. The two trajectories are compared.
 * ``vmap_*``: many perturbed missions (initial errors) in one batch-last call, float32
   (``evaluate_batch``'s dtype option), forward and gradient of the summed objective, scored
-  inside the loop (``batch.scored_batch``: no trajectories stored), the batch sharded over the
+  inside the loop (``rhf_opt.score.batch_scores``: no trajectories stored), the batch sharded over the
   local devices (``runtime.configure`` makes one per core) as ``evaluate_batch`` does.
 * ``batch_4096_*``: the same for 4096 missions, each call in a fresh process after its
   compilation: seconds and the process's peak resident memory (``ru_maxrss``).
@@ -58,20 +59,19 @@ def _positive_int(text: str) -> int:
 
 runtime.configure(threads=_threads_arg())
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P  # noqa: E402
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
-from rhf_opt import Formation, best_leader_set, dynamics, viable_role_permutations  # noqa: E402
-from rhf_opt.errors import MissionError  # noqa: E402
-from rhf_opt.mission import mission_from_dict  # noqa: E402
-from rhf_opt.objectives import context, objective_terms, total  # noqa: E402
-from rhf_opt.plan import initial_plan, validate_plan  # noqa: E402
-from rhf_opt.batch import scored_batch  # noqa: E402
-from rhf_opt.references import prepare  # noqa: E402
-from rhf_opt.scan import run  # noqa: E402
-from rhf_opt.scene import as_device_plan, config, scene  # noqa: E402
+from rhf_opt import Formation, best_leader_set, viable_role_permutations
+from rhf_opt.errors import MissionError
+from rhf_opt.mission import config, mission_from_dict, scene
+from rhf_opt.plan import as_arrays, check_plan, initial_plan, references
+from rhf_opt.score import batch_scores, context, objective_terms, total
+from rhf_opt.score import objective as weighted_terms
+from rhf_opt.simulation import dynamics, run_rollout
 
 
 def bench_mission(steps: int, nominal=None, n_leaders=3):
@@ -94,12 +94,16 @@ def bench_plan(m):
     if m.n == 5:
         perms = viable_role_permutations(m.nominal)
         # a relabelling by the rotation symmetry at the second turn (a reflection is refused)
-        return validate_plan(m, initial_plan(m, leaders=[[0, 1, 4], [1, 2, 3], [0, 2, 3], [2, 3, 4]],
-                                             perms=[perms[0], perms[0], perms[3], perms[3]]))
+        return check_plan(
+            m,
+            initial_plan(
+                m, leaders=[[0, 1, 4], [1, 2, 3], [0, 2, 3], [2, 3, 4]], perms=[perms[0], perms[0], perms[3], perms[3]]
+            ),
+        )
     # the scaling shapes: three leaders far apart (a well-conditioned follower map), in each of
     # the four segments
     lead = list(best_leader_set(m.nominal, 3, np.linalg.norm(m.nominal - m.nominal.mean(0), axis=1)))
-    return validate_plan(m, initial_plan(m, leaders=[lead] * 4, perms=[list(range(m.n))] * 4))
+    return check_plan(m, initial_plan(m, leaders=[lead] * 4, perms=[list(range(m.n))] * 4))
 
 
 def median_s(fn, *args, repeats=10):
@@ -114,7 +118,7 @@ def median_s(fn, *args, repeats=10):
 
 def numpy_rollout(m, plan, prep):
     """The model as a plain per-step NumPy loop: the agent model's functions
-    (``rhf_opt.dynamics``) on NumPy arrays, follower maps from the NumPy stress code."""
+    (``rhf_opt.simulation.dynamics``) on NumPy arrays, follower maps from the NumPy stress code."""
     g, veh, dt = m.gains, m.vehicle, m.dt
     segs = []
     for lead, perm in zip(plan.leaders, plan.perms):
@@ -139,7 +143,8 @@ def numpy_rollout(m, plan, prep):
     iu = np.triu_indices(m.n, 1)
     pair = np.linalg.norm(pos[:: max(1, m.steps // 400), iu[0]] - pos[:: max(1, m.steps // 400), iu[1]], axis=-1)
     objective = (
-        (lengths.max() - lengths.min()) + lengths.std()
+        (lengths.max() - lengths.min())
+        + lengths.std()
         + 100 * np.mean(np.maximum(0.1 - gap, 0) ** 2)
         + 100 * np.mean(np.maximum(2 * veh.radius + 0.1 - pair, 0) ** 2)
     )
@@ -152,7 +157,7 @@ def loss_fn(m, smoothing=None):
 
     def loss(plan, free):
         plan = dataclasses.replace(plan, shape_keys=free[0], waypoint_times=free[1], switch_times=free[2])
-        traj = run(ctx.cfg, ctx.scene, plan, smoothing)
+        traj = run_rollout(ctx.cfg, ctx.scene, plan, smoothing)
         return total(w, objective_terms(ctx, w, plan, traj))
 
     return loss
@@ -161,11 +166,19 @@ def loss_fn(m, smoothing=None):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repeats (the issue's settings)")
-    parser.add_argument("--steps", type=_positive_int, default=4000,
-                        help="time steps of 0.01 s (default 4000); the bench route needs about 3700")
+    parser.add_argument(
+        "--steps",
+        type=_positive_int,
+        default=4000,
+        help="time steps of 0.01 s (default 4000); the bench route needs about 3700",
+    )
     parser.add_argument("--batch", type=_positive_int, default=256)
-    parser.add_argument("--threads", type=_positive_int, default=None,
-                        help="set the process up with runtime.configure(threads=N) (default: one device per core)")
+    parser.add_argument(
+        "--threads",
+        type=_positive_int,
+        default=None,
+        help="set the process up with runtime.configure(threads=N) (default: one device per core)",
+    )
     parser.add_argument("--only", choices=("fwd", "grad", "single"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     steps, batch = args.steps, max(args.batch, 256 if args.quick else args.batch)
@@ -180,7 +193,7 @@ def main() -> None:
         return only(m, batch, args.only)
 
     plan = bench_plan(m)
-    dplan, free = as_device_plan(plan), _free(plan)
+    dplan, free = as_arrays(plan), _free(plan)
     fwd, vg = jax.jit(loss_fn(m)), jax.jit(jax.value_and_grad(loss_fn(m, smoothing=0.1), argnums=1))
     jax_fwd = median_s(fwd, dplan, free, repeats=repeats)
     jax_vg = median_s(vg, dplan, free, repeats=repeats)
@@ -189,11 +202,11 @@ def main() -> None:
     one_thread = _in_subprocess(steps, batch, "single", ["--threads", "1"] + (["--quick"] if args.quick else []))
 
     cfg, sc = config(m), scene(m)
-    prep = jax.jit(lambda p: prepare(cfg, sc, p))(dplan)
+    prep = jax.jit(lambda p: references(cfg, sc, p))(dplan)
     t = time.perf_counter()
     np_pos, np_obj = numpy_rollout(m, plan, prep)
     numpy_fwd = time.perf_counter() - t
-    traj = jax.jit(lambda p: run(cfg, sc, p))(dplan)
+    traj = jax.jit(lambda p: run_rollout(cfg, sc, p))(dplan)
     traj_gap = float(np.abs(np.asarray(traj.positions) - np_pos).max())
 
     # gradient against central differences (float64, smoothed switches). Waypoint times are
@@ -212,7 +225,7 @@ def main() -> None:
         fd = float((loss(dplan, plus) - loss(dplan, minus)) / (2 * h))
         rel.append(abs(float(grads[part][idx]) - fd) / max(abs(fd), 1e-9))
 
-    # batched: many perturbed missions, float32, streamed scoring (batch.scored_batch)
+    # batched: many perturbed missions, float32, streamed scoring (rhf_opt.score.batch_scores)
     batch_objective, keys, errors = batched_objective(m, plan, batch)
     vfwd = median_s(jax.jit(batch_objective), keys, errors, repeats=max(3, repeats // 3))
     vgrad = median_s(jax.jit(jax.grad(batch_objective)), keys, errors, repeats=max(3, repeats // 3))
@@ -224,8 +237,12 @@ def main() -> None:
     for n in (5, 20, 50, 100):
         nominal = None if n == 5 else _jittered_grid(rng, n)
         mn = bench_mission(steps, nominal)
-        scaling[str(n)] = median_s(jax.jit(loss_fn(mn)), as_device_plan(bench_plan(mn)),
-                                   free if n == 5 else _free(bench_plan(mn)), repeats=max(3, repeats // 3))
+        scaling[str(n)] = median_s(
+            jax.jit(loss_fn(mn)),
+            as_arrays(bench_plan(mn)),
+            free if n == 5 else _free(bench_plan(mn)),
+            repeats=max(3, repeats // 3),
+        )
 
     out = {
         "agents": m.n,
@@ -261,14 +278,14 @@ def batched_objective(m, plan, batch):
     function of the shape keyframes, sharded over the local devices; and its arguments."""
     f32 = jnp.float32
     ctx = context(m)
-    ctx32 = ctx._replace(scene=jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), ctx.scene))
-    plan32 = as_device_plan(plan, f32)
-    w = dict(m.weights)
+    ctx32 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), ctx)
+    plan32 = as_arrays(plan, f32)
+    w = weighted_terms(m, f32)
     errors = jnp.asarray(np.random.default_rng(0).normal(scale=0.05, size=(batch, m.n, m.d)), f32)
 
     def local(keys, errs):
         p = dataclasses.replace(plan32, shape_keys=keys)
-        return scored_batch(ctx32, w, p, False, None, errs)["objective"]
+        return batch_scores(ctx32, w, p, False, None, errs)["objective"]
 
     # as evaluate_batch: each local device scores its own slice of the batch
     mesh = Mesh(np.array(jax.devices()), ("batch",))
@@ -286,9 +303,16 @@ def _in_subprocess(steps, batch, mode, extra=()):
     env = dict(os.environ)
     if "--threads" in extra:  # this process's device count (configure wrote it) is not the child's
         env.pop(runtime.XLA_THREADS_ENV, None)
-        env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split() if not f.startswith(runtime.HOST_DEVICES))
-    out = subprocess.run([sys.executable, __file__, "--steps", str(steps), "--batch", str(batch), "--only", mode,
-                          *extra], capture_output=True, text=True, check=True, env=env)
+        env["XLA_FLAGS"] = " ".join(
+            f for f in env.get("XLA_FLAGS", "").split() if not f.startswith(runtime.HOST_DEVICES)
+        )
+    out = subprocess.run(
+        [sys.executable, __file__, "--steps", str(steps), "--batch", str(batch), "--only", mode, *extra],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -308,7 +332,7 @@ def _jittered_grid(rng, n):
 
 
 def _free(plan):
-    d = as_device_plan(plan)
+    d = as_arrays(plan)
     return (d.shape_keys, d.waypoint_times, d.switch_times)
 
 

@@ -24,8 +24,27 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ODD_VALUES = [0, -1, 1e308, -1e308, float("nan"), float("inf"), 1e-12, 2**40, "x", "", True, [], [1, 2], {}, [[1, 2]],
-              {"a": 1}, 3.5, [0.0, 0.0], [[0.0, 0.0], [0.0, 0.0]]]
+ODD_VALUES = [
+    0,
+    -1,
+    1e308,
+    -1e308,
+    float("nan"),
+    float("inf"),
+    1e-12,
+    2**40,
+    "x",
+    "",
+    True,
+    [],
+    [1, 2],
+    {},
+    [[1, 2]],
+    {"a": 1},
+    3.5,
+    [0.0, 0.0],
+    [[0.0, 0.0], [0.0, 0.0]],
+]
 ODD_ARGS = ["0", "-1", "1e308", "nan", "inf", "-inf", "x", "", "2.5", "99999999999"]
 
 
@@ -124,8 +143,13 @@ def classify(proc: subprocess.CompletedProcess | None) -> str:
 
 def run_case(argv: list[str], timeout: float) -> tuple[str, str]:
     try:
-        proc = subprocess.run([sys.executable, "-m", "rhf_opt.cli", *argv], capture_output=True, text=True,
-                              timeout=timeout, stdin=subprocess.DEVNULL)
+        proc = subprocess.run(
+            [sys.executable, "-m", "rhf_opt.cli", *argv],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            stdin=subprocess.DEVNULL,
+        )
     except subprocess.TimeoutExpired:
         return "hangs", "timeout"
     last = (proc.stderr.strip().splitlines() or [""])[-1][:200]
@@ -158,10 +182,22 @@ def make_cases(n: int, seed: int, tmp: Path) -> list[list[str]]:
             path.write_text(json.dumps(mutate_plan(rng, plan)))
             cases.append(["check", str(src), "--plan", str(path)])
         else:
-            flag, cmd = rng.choice([("--horizon", "simulate"), ("--wind", "simulate"), ("--noise", "simulate"),
-                                    ("--initial-error", "simulate"), ("--seed", "simulate"), ("--runs", "montecarlo"),
-                                    ("--batch", "montecarlo"), ("--iterations", "optimize"), ("--frames", "animate"),
-                                    ("--pieces", "export"), ("--tolerance", "export"), ("--worlds", "validate")])
+            flag, cmd = rng.choice(
+                [
+                    ("--horizon", "simulate"),
+                    ("--wind", "simulate"),
+                    ("--noise", "simulate"),
+                    ("--initial-error", "simulate"),
+                    ("--seed", "simulate"),
+                    ("--runs", "montecarlo"),
+                    ("--batch", "montecarlo"),
+                    ("--iterations", "optimize"),
+                    ("--frames", "animate"),
+                    ("--pieces", "export"),
+                    ("--tolerance", "export"),
+                    ("--worlds", "validate"),
+                ]
+            )
             value = rng.choice(ODD_ARGS)
             plan = str(tmp / "plans" / f"{src.stem}.json")
             if cmd == "simulate":
@@ -189,7 +225,7 @@ def main() -> int:
 
     runtime.configure()
     from rhf_opt.mission import load_mission
-    from rhf_opt.optimizer import fixed_plan
+    from rhf_opt.planning import fixed_plan
 
     counts = {"clean_errors": 0, "successes": 0, "tracebacks": 0, "crashes": 0, "hangs": 0}
     examples: dict[str, list] = {k: [] for k in counts}

@@ -18,15 +18,15 @@ from rhf_opt import runtime
 
 runtime.configure()
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from rhf_opt import Formation  # noqa: E402
-from rhf_opt.report import compare_table  # noqa: E402
-from rhf_opt.io import clean_metrics, prepare_output, write_json, write_run  # noqa: E402
-from rhf_opt.mission import load_mission  # noqa: E402
-from rhf_opt.optimizer import METHODS, evaluate, fixed_plan, optimize  # noqa: E402
-from rhf_opt.plan import initial_plan  # noqa: E402
-from rhf_opt.monte_carlo import montecarlo  # noqa: E402
+from rhf_opt import Formation
+from rhf_opt.flight import montecarlo
+from rhf_opt.interop import clean_metrics, prepare_output, write_json, write_run
+from rhf_opt.mission import load_mission
+from rhf_opt.plan import initial_plan
+from rhf_opt.planning import METHODS, evaluate, fixed_plan, optimize
+from rhf_opt.score import compare_table
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = {
@@ -39,9 +39,17 @@ PAPER = {
 
 def _table(title, rows):
     """A per-drone table with a spread column, as Markdown lines."""
-    head = ["", f"## {title}", "", "| | " + " | ".join(f"Drone {i}" for i in range(len(rows[0][1]))) + " | spread |",
-            "|---" * (len(rows[0][1]) + 2) + "|"]
-    body = [f"| {name} | " + " | ".join(f"{v:.2f}" for v in vals) + f" | {max(vals) - min(vals):.2f} |" for name, vals in rows]
+    head = [
+        "",
+        f"## {title}",
+        "",
+        "| | " + " | ".join(f"Drone {i}" for i in range(len(rows[0][1]))) + " | spread |",
+        "|---" * (len(rows[0][1]) + 2) + "|",
+    ]
+    body = [
+        f"| {name} | " + " | ".join(f"{v:.2f}" for v in vals) + f" | {max(vals) - min(vals):.2f} |"
+        for name, vals in rows
+    ]
     return head + body + [""]
 
 
@@ -83,19 +91,25 @@ def main() -> None:
         "The paper's numbers come from ROS + Gazebo + PX4 (and indoor flights); ours from rhf-opt's",
         "double-integrator rollouts of the bundled missions, so compare the patterns, not the digits.",
         "",
-        *_table("Path length per drone (paper Table I)", [
-            ("paper, with reorganization", PAPER["with"]),
-            ("paper, without (Zhao 2018)", PAPER["without"]),
-            ("rhf-opt optimized", o["path_length_m"]),
-            ("rhf-opt heuristic", results["heuristic"]["path_length_m"]),
-            ("rhf-opt fixed (Zhao 2018)", x["path_length_m"]),
-        ]),
-        *_table("Mean speed per drone (paper Table II)", [
-            ("paper, with reorganization", PAPER["speed_with"]),
-            ("paper, without (Zhao 2018)", PAPER["speed_without"]),
-            ("rhf-opt optimized", o["mean_speed_mps"]),
-            ("rhf-opt fixed (Zhao 2018)", x["mean_speed_mps"]),
-        ]),
+        *_table(
+            "Path length per drone (paper Table I)",
+            [
+                ("paper, with reorganization", PAPER["with"]),
+                ("paper, without (Zhao 2018)", PAPER["without"]),
+                ("rhf-opt optimized", o["path_length_m"]),
+                ("rhf-opt heuristic", results["heuristic"]["path_length_m"]),
+                ("rhf-opt fixed (Zhao 2018)", x["path_length_m"]),
+            ],
+        ),
+        *_table(
+            "Mean speed per drone (paper Table II)",
+            [
+                ("paper, with reorganization", PAPER["speed_with"]),
+                ("paper, without (Zhao 2018)", PAPER["speed_without"]),
+                ("rhf-opt optimized", o["mean_speed_mps"]),
+                ("rhf-opt fixed (Zhao 2018)", x["mean_speed_mps"]),
+            ],
+        ),
         f"Mission time: paper 38.93 s with / 37.31 s without; rhf-opt {o['mission_time_s']:.1f} s optimized / "
         f"{x['mission_time_s']:.1f} s fixed (its route is ~115 m at a 1.75 m/s cruise).",
         "",
@@ -114,12 +128,20 @@ def main() -> None:
         f"{1e3 * np.median(times):.3f} ms median; the paper's slowest took 47 ms",
         f"- single leader failure, {mc['runs']} seeded runs: reorganize {100 * mc['reorganize']['success_rate']:.1f}% "
         f"success (95% CI {100 * mc['reorganize']['ci95'][0]:.1f}-{100 * mc['reorganize']['ci95'][1]:.1f}%), "
-        f"fixed leaders {100 * mc['fixed']['success_rate']:.1f}%; the authors report 85.7% for seven drones (RA-L 2025)",
+        f"fixed leaders {100 * mc['fixed']['success_rate']:.1f}%; "
+        "the authors report 85.7% for seven drones (RA-L 2025)",
         "",
     ]
     (out / "reproduction.md").write_text("\n".join(lines))
-    print(json.dumps({"report": str(out / "reproduction.md"), "optimized_spread_m": o["path_length_spread_m"],
-                      "fixed_spread_m": x["path_length_spread_m"]}))
+    print(
+        json.dumps(
+            {
+                "report": str(out / "reproduction.md"),
+                "optimized_spread_m": o["path_length_spread_m"],
+                "fixed_spread_m": x["path_length_spread_m"],
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -18,11 +18,10 @@ from rhf_opt import runtime  # noqa: E402
 
 runtime.configure()  # the same process set-up as the CLI: float64, XLA CPU flags
 
+settings.register_profile("default", max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile(
-    "default", max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+    "ci", max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
 )
-settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True,
-                          suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ci" if os.environ.get("CI") else "default")
 
 ZHAO_R = np.array([[2, 0], [1, 1], [1, -1], [0, 1], [0, -1], [-1, 1], [-1, -1]], dtype=float)
@@ -84,11 +83,11 @@ switch_times = [3.0, 6.0]
 def run_folder(tmp_path_factory):
     """A run folder (plan.json, metrics.json, trajectories.csv, mission.toml) of the initial plan
     of a small 2D mission, as ``rhf-opt optimize`` writes it."""
-    from rhf_opt.io import write_run
-    from rhf_opt.flight_metrics import metrics
+    from rhf_opt.interop import write_run
     from rhf_opt.mission import load_mission
     from rhf_opt.plan import initial_plan
-    from rhf_opt.scan import rollout
+    from rhf_opt.score import metrics
+    from rhf_opt.simulation import rollout
 
     root = tmp_path_factory.mktemp("run")
     (root / "src.toml").write_text(RUN_MISSION_TOML)

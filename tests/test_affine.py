@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from strategies import affine_maps, configurations
 
 from rhf_opt import FormationError, affinely_spans, fit_affine, in_affine_image
-from strategies import affine_maps, configurations
 
 
 def test_spans_basic():

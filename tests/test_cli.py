@@ -12,7 +12,7 @@ import pytest
 
 from rhf_opt.cli import main
 from rhf_opt.errors import MissionError
-from rhf_opt.io import read_plan
+from rhf_opt.interop import read_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 EXP4 = str(ROOT / "problems" / "exp4_pentagon.toml")
@@ -23,16 +23,19 @@ def run(argv, capsys):
     return rc, capsys.readouterr().err
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--horizon", "0"], "--horizon: 0 must be at least 1"),
-    (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--horizon", "-1"], "--horizon: -1 must be at least 1"),
-    (["montecarlo", EXP4, "--out", "OUT", "--runs", "0"], "--runs: 0 must be at least 1"),
-    (["montecarlo", EXP4, "--out", "OUT", "--batch", "0"], "--batch: 0 must be at least 1"),
-    (["montecarlo", EXP4, "--out", "OUT", "--seed", "-1"], "--seed: -1 must be at least 0"),
-    (["animate", "DIR", "--frames", "0"], "--frames: 0 must be at least 2"),
-    (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--wind", "nan"], "--wind: nan must be a finite number"),
-    (["optimize", EXP4, "--out", "OUT", "--iterations", "x"], "--iterations: 'x' is not an integer"),
-])
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--horizon", "0"], "--horizon: 0 must be at least 1"),
+        (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--horizon", "-1"], "--horizon: -1 must be at least 1"),
+        (["montecarlo", EXP4, "--out", "OUT", "--runs", "0"], "--runs: 0 must be at least 1"),
+        (["montecarlo", EXP4, "--out", "OUT", "--batch", "0"], "--batch: 0 must be at least 1"),
+        (["montecarlo", EXP4, "--out", "OUT", "--seed", "-1"], "--seed: -1 must be at least 0"),
+        (["animate", "DIR", "--frames", "0"], "--frames: 0 must be at least 2"),
+        (["simulate", EXP4, "--plan", "PLAN", "--out", "OUT", "--wind", "nan"], "--wind: nan must be a finite number"),
+        (["optimize", EXP4, "--out", "OUT", "--iterations", "x"], "--iterations: 'x' is not an integer"),
+    ],
+)
 def test_bad_numbers_are_usage_errors(argv, match, tmp_path, capsys):
     argv = [a.replace("OUT", str(tmp_path / "o")) for a in argv]
     with pytest.raises(SystemExit) as exc:
@@ -44,7 +47,7 @@ def test_bad_numbers_are_usage_errors(argv, match, tmp_path, capsys):
 @pytest.fixture(scope="module")
 def exp4_plan(tmp_path_factory):
     from rhf_opt.mission import load_mission
-    from rhf_opt.optimizer import fixed_plan
+    from rhf_opt.planning import fixed_plan
 
     m = load_mission(EXP4)
     path = tmp_path_factory.mktemp("plan") / "plan.json"
@@ -81,8 +84,14 @@ def test_bad_plans_are_refused_with_the_file_named(exp4_plan, tmp_path):
     m = load_mission(EXP4)
     data = json.loads(exp4_plan.read_text())
     cases = {
-        "float": (lambda d: d["segments"][0].__setitem__("leaders", [0.5, 1, 2]), r"leaders\[0\] = 0.5 is not an agent index"),
-        "string": (lambda d: d["segments"][0].__setitem__("leaders", ["0", 1, 2]), r"leaders\[0\] = '0' is not an agent index"),
+        "float": (
+            lambda d: d["segments"][0].__setitem__("leaders", [0.5, 1, 2]),
+            r"leaders\[0\] = 0.5 is not an agent index",
+        ),
+        "string": (
+            lambda d: d["segments"][0].__setitem__("leaders", ["0", 1, 2]),
+            r"leaders\[0\] = '0' is not an agent index",
+        ),
         "huge": (lambda d: d["segments"][0].__setitem__("leaders", [0, 1, 2**40]), r"leaders\[2\] = 1099511627776"),
         "mission": (lambda d: d.__setitem__("mission", "other"), "a plan for mission 'other', not for 'exp4_pentagon'"),
     }
@@ -96,25 +105,47 @@ def test_bad_plans_are_refused_with_the_file_named(exp4_plan, tmp_path):
 
 
 def test_a_reflection_between_segments_is_refused():
+    from rhf_opt.geometry import viable_role_permutations
     from rhf_opt.mission import mission_from_dict
-    from rhf_opt.plan import initial_plan, validate_plan
-    from rhf_opt.topology import viable_role_permutations
+    from rhf_opt.plan import check_plan, initial_plan
 
-    m = mission_from_dict({"name": "sq", "formation": {"shape": "square", "size": 1.2, "leaders": 3},
-                           "time": {"dt": 0.05, "horizon": 20.0},
-                           "route": {"waypoints": [[0.0, 0.0], [6.0, 0.0]], "speed": 1.0}})
+    m = mission_from_dict(
+        {
+            "name": "sq",
+            "formation": {"shape": "square", "size": 1.2, "leaders": 3},
+            "time": {"dt": 0.05, "horizon": 20.0},
+            "route": {"waypoints": [[0.0, 0.0], [6.0, 0.0]], "speed": 1.0},
+        }
+    )
     perms = viable_role_permutations(m.nominal)
-    reflection = next(p for p in perms if np.linalg.det(np.linalg.lstsq(
-        np.c_[m.nominal, np.ones(4)], m.nominal[list(p)], rcond=None)[0][:2]) < 0)
+    reflection = next(
+        p
+        for p in perms
+        if np.linalg.det(np.linalg.lstsq(np.c_[m.nominal, np.ones(4)], m.nominal[list(p)], rcond=None)[0][:2]) < 0
+    )
     plan = initial_plan(m, switch_times=[5.0], perms=[list(range(4)), list(reflection)])
     with pytest.raises(MissionError, match="plan segment 1: the relabelling .* is a reflection"):
-        validate_plan(m, plan)
+        check_plan(m, plan)
 
 
 def test_ctrl_c_in_optimize_writes_the_best_plan_and_exits_130(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "rhf_opt.cli", "optimize", EXP4, "--out", str(out),
-                             "--iterations", "400", "--no-figures"], stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rhf_opt.cli",
+            "optimize",
+            EXP4,
+            "--out",
+            str(out),
+            "--iterations",
+            "400",
+            "--no-figures",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     proc.stderr.read(1)  # the progress bar has started: the search is under way
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
@@ -135,12 +166,17 @@ def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
     import importlib
 
     from rhf_opt.mission import mission_from_dict
-    from rhf_opt.optimizer import fixed_plan
+    from rhf_opt.planning import fixed_plan
 
-    m = mission_from_dict({"name": "s", "formation": {"shape": "triangle", "size": 1.2},
-                           "time": {"dt": 0.05, "horizon": 10.0},
-                           "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0]], "speed": 1.0}})
-    sim = importlib.import_module("rhf_opt.closed_loop")
+    m = mission_from_dict(
+        {
+            "name": "s",
+            "formation": {"shape": "triangle", "size": 1.2},
+            "time": {"dt": 0.05, "horizon": 10.0},
+            "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0]], "speed": 1.0},
+        }
+    )
+    sim = importlib.import_module("rhf_opt.flight._closed_loop")
     real = sim.make_controller
 
     def interrupting(*args, **kwargs):
@@ -151,6 +187,7 @@ def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
             if len(calls) == 40:
                 raise KeyboardInterrupt
             return ctrl(*a)
+
         step.name = ctrl.name
         return step
 
@@ -170,20 +207,24 @@ def test_library_edge_cases_are_clean_errors():
         f.reorganize(lost=[0, 1])
     with pytest.raises(MissionError, match="expected a Plan"):
         rollout(load_mission(EXP4), None)
-    dense = {"name": "t", "formation": {"shape": "pentagon", "size": 1.2, "leaders": 3},
-             "time": {"dt": 0.05, "horizon": 20.0},
-             "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], "speed": 1.0},
-             "forest": {"seed": 1, "count": 12, "region": [[1, -3], [4, 3]], "radius": [0.1, 0.2]}}
+    dense = {
+        "name": "t",
+        "formation": {"shape": "pentagon", "size": 1.2, "leaders": 3},
+        "time": {"dt": 0.05, "horizon": 20.0},
+        "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], "speed": 1.0},
+        "forest": {"seed": 1, "count": 12, "region": [[1, -3], [4, 3]], "radius": [0.1, 0.2]},
+    }
     with pytest.raises(MissionError) as exc:
         mission_from_dict(dense, "f.toml")
     assert str(exc.value).startswith("f.toml: forest.count:") and "\n" not in str(exc.value)
 
 
 def test_simulate_fails_a_flight_that_left_its_plan_even_when_a_fallback_brought_it_back(
-        exp4_plan, tmp_path, capsys, monkeypatch):
+    exp4_plan, tmp_path, capsys, monkeypatch
+):
     import importlib
 
-    sim = importlib.import_module("rhf_opt.closed_loop")
+    sim = importlib.import_module("rhf_opt.flight._closed_loop")
     real = sim.make_controller
 
     class Runaway:  # every drone off at full acceleration, posing as OSQP
@@ -197,10 +238,27 @@ def test_simulate_fails_a_flight_that_left_its_plan_even_when_a_fallback_brought
             a[:, 0] = self.max_accel
             return a, True
 
-    monkeypatch.setattr(sim, "make_controller", lambda name, mission, horizon=20: (
-        Runaway(mission.vehicle.max_accel) if name == "osqp" else real(name, mission, horizon)))
-    rc, err = run(["simulate", EXP4, "--plan", str(exp4_plan), "--controller", "osqp", "--out", str(tmp_path / "s"),
-                   "--no-figures"], capsys)
+    monkeypatch.setattr(
+        sim,
+        "make_controller",
+        lambda name, mission, horizon=20: (
+            Runaway(mission.vehicle.max_accel) if name == "osqp" else real(name, mission, horizon)
+        ),
+    )
+    rc, err = run(
+        [
+            "simulate",
+            EXP4,
+            "--plan",
+            str(exp4_plan),
+            "--controller",
+            "osqp",
+            "--out",
+            str(tmp_path / "s"),
+            "--no-figures",
+        ],
+        capsys,
+    )
     met = json.loads((tmp_path / "s" / "metrics.json").read_text())
     assert met["fallbacks"][0]["to"] == "pd" and not met["ended_off_plan"]  # PD brought every drone back
     assert rc == 3 and met["diverged"] and "left its plan at t = " in err and "back on it at the end" in err

@@ -1,17 +1,15 @@
 import numpy as np
-from hypothesis import given, settings
-from hypothesis import strategies as st
 import pytest
 import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rhf_opt import Formation, named_shape
-from rhf_opt.control import LinearMPC
 from rhf_opt.errors import MissionError
-from rhf_opt.plan import initial_plan
-from rhf_opt.references import planned_start
-from rhf_opt.disturbance import initial_offsets
-from rhf_opt.mission import mission_from_dict
-from rhf_opt.closed_loop import Disturbance, follower_references, observe_gust, simulate
+from rhf_opt.flight import follower_references, observe_gust, simulate
+from rhf_opt.flight.control import LinearMPC
+from rhf_opt.mission import Disturbance, initial_offsets, mission_from_dict
+from rhf_opt.plan import initial_plan, planned_start
 
 
 def test_qp_step_matches_dense_kkt_solution():
@@ -92,6 +90,7 @@ def test_simulate_rejects_bad_input(small_mission):
 
 def _runaway(name):
     """A controller that flies every drone off at full acceleration, posing as ``name``."""
+
     class Runaway:
         def __init__(self, max_accel):
             self.name, self.max_accel = name, max_accel
@@ -100,13 +99,14 @@ def _runaway(name):
             a = np.zeros_like(p)
             a[:, 0] = self.max_accel
             return a, True
+
     return Runaway
 
 
 def test_divergence_is_detected_the_fallback_recovers_and_the_flight_still_failed(small_mission, monkeypatch):
     import importlib
 
-    sim = importlib.import_module("rhf_opt.closed_loop")
+    sim = importlib.import_module("rhf_opt.flight._closed_loop")
     real = sim.make_controller
 
     def make(name, mission, horizon=20):
@@ -127,8 +127,10 @@ def test_divergence_is_detected_the_fallback_recovers_and_the_flight_still_faile
 def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatch, tmp_path):
     import importlib
 
-    sim = importlib.import_module("rhf_opt.closed_loop")
-    monkeypatch.setattr(sim, "make_controller", lambda name, mission, horizon=20: _runaway(name)(mission.vehicle.max_accel))
+    sim = importlib.import_module("rhf_opt.flight._closed_loop")
+    monkeypatch.setattr(
+        sim, "make_controller", lambda name, mission, horizon=20: _runaway(name)(mission.vehicle.max_accel)
+    )
     _, met = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
     assert met["diverged"] and met["ended_off_plan"] and met["final_controller"] == "pd"
     assert [f["to"] for f in met["fallbacks"]] == ["pd"]
@@ -150,7 +152,7 @@ def test_a_steady_wind_is_observed_and_compensated(small_mission):
     push[..., 0] = 1.5
     traj, met = simulate(m, initial_plan(m), "pd", gusts=push, initial_offset=np.zeros((m.n, m.d)))
     err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
-    assert err[steps // 2:].max() < 0.1 * 1.5 / m.gains.kp_leader
+    assert err[steps // 2 :].max() < 0.1 * 1.5 / m.gains.kp_leader
     assert not met["diverged"]
     est = observe_gust(np.zeros((1, 2)), np.array([[0.1, 0.0]]), np.zeros((1, 2)), 0.1)
     assert est[0, 0] > 0 and est[0, 1] == 0  # a velocity change the model does not explain is read as a gust
@@ -160,7 +162,7 @@ def test_a_solver_that_keeps_failing_hands_over(small_mission, monkeypatch):
     # an MPC whose every solve fails (it only brakes) is lost long before its drones are 3 m off
     import importlib
 
-    sim = importlib.import_module("rhf_opt.closed_loop")
+    sim = importlib.import_module("rhf_opt.flight._closed_loop")
     real = sim.make_controller
 
     class Failing:
@@ -169,8 +171,11 @@ def test_a_solver_that_keeps_failing_hands_over(small_mission, monkeypatch):
         def __call__(self, p, v, p_ref, v_ref, a_ref):
             return -v, False
 
-    monkeypatch.setattr(sim, "make_controller", lambda name, mission, horizon=20:
-                        Failing() if name == "osqp" else real(name, mission, horizon))
+    monkeypatch.setattr(
+        sim,
+        "make_controller",
+        lambda name, mission, horizon=20: Failing() if name == "osqp" else real(name, mission, horizon),
+    )
     _, met = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
     first = met["fallbacks"][0]
     assert first["to"] == "pd" and "failed 5 times in a row" in first["reason"]
@@ -192,12 +197,15 @@ def test_initial_errors_never_start_a_drone_below_the_floor(seed, scale, d):
 
 
 def test_a_low_3d_start_with_a_large_initial_error_stays_above_the_floor():
-    m = mission_from_dict({
-        "name": "low", "formation": {"shape": "pyramid", "size": 1.0, "leaders": 4},
-        "time": {"dt": 0.05, "horizon": 12.0},
-        "route": {"waypoints": [[0, 0, 0.6], [6, 0, 0.6]], "speed": 1.0},
-        "bounds": {"floor": 0.0},
-    })
+    m = mission_from_dict(
+        {
+            "name": "low",
+            "formation": {"shape": "pyramid", "size": 1.0, "leaders": 4},
+            "time": {"dt": 0.05, "horizon": 12.0},
+            "route": {"waypoints": [[0, 0, 0.6], [6, 0, 0.6]], "speed": 1.0},
+            "bounds": {"floor": 0.0},
+        }
+    )
     traj, met = simulate(m, initial_plan(m), "pd", Disturbance(initial_error=1.0), seed=0, steps=5)
     plain = planned_start(m, initial_plan(m))[:, 2] + np.random.default_rng(0).standard_normal((m.n, 3))[:, 2]
     assert np.any(plain < 0)  # would start a drone under the floor
@@ -207,8 +215,9 @@ def test_a_low_3d_start_with_a_large_initial_error_stays_above_the_floor():
 def test_rti_recovers_from_a_one_metre_initial_error_by_itself(small_mission):
     # drones up to ~3 m off their slots: the real-time iteration (convexified, slack on the
     # separation rows, a dynamically consistent first guess) brings them back without handing over
-    traj, met = simulate(small_mission, initial_plan(small_mission), "casadi_rti", Disturbance(initial_error=1.0),
-                         seed=3, steps=300)
+    traj, met = simulate(
+        small_mission, initial_plan(small_mission), "casadi_rti", Disturbance(initial_error=1.0), seed=3, steps=300
+    )
     err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
     assert err[0].max() > 3.0  # a hard start
     assert not met["diverged"] and met["fallbacks"] == [] and err[-1].max() < 0.05

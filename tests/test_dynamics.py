@@ -4,12 +4,13 @@ import functools
 
 import jax
 import numpy as np
-from hypothesis import given, strategies as st
-
-from rhf_opt import dynamics, initial_plan, rollout, simulate
-from rhf_opt.mission import mission_from_dict
-
 from conftest import SMALL_MISSION
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rhf_opt import initial_plan, rollout, simulate
+from rhf_opt.mission import mission_from_dict
+from rhf_opt.simulation import dynamics
 
 
 @given(st.floats(0.1, 10.0), st.floats(0.1, 10.0), st.integers(0, 2**31 - 1))
@@ -54,8 +55,10 @@ def test_the_smooth_limits_closed_form_derivative_is_the_chain_rules(scale, seed
     cot = jnp.asarray(rng.normal(size=x.shape))
     ours = lambda x, limit: dynamics.saturate(x, limit, axis=1)  # noqa: E731
     np.testing.assert_allclose(ours(x, limit), plain(x, limit), rtol=1e-14, atol=1e-300)
-    for f, g in [(jax.jvp(ours, (x, limit), (tx, tl))[1], jax.jvp(plain, (x, limit), (tx, tl))[1]),
-                 (jax.vjp(ours, x, limit)[1](cot), jax.vjp(plain, x, limit)[1](cot))]:
+    for f, g in [
+        (jax.jvp(ours, (x, limit), (tx, tl))[1], jax.jvp(plain, (x, limit), (tx, tl))[1]),
+        (jax.vjp(ours, x, limit)[1](cot), jax.vjp(plain, x, limit)[1](cot)),
+    ]:
         for a, b in zip(jax.tree_util.tree_leaves(f), jax.tree_util.tree_leaves(g)):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * max(1.0, float(jnp.abs(b).max())))
 
@@ -90,7 +93,7 @@ def test_the_rollout_and_the_closed_loop_with_pd_fly_the_same_plan():
 
 
 def _model_step(dt, p, v, drive, wn, select_t, mask, dist, g):
-    """One closed-loop step composed from rhf_opt.dynamics (the model's definition)."""
+    """One closed-loop step composed from rhf_opt.simulation.dynamics (the model's definition)."""
     import jax.numpy as jnp
 
     a_lead = dynamics.driven_command(p, v, drive, g.kp_leader, g.kv_leader, g.max_accel)
@@ -109,17 +112,22 @@ def _value_and_vjp(step, args, cot):
     return out, vjp(cot)
 
 
-@given(st.integers(0, 2**31 - 1), st.sampled_from([2, 3]), st.sampled_from([None, "states", "all"]),
-       st.booleans(), st.floats(0.05, 20.0))
+@given(
+    st.integers(0, 2**31 - 1),
+    st.sampled_from([2, 3]),
+    st.sampled_from([None, "states", "all"]),
+    st.booleans(),
+    st.floats(0.05, 20.0),
+)
 def test_the_loop_steps_hand_written_derivative_is_the_models(seed, d, batch, disturbed, scale):
-    # the rollout's step carries a hand-written reverse-mode rule (rhf_opt.loop_step): its value
+    # the rollout's step carries a hand-written reverse-mode rule (rhf_opt.simulation._step): its value
     # and its derivative in every input (states, the slab row, the disturbance, gains and limits)
     # must be the model's, one rollout or a batch-last one, inputs broadcast or not, below and
     # far above the limits
     import jax.numpy as jnp
 
-    from rhf_opt import loop_step
-    from rhf_opt.scene import AgentParams
+    from rhf_opt.mission import AgentParams
+    from rhf_opt.simulation import _step as loop_step
 
     rng = np.random.default_rng(seed)
     n, n_l = 5, 3
@@ -128,10 +136,16 @@ def test_the_loop_steps_hand_written_derivative_is_the_models(seed, d, batch, di
     normal = lambda *shape: jnp.asarray(rng.normal(size=shape))  # noqa: E731
     wn = jnp.asarray(rng.dirichlet(np.ones(n_l), size=(n,) + row_tail))
     wn = jnp.moveaxis(wn, -1, 1) if row_tail else wn
-    args = (normal(n, d, *tail) * scale, normal(n, d, *tail) * scale, normal(n, d, *row_tail) * scale * 4, wn,
-            jnp.asarray(rng.uniform(size=(n, n_l) + row_tail)), jnp.asarray(rng.uniform(size=(n, 1) + row_tail)),
-            normal(n, d, *tail) if disturbed else None,
-            AgentParams(*(jnp.asarray(x) for x in rng.uniform([0.5, 0.5, 0.5, 0.5, 0.5, 1.0], [4, 4, 4, 4, 3, 6]))))
+    args = (
+        normal(n, d, *tail) * scale,
+        normal(n, d, *tail) * scale,
+        normal(n, d, *row_tail) * scale * 4,
+        wn,
+        jnp.asarray(rng.uniform(size=(n, n_l) + row_tail)),
+        jnp.asarray(rng.uniform(size=(n, 1) + row_tail)),
+        normal(n, d, *tail) if disturbed else None,
+        AgentParams(*(jnp.asarray(x) for x in rng.uniform([0.5, 0.5, 0.5, 0.5, 0.5, 1.0], [4, 4, 4, 4, 3, 6]))),
+    )
     cot = tuple(normal(*x.shape) for x in jax.eval_shape(functools.partial(_model_step, 0.05), *args))
     (out, grads), (ref, ref_grads) = (_value_and_vjp(step, args, cot) for step in (loop_step.step, _model_step))
     for a, b in zip(out, ref):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from rhf_opt.errors import MissionError
-from rhf_opt.export import HEADER, PIECES_MAX, ExportError, export_crazyswarm2, fit_trajectory, heading_yaw
-from rhf_opt.io import read_trajectories
+from rhf_opt.interop import read_trajectories
+from rhf_opt.interop.export import HEADER, PIECES_MAX, ExportError, export_crazyswarm2, fit_trajectory, heading_yaw
 
 
 def load_like_crazyswarm2(path):
@@ -95,9 +95,23 @@ def test_two_piece_file_and_tolerance_refusal(run_folder, tmp_path):
     with pytest.raises(ExportError, match=r"drone \d+ cannot be fitted within --tolerance 0.001 m with 2 pieces"):
         export_crazyswarm2(run_folder, tmp_path / "tight", pieces=2, tolerance=0.001)
     assert not list((tmp_path / "tight").glob("drone_*.csv"))  # nothing half-written
-    proc = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "export", str(run_folder), "--out",
-                           str(tmp_path / "cli"), "--pieces", "2", "--tolerance", "0.001"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rhf_opt.cli",
+            "export",
+            str(run_folder),
+            "--out",
+            str(tmp_path / "cli"),
+            "--pieces",
+            "2",
+            "--tolerance",
+            "0.001",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert "drone" in proc.stderr and "stream setpoints" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -106,9 +120,13 @@ def test_bad_arguments_and_overwrite(run_folder, exported, tmp_path):
     out, _ = exported
     with pytest.raises(MissionError, match="already holds"):
         export_crazyswarm2(run_folder, out)
-    for kwargs, match in [({"pieces": 1}, "pieces = 1"), ({"pieces": 32}, "pieces = 32"),
-                          ({"tolerance": 0.0}, "tolerance"), ({"altitude": -1.0}, "altitude"),
-                          ({"yaw": "north"}, "yaw")]:
+    for kwargs, match in [
+        ({"pieces": 1}, "pieces = 1"),
+        ({"pieces": 32}, "pieces = 32"),
+        ({"tolerance": 0.0}, "tolerance"),
+        ({"altitude": -1.0}, "altitude"),
+        ({"yaw": "north"}, "yaw"),
+    ]:
         with pytest.raises(MissionError, match=match):
             export_crazyswarm2(run_folder, tmp_path / "x", **kwargs)
     with pytest.raises(MissionError, match="missing plan.json"):

@@ -6,15 +6,13 @@ import numpy as np
 import pytest
 
 from rhf_opt import FormationError
-from rhf_opt.failures import Failure, events_for, survivor_leader_sets, with_failure
-from rhf_opt.mission import mission_from_dict
-from rhf_opt.optimizer import fixed_plan
-from rhf_opt.plan import initial_plan
-from rhf_opt.scan import Events
-from rhf_opt.scene import as_device_plan, config, scene
-from rhf_opt.scan import run as run_rollout
-from rhf_opt.closed_loop import simulate
-from rhf_opt.topology import viable_leader_sets
+from rhf_opt.flight import events_for, simulate, survivor_leader_sets, with_failure
+from rhf_opt.geometry import viable_leader_sets
+from rhf_opt.mission import Failure, config, mission_from_dict, scene
+from rhf_opt.plan import as_arrays, initial_plan
+from rhf_opt.planning import fixed_plan
+from rhf_opt.simulation import Events
+from rhf_opt.simulation import run_rollout as run_rollout
 
 SMALL_3D = {
     "name": "small3d",
@@ -83,7 +81,8 @@ def test_follower_in_dropout_dead_reckons_its_leaders():
     f = Failure("dropout", follower, 5.0, 2.0)
     alive, listening = events_for(m, f)
     traj = jax.jit(lambda p, ev: run_rollout(config(m), scene(m), p, events=ev))(
-        as_device_plan(plan), Events(jnp.asarray(alive), jnp.asarray(listening)))
+        as_arrays(plan), Events(jnp.asarray(alive), jnp.asarray(listening))
+    )
     during = (np.asarray(traj.t) >= 5.0) & (np.asarray(traj.t) < 7.0)
     err = np.asarray(traj.formation_error)[during, follower]
     # holding the last heard positions instead leaves it 1.35 m behind
@@ -93,15 +92,15 @@ def test_follower_in_dropout_dead_reckons_its_leaders():
 def test_streamed_scenario_scores_equal_the_materialized_outcome():
     # the Monte Carlo evaluator accumulates outcome and objective inside the loop; the same
     # scenarios rolled out whole and scored by `outcome` and the objective agree
-    from rhf_opt.failures import detection_time, evaluator, outcome, with_noop_switch
-    from rhf_opt.objectives import context, objective_terms, total
-    from rhf_opt.scan import run_batch
+    from rhf_opt.flight import detection_time, evaluator, outcome, with_noop_switch
+    from rhf_opt.score import context, objective_terms, total
+    from rhf_opt.simulation import run_rollout_batch
 
     m = mission_from_dict(SMALL_3D)
     plan = initial_plan(m)
     fails = [Failure("leader", 0, 9.0), Failure("follower", 4, 12.0), Failure("dropout", 4, 6.0, 2.0)]
     plans = [with_failure(m, plan, f) if f.kind != "dropout" else with_noop_switch(m, plan, f) for f in fails]
-    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[as_device_plan(p) for p in plans])
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[as_arrays(p) for p in plans])
     rng = np.random.default_rng(0)
     errors = jnp.asarray(rng.normal(scale=0.05, size=(3, m.n, m.d)))
     gusts = jnp.asarray(rng.normal(scale=0.5, size=(3, m.steps, m.n, m.d)))
@@ -111,8 +110,9 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
     t_detect = jnp.asarray([detection_time(m, f) for f in fails])
     got = evaluator(m)(stacked, errors, gusts, alive, listening, t_fail, t_detect)
     ctx, w = context(m), dict(m.weights)
-    trajs = jax.jit(lambda pl, e, g, al, li: run_batch(ctx.cfg, ctx.scene, pl, True, None, e, g, events=Events(al, li)))(
-        stacked, errors, gusts, alive, listening)
+    trajs = jax.jit(
+        lambda pl, e, g, al, li: run_rollout_batch(ctx.cfg, ctx.scene, pl, True, None, e, g, events=Events(al, li))
+    )(stacked, errors, gusts, alive, listening)
 
     @jax.jit  # compiled once for the three scenarios (op by op it took most of this test's time)
     def materialized(pl, traj, alive_final, t_fail_, t_detect_):
@@ -120,19 +120,26 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
         return {**ref, "objective": total(w, objective_terms(ctx, w, pl, traj))}
 
     for b in range(3):
-        item = jax.tree_util.tree_map(lambda x: x[b], (stacked, trajs))
+        item = jax.tree_util.tree_map(lambda x, b=b: x[b], (stacked, trajs))
         ref = materialized(*item, alive[b, -1], t_fail[b], t_detect[b])
         for k, v in ref.items():
-            np.testing.assert_allclose(np.asarray(got[k][b], float), np.asarray(v, float), rtol=1e-12, atol=1e-12, err_msg=k)
+            np.testing.assert_allclose(
+                np.asarray(got[k][b], float), np.asarray(v, float), rtol=1e-12, atol=1e-12, err_msg=k
+            )
     # a mission that differs only in numbers (radius, threshold, a weight, gains) reuses the compilation
-    from rhf_opt import failures
+    from rhf_opt.flight import _failures as failures
     from rhf_opt.mission import DEFAULT_WEIGHTS
 
     active = next(k for k, v in DEFAULT_WEIGHTS.items() if v > 0)
-    other = mission_from_dict({**SMALL_3D, "vehicle": {**SMALL_3D.get("vehicle", {}), "radius": 0.09},
-                               "control": {"kp_follower": 5.0},
-                               "reorganization": {**SMALL_3D.get("reorganization", {}), "formation_error_threshold": 0.3},
-                               "objective": {active: 3 * DEFAULT_WEIGHTS[active]}})
+    other = mission_from_dict(
+        {
+            **SMALL_3D,
+            "vehicle": {**SMALL_3D.get("vehicle", {}), "radius": 0.09},
+            "control": {"kp_follower": 5.0},
+            "reorganization": {**SMALL_3D.get("reorganization", {}), "formation_error_threshold": 0.3},
+            "objective": {active: 3 * DEFAULT_WEIGHTS[active]},
+        }
+    )
     size = failures._evaluate._cache_size()
     again = evaluator(other)(stacked, errors, gusts, alive, listening, t_fail, t_detect)
     assert failures._evaluate._cache_size() == size

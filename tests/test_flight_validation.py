@@ -11,11 +11,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rhf_opt.errors import MissionError
-from rhf_opt.io import read_trajectories
-from rhf_opt.flight_validation import SimulatorError, _affine_residual, validate
+from rhf_opt.interop import SimulatorError, read_trajectories, validate
+from rhf_opt.interop._crazyflow import _affine_residual
 
-needs_crazyflow = pytest.mark.skipif(importlib.util.find_spec("crazyflow") is None,
-                                     reason="crazyflow is not installed (pip install -e '.[sim]')")
+needs_crazyflow = pytest.mark.skipif(
+    importlib.util.find_spec("crazyflow") is None, reason="crazyflow is not installed (pip install -e '.[sim]')"
+)
 
 
 @given(st.integers(0, 2**31 - 1))
@@ -70,9 +71,14 @@ def test_worlds_are_batched_with_their_own_noise(run_folder, tmp_path):
 
 
 def test_bad_input_and_missing_simulator(run_folder, tmp_path):
-    for kwargs, match in [({"worlds": 0}, "worlds"), ({"wind": -1.0}, "wind"), ({"drone": "x"}, "drone"),
-                          ({"sim": "gazebo"}, "sim"), ({"initial_error": float("nan")}, "initial_error"),
-                          ({"seed": -1}, "seed")]:
+    for kwargs, match in [
+        ({"worlds": 0}, "worlds"),
+        ({"wind": -1.0}, "wind"),
+        ({"drone": "x"}, "drone"),
+        ({"sim": "gazebo"}, "sim"),
+        ({"initial_error": float("nan")}, "initial_error"),
+        ({"seed": -1}, "seed"),
+    ]:
         with pytest.raises(MissionError, match=match):
             validate(run_folder, tmp_path / "bad", **kwargs)
     fake = tmp_path / "python-without-crazyflow"

@@ -9,13 +9,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rhf_opt import maneuver, viable_role_permutations
+from rhf_opt import viable_role_permutations
 from rhf_opt.errors import MissionError
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.objectives import context, waypoints
-from rhf_opt.plan import Plan, initial_plan, validate_plan
-from rhf_opt.scan import rollout, run
-from rhf_opt.scene import as_device_plan
+from rhf_opt.plan import Plan, as_arrays, check_plan, initial_plan
+from rhf_opt.plan import _maneuver as maneuver
+from rhf_opt.score import context, terms_of
+from rhf_opt.simulation import rollout, run_rollout
 
 LEFT_TURN = {
     "name": "left_turn",
@@ -26,8 +26,7 @@ LEFT_TURN = {
 }
 
 
-@given(turn=st.floats(-170, 170).filter(lambda a: abs(a) > 5), leg=st.floats(3.0, 30.0),
-       speed=st.floats(0.5, 3.0))
+@given(turn=st.floats(-170, 170).filter(lambda a: abs(a) > 5), leg=st.floats(3.0, 30.0), speed=st.floats(0.5, 3.0))
 def test_heading_turns_monotonically_between_the_legs(turn, leg, speed):
     a = np.radians(turn)
     pts = jnp.array([[0.0, 0.0], [leg, 0.0], [leg + 8.0 * np.cos(a), 8.0 * np.sin(a)]])
@@ -45,8 +44,16 @@ def _rotation_perm(m, degrees):
     """The role permutation whose relabelling map is a rotation by ``degrees``."""
     for perm in viable_role_permutations(m.nominal):
         tk, _ = maneuver.relabel_maps(jnp.asarray(m.nominal), jnp.asarray([list(range(m.n)), list(perm)]))
-        if np.allclose(np.asarray(tk[0]), np.array([[np.cos(np.radians(degrees)), -np.sin(np.radians(degrees))],
-                                                      [np.sin(np.radians(degrees)), np.cos(np.radians(degrees))]]), atol=1e-9):
+        if np.allclose(
+            np.asarray(tk[0]),
+            np.array(
+                [
+                    [np.cos(np.radians(degrees)), -np.sin(np.radians(degrees))],
+                    [np.sin(np.radians(degrees)), np.cos(np.radians(degrees))],
+                ]
+            ),
+            atol=1e-9,
+        ):
             return list(perm)
     raise AssertionError(f"no {degrees} degree symmetry")
 
@@ -75,11 +82,11 @@ def test_blend_times_are_differentiable_and_change_the_blend():
     m = mission_from_dict(LEFT_TURN)
     ctx = context(m)
     # a relabelling that does not match the turn (180 degrees): its blend is timed
-    base = as_device_plan(initial_plan(m, switch_times=[5.0], perms=[list(range(m.n)), _rotation_perm(m, 180.0)]))
+    base = as_arrays(initial_plan(m, switch_times=[5.0], perms=[list(range(m.n)), _rotation_perm(m, 180.0)]))
 
     @jax.jit
     def spread(blend):
-        traj = run(ctx.cfg, ctx.scene, dataclasses.replace(base, transitions=blend))
+        traj = run_rollout(ctx.cfg, ctx.scene, dataclasses.replace(base, transitions=blend))
         ref = traj.references
         lengths = jnp.sum(jnp.sqrt(jnp.sum(jnp.diff(ref, axis=0) ** 2, -1) + 1e-12), 0)
         return jnp.std(lengths)
@@ -95,11 +102,12 @@ def test_blend_times_are_differentiable_and_change_the_blend():
 def test_waypoint_term_is_continuous_in_the_arrival_times():
     m = mission_from_dict(LEFT_TURN)
     ctx = context(m)
-    base = as_device_plan(initial_plan(m))
+    base = as_arrays(initial_plan(m))
     traj = rollout(m, initial_plan(m))
 
     def term(t1):
-        return waypoints(ctx, dataclasses.replace(base, waypoint_times=base.waypoint_times.at[1].set(t1)), traj)
+        plan = dataclasses.replace(base, waypoint_times=base.waypoint_times.at[1].set(t1))
+        return terms_of(ctx, ("waypoints",), plan, traj)["waypoints"]
 
     # across the midpoint between two grid samples, where a rounded sample index jumps
     mid = (np.floor(float(base.waypoint_times[1]) / m.dt) + 0.5) * m.dt
@@ -112,8 +120,9 @@ def test_waypoint_term_is_continuous_in_the_arrival_times():
 
 def test_plan_blend_times_round_trip_and_validate():
     m = mission_from_dict(LEFT_TURN)
-    plan = dataclasses.replace(initial_plan(m, switch_times=[5.0, 12.0], perms=[list(range(m.n))] * 3),
-                               transitions=np.array([2.5, 4.0]))
+    plan = dataclasses.replace(
+        initial_plan(m, switch_times=[5.0, 12.0], perms=[list(range(m.n))] * 3), transitions=np.array([2.5, 4.0])
+    )
     data = plan.to_dict()
     assert [s.get("transition") for s in data["segments"]] == [None, 2.5, 4.0]
     np.testing.assert_array_equal(Plan.from_dict(data).transitions, [2.5, 4.0])
@@ -124,9 +133,9 @@ def test_plan_blend_times_round_trip_and_validate():
     with pytest.raises(MissionError, match="transition"):
         Plan.from_dict(data)
     with pytest.raises(MissionError, match=r"plan.transitions\[1\] = -1.0"):
-        validate_plan(m, dataclasses.replace(plan, transitions=np.array([2.5, -1.0])))
+        check_plan(m, dataclasses.replace(plan, transitions=np.array([2.5, -1.0])))
     with pytest.raises(MissionError, match="plan.transitions: expected shape"):
-        validate_plan(m, dataclasses.replace(plan, transitions=np.array([2.5])))
+        check_plan(m, dataclasses.replace(plan, transitions=np.array([2.5])))
 
 
 @given(st.integers(0, 2**31 - 1), st.integers(2, 60), st.integers(1, 4))

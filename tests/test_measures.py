@@ -6,11 +6,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
-from rhf_opt import best_leader_set, measures
-from rhf_opt.stress import barycentric_weights
-from rhf_opt.topology import front_leader_sets
+from rhf_opt import best_leader_set
+from rhf_opt.geometry import barycentric_weights, front_leader_sets
+from rhf_opt.plan import segment_at
+from rhf_opt.score import _measures as measures
 
 seeds = st.integers(0, 2**31 - 1)
 
@@ -39,9 +41,9 @@ def test_segment_at_counts_the_switches_at_or_before_t(seed):
     switch = np.sort(rng.uniform(0, 10, rng.integers(0, 5)))
     t = np.concatenate([rng.uniform(-1, 11, 20), switch])  # exactly at a switch: the new segment
     want = np.searchsorted(switch, t, side="right")
-    np.testing.assert_array_equal(measures.segment_at(switch, t), want)
-    np.testing.assert_array_equal(measures.segment_at(jnp.asarray(switch), jnp.asarray(t)), want)
-    assert measures.segment_at(switch, float(t[0])) == want[0] and isinstance(measures.segment_at(switch, 1.0), int)
+    np.testing.assert_array_equal(segment_at(switch, t), want)
+    np.testing.assert_array_equal(segment_at(jnp.asarray(switch), jnp.asarray(t)), want)
+    assert segment_at(switch, float(t[0])) == want[0] and isinstance(segment_at(switch, 1.0), int)
 
 
 def test_waypoints_count_only_in_route_order():
@@ -96,8 +98,9 @@ def test_barycentric_weights_reproduce_the_points_and_are_affine_invariant(seed,
     a = rng.normal(size=(d, d)) + 3 * np.eye(d)
     b = rng.normal(size=d)
     moved = barycentric_weights(scale * anchors @ a.T + b, scale * points @ a.T + b)
-    np.testing.assert_allclose(moved @ (scale * anchors @ a.T + b), scale * points @ a.T + b,
-                               atol=1e-8 * scale * (1 + np.abs(points).max()))
+    np.testing.assert_allclose(
+        moved @ (scale * anchors @ a.T + b), scale * points @ a.T + b, atol=1e-8 * scale * (1 + np.abs(points).max())
+    )
     np.testing.assert_allclose(jax.jit(barycentric_weights)(jnp.asarray(anchors), jnp.asarray(points)), w, atol=1e-10)
 
 

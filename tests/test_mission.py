@@ -87,11 +87,29 @@ def test_unreadable_files(tmp_path):
         load_mission(bad)
 
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-5, 50), st.floats(allow_nan=True, allow_infinity=True),
-                    st.text(max_size=5), st.lists(st.floats(-10, 10), max_size=4))
-FIELDS = [("formation", "size"), ("formation", "leaders"), ("formation", "shape"), ("vehicle", "max_speed"),
-          ("vehicle", "radius"), ("time", "dt"), ("time", "horizon"), ("route", "speed"), ("route", "waypoints"),
-          ("maneuver", "transition"), ("reorganization", "max"), ("objective", "front"), ("control", "kp_leader")]
+scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 50),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=5),
+    st.lists(st.floats(-10, 10), max_size=4),
+)
+FIELDS = [
+    ("formation", "size"),
+    ("formation", "leaders"),
+    ("formation", "shape"),
+    ("vehicle", "max_speed"),
+    ("vehicle", "radius"),
+    ("time", "dt"),
+    ("time", "horizon"),
+    ("route", "speed"),
+    ("route", "waypoints"),
+    ("maneuver", "transition"),
+    ("reorganization", "max"),
+    ("objective", "front"),
+    ("control", "kp_leader"),
+]
 
 
 @settings(max_examples=60, deadline=None)
@@ -107,8 +125,15 @@ def test_fuzz_mission_fields_fail_cleanly(path, value):
 
 
 # found by the fuzzer: kept as regressions
-@pytest.mark.parametrize("path, value", [(("formation", "leaders"), True), (("route", "waypoints"), [1.0, 2.0]),
-                                         (("time", "horizon"), float("inf")), (("formation", "shape"), 3)])
+@pytest.mark.parametrize(
+    "path, value",
+    [
+        (("formation", "leaders"), True),
+        (("route", "waypoints"), [1.0, 2.0]),
+        (("time", "horizon"), float("inf")),
+        (("formation", "shape"), 3),
+    ],
+)
 def test_fuzz_regressions(path, value):
     with pytest.raises((MissionError, FormationError)):
         mission_from_dict(with_(path, value), "fuzz.toml")
@@ -156,8 +181,7 @@ def test_nearly_collinear_leaders_are_refused_by_their_gain():
 
 
 def test_a_scripted_failure_is_a_failure():
-    from rhf_opt.failures import Failure
-    from rhf_opt.mission import load_mission
+    from rhf_opt.mission import Failure, load_mission
 
     m = load_mission(ROOT / "problems" / "leader_failure.toml")
     assert isinstance(m.failure, Failure) and m.failure.kind == "leader" and m.failure.loses_agent

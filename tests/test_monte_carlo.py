@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_failures import SMALL_3D
 
 from rhf_opt.errors import MissionError
+from rhf_opt.flight import montecarlo, run_scenarios, sample_scenarios
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.monte_carlo import montecarlo, run_scenarios, sample_scenarios
-from rhf_opt.optimizer import fixed_plan
-
-from test_failures import SMALL_3D
+from rhf_opt.planning import fixed_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 # One mission object for the module: its batch evaluator compiles once (batches of 4 = the
@@ -26,7 +25,9 @@ def test_montecarlo_reorganization_beats_fixed_leaders():
     out = montecarlo(m, fixed_plan(m), 24, "leader", seed=3, batch=4)
     assert set(out) >= {"runs", "failure", "reorganize", "fixed"}
     for stats in (out["reorganize"], out["fixed"]):
-        assert {"success_rate", "ci95", "median_recovery_time_s", "collisions", "median_reorganization_ms"} <= set(stats)
+        assert {"success_rate", "ci95", "median_recovery_time_s", "collisions", "median_reorganization_ms"} <= set(
+            stats
+        )
         assert 0 <= stats["ci95"][0] <= stats["success_rate"] <= stats["ci95"][1] <= 1
     assert out["reorganize"]["success_rate"] >= 0.9
     assert out["fixed"]["success_rate"] <= 0.2
@@ -43,15 +44,44 @@ def test_follower_loss_and_dropout_keep_flying():
 @pytest.mark.slow  # 2-3 min: without --plan it fits the timing first (a compilation) in a subprocess
 def test_montecarlo_cli_on_bundled_failure_mission(tmp_path):
     out = tmp_path / "mc"
-    res = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "montecarlo", str(ROOT / "problems" / "leader_failure.toml"),
-                          "--runs", "40", "--out", str(out), "--json"], capture_output=True, text=True, timeout=600)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rhf_opt.cli",
+            "montecarlo",
+            str(ROOT / "problems" / "leader_failure.toml"),
+            "--runs",
+            "40",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     data = json.loads((out / "montecarlo.json").read_text())
     assert data["runs"] == 40 and data["failure"] == "leader"
     assert data["reorganize"]["success_rate"] > data["fixed"]["success_rate"]
     assert (out / "recovery_times.png").exists()
-    again = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "montecarlo", str(ROOT / "problems" / "leader_failure.toml"),
-                            "--runs", "4", "--out", str(out)], capture_output=True, text=True, timeout=600)
+    again = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rhf_opt.cli",
+            "montecarlo",
+            str(ROOT / "problems" / "leader_failure.toml"),
+            "--runs",
+            "4",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert again.returncode == 2 and "--force" in again.stderr
 
 

@@ -8,15 +8,27 @@ import pytest
 
 from rhf_opt import Formation, in_affine_image
 from rhf_opt.errors import MissionError
-from rhf_opt.io import read_trajectories
+from rhf_opt.interop import read_trajectories
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.optimizer import METHODS, fixed_plan, heuristic_plan, optimize, solve, turn_waypoints
+from rhf_opt.planning import METHODS, fixed_plan, heuristic_plan, optimize, solve, turn_waypoints
 
 ROOT = Path(__file__).resolve().parents[1]
 METRIC_KEYS = {
-    "method", "path_length_m", "path_length_spread_m", "mean_speed_mps", "mean_speed_spread_mps",
-    "mission_time_s", "min_clearance_m", "min_separation_m", "collisions", "n_reorganizations",
-    "det_omega_ff_min", "max_formation_error_m", "reached_all_waypoints", "objective", "wall_time_s",
+    "method",
+    "path_length_m",
+    "path_length_spread_m",
+    "mean_speed_mps",
+    "mean_speed_spread_mps",
+    "mission_time_s",
+    "min_clearance_m",
+    "min_separation_m",
+    "collisions",
+    "n_reorganizations",
+    "det_omega_ff_min",
+    "max_formation_error_m",
+    "reached_all_waypoints",
+    "objective",
+    "wall_time_s",
 }
 
 TURNING = {
@@ -110,7 +122,10 @@ def test_cli_optimize_writes_files_and_refuses_overwrite(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["paper_sim3d", "exp4_pentagon", "hoop", "forest", "figure8", "digit1", "leader_failure", "grid20", "lattice50"])
+@pytest.mark.parametrize(
+    "name",
+    ["paper_sim3d", "exp4_pentagon", "hoop", "forest", "figure8", "digit1", "leader_failure", "grid20", "lattice50"],
+)
 def test_bundled_missions_compare(tmp_path, name):
     res = run_cli("compare", str(ROOT / "problems" / f"{name}.toml"), "--out", str(tmp_path / name), "--quiet")
     assert res.returncode == 0, res.stderr[-3000:]

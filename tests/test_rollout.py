@@ -13,15 +13,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rhf_opt import Formation, runtime, viable_role_permutations
-from rhf_opt.batch import evaluate_batch, stack
 from rhf_opt.errors import MissionError
-from rhf_opt.flight_metrics import metrics
 from rhf_opt.mission import load_mission
-from rhf_opt.objectives import context, objective_terms, total
-from rhf_opt.plan import blend_keeps_shape, initial_plan
-from rhf_opt.references import plan_references, role_maps
-from rhf_opt.scan import rollout, run
-from rhf_opt.scene import as_device_plan
+from rhf_opt.plan import as_arrays, blend_keeps_shape, initial_plan, plan_references, role_maps
+from rhf_opt.score import context, evaluate_batch, metrics, objective_terms, stack, total
+from rhf_opt.simulation import rollout, run_rollout
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -81,8 +77,10 @@ def test_the_rollout_matches_a_per_step_numpy_loop():
 
 def test_the_benchmark_stops_on_bad_arguments_with_a_message_not_a_traceback(monkeypatch, capsys):
     bench = _bench()
-    cases = [(["--steps", "1000"], "--steps 1000: .*route.speed: the route is 43.5 m long"),
-             (["--threads", "0"], "argument --threads: must be at least 1, got 0")]
+    cases = [
+        (["--steps", "1000"], "--steps 1000: .*route.speed: the route is 43.5 m long"),
+        (["--threads", "0"], "argument --threads: must be at least 1, got 0"),
+    ]
     if jax.device_count() >= 2:  # the batch is split over the devices: an odd one cannot be
         cases.append((["--batch", "257"], "--batch 257: must be a multiple of the [0-9]+ local devices"))
     for args, message in cases:
@@ -114,7 +112,7 @@ def test_batch_matches_single(small_mission):
     objective = jax.jit(lambda pl, traj: total(w, objective_terms(ctx, w, pl, traj)))
     for b in range(3):
         traj = rollout(m, plan, initial_error=errors[b])
-        j = objective(as_device_plan(plan), traj)
+        j = objective(as_arrays(plan), traj)
         np.testing.assert_allclose(out["objective"][b], float(j), rtol=1e-10)
         np.testing.assert_allclose(out["max_formation_error_m"][b], float(traj.formation_error.max()), rtol=1e-10)
     # rotations only: a plan may not relabel by a reflection (its blend would collapse the shape)
@@ -134,9 +132,9 @@ def _loss(m, smoothing):
     ctx, w = context(m), dict(m.weights)
 
     def loss(keys, switch):
-        base = as_device_plan(_switching_plan(m))
+        base = as_arrays(_switching_plan(m))
         plan = dataclasses.replace(base, shape_keys=keys, switch_times=switch)
-        traj = run(ctx.cfg, ctx.scene, plan, smoothing)
+        traj = run_rollout(ctx.cfg, ctx.scene, plan, smoothing)
         return total(w, objective_terms(ctx, w, plan, traj))
 
     return loss
@@ -144,7 +142,7 @@ def _loss(m, smoothing):
 
 def test_gradients_match_central_differences(small_mission):
     m = dataclasses.replace(small_mission, weights={**small_mission.weights, "front": 1.0, "path_length_std": 1.0})
-    base = as_device_plan(_switching_plan(m))
+    base = as_arrays(_switching_plan(m))
     loss = jax.jit(_loss(m, 0.1))
     keys = base.shape_keys + 0.05 * jnp.asarray(np.random.default_rng(1).normal(size=base.shape_keys.shape))
     switch = base.switch_times
@@ -172,20 +170,26 @@ def test_smoothed_switches_converge_to_the_hard_ones():
     # mission that made the gap 0.43 m at every width down to 0.03 s).
     bench = _bench()
     m = bench.bench_mission(4000)
-    ctx, plan = context(m), as_device_plan(bench.bench_plan(m))
-    hard = jax.jit(lambda p: run(ctx.cfg, ctx.scene, p, None).positions)(plan)
-    smoothed = jax.jit(lambda p, tau: run(ctx.cfg, ctx.scene, p, tau).positions)  # one compilation for every width
+    ctx, plan = context(m), as_arrays(bench.bench_plan(m))
+    hard = jax.jit(lambda p: run_rollout(ctx.cfg, ctx.scene, p, None).positions)(plan)
+    smoothed = jax.jit(
+        lambda p, tau: run_rollout(ctx.cfg, ctx.scene, p, tau).positions
+    )  # one compilation for every width
     gaps = [float(jnp.abs(smoothed(plan, tau) - hard).max()) for tau in (0.1, 0.03, 0.01)]
     assert gaps[1] < 0.5 * gaps[0] and gaps[2] < 0.5 * gaps[1], gaps
     assert gaps[2] < 2.0 * 0.01, gaps  # under 2 m per second of blend width
 
 
 def test_the_compiled_rollout_gradient_calls_no_lapack(small_mission):
-    # jaxlib 0.10's batched LAPACK kernels can deadlock XLA:CPU's thread pool when two fits run
-    # them at once (rhf_opt.spd_solve): the rollout, its objective and their gradient use none
+    # jaxlib 0.10's batched LAPACK kernels can deadlock XLA:CPU's thread pool when two fits run_rollout
+    # them at once (rhf_opt.geometry.spd_solve): the rollout, its objective and their gradient use none
     m = small_mission
-    text = jax.jit(jax.value_and_grad(_loss(m, 0.1), argnums=(0, 1))).lower(
-        as_device_plan(_switching_plan(m)).shape_keys, as_device_plan(_switching_plan(m)).switch_times).compile().as_text()
+    text = (
+        jax.jit(jax.value_and_grad(_loss(m, 0.1), argnums=(0, 1)))
+        .lower(as_arrays(_switching_plan(m)).shape_keys, as_arrays(_switching_plan(m)).switch_times)
+        .compile()
+        .as_text()
+    )
     calls = [line for line in text.splitlines() if "custom-call(" in line]  # LAPACK is reached by custom calls
     assert not calls, calls[:3]
 
@@ -196,7 +200,7 @@ def test_sharded_path_on_two_cpu_devices():
         "from rhf_opt import runtime; runtime.configure()\n"
         "assert len(jax.devices()) == 2, jax.devices()\n"
         "from rhf_opt.mission import mission_from_dict\n"
-        "from rhf_opt.batch import evaluate_batch\n"
+        "from rhf_opt.score import evaluate_batch\n"
         "from conftest import SMALL_MISSION\n"
         "m = mission_from_dict(SMALL_MISSION)\n"
         "e = np.random.default_rng(0).normal(scale=0.05, size=(5, m.n, m.d))\n"
@@ -206,19 +210,27 @@ def test_sharded_path_on_two_cpu_devices():
         "np.testing.assert_allclose(out['objective'][0], ref['objective'][0], rtol=1e-10)\n"
         "print('ok')\n"
     )
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               PYTHONPATH=f"{ROOT / 'tests'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    env = dict(
+        os.environ,
+        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+        PYTHONPATH=f"{ROOT / 'tests'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.stdout.strip().endswith("ok")
 
 
 def test_batched_random_forests(small_mission):
-    from rhf_opt.environment import Environment, random_forest
+    from rhf_opt.mission import Environment, random_forest
 
     m = small_mission
-    envs = [dataclasses.replace(Environment.empty(2), cylinders=random_forest(s, 4, [[1, -3], [6, 4]], keep_clear=m.waypoints, clear_radius=1.5))
-            for s in range(3)]
+    envs = [
+        dataclasses.replace(
+            Environment.empty(2),
+            cylinders=random_forest(s, 4, [[1, -3], [6, 4]], keep_clear=m.waypoints, clear_radius=1.5),
+        )
+        for s in range(3)
+    ]
     m_forest = dataclasses.replace(m, environment=envs[0])
     out = evaluate_batch(m_forest, initial_plan(m), environments=stack(envs))
     assert out["min_clearance_m"].shape == (3,) and np.all(np.isfinite(out["min_clearance_m"]))
@@ -251,7 +263,7 @@ def test_a_float32_batch_computes_in_float32(small_mission, monkeypatch):
     import importlib
     import re
 
-    batch = importlib.import_module("rhf_opt.batch")
+    batch = importlib.import_module("rhf_opt.score._batch")
     real, seen = batch._batched, {}
 
     def spy(*args):
@@ -269,26 +281,27 @@ def test_a_float32_batch_computes_in_float32(small_mission, monkeypatch):
 def test_streamed_batch_terms_equal_the_materialized_ones(name):
     # every term weighted, smoothed switches, two plans, initial errors and gusts: the terms
     # accumulated inside the loop equal those of the stacked trajectories (float64)
-    from rhf_opt.batch import scored_batch
-    from rhf_opt.scan import run_batch
+    from rhf_opt.score import Objective, batch_scores
+    from rhf_opt.simulation import run_rollout_batch
 
     m = load_mission(ROOT / "problems" / f"{name}.toml")
     w = {k: 1.0 for k in m.weights}
     ctx = context(m)
     base = initial_plan(m)
     other = dataclasses.replace(base, shape_keys=base.shape_keys * 1.1, waypoint_times=base.waypoint_times * 1.05)
-    plans = jax.tree_util.tree_map(jnp.asarray, stack([as_device_plan(p) for p in (base, other)]))
+    plans = jax.tree_util.tree_map(jnp.asarray, stack([as_arrays(p) for p in (base, other)]))
     rng = np.random.default_rng(0)
     errors = jnp.asarray(rng.normal(scale=0.1, size=(2, m.n, m.d)))
     gusts = jnp.asarray(rng.normal(scale=0.3, size=(2, m.steps, m.n, m.d)))
 
     def materialized(keys):
         p = dataclasses.replace(plans, shape_keys=keys)
-        trajs = run_batch(ctx.cfg, ctx.scene, p, True, 0.2, errors, gusts)
+        trajs = run_rollout_batch(ctx.cfg, ctx.scene, p, True, 0.2, errors, gusts)
         return jax.vmap(lambda pl, tr: objective_terms(ctx, w, pl, tr))(p, trajs)
 
     def streamed(keys):
-        out = scored_batch(ctx, w, dataclasses.replace(plans, shape_keys=keys), True, 0.2, errors, gusts)
+        weights = Objective(tuple(w), tuple(jnp.asarray(x) for x in w.values()))
+        out = batch_scores(ctx, weights, dataclasses.replace(plans, shape_keys=keys), True, 0.2, errors, gusts)
         return {k[5:]: v for k, v in out.items() if k.startswith("term_")}
 
     ref, got = jax.jit(materialized)(plans.shape_keys), jax.jit(streamed)(plans.shape_keys)
@@ -304,7 +317,7 @@ def test_streamed_batch_terms_equal_the_materialized_ones(name):
 def test_a_new_weight_value_does_not_recompile_the_batch(small_mission):
     import importlib
 
-    batch = importlib.import_module("rhf_opt.batch")
+    batch = importlib.import_module("rhf_opt.score._batch")
     m = small_mission
     errors = np.random.default_rng(0).normal(scale=0.05, size=(2, m.n, m.d))
     first = evaluate_batch(m, initial_plan(m), initial_errors=errors)
@@ -312,8 +325,9 @@ def test_a_new_weight_value_does_not_recompile_the_batch(small_mission):
     heavier = dataclasses.replace(m, weights={**m.weights, "effort": 2 * m.weights["effort"] + 1.0})
     second = evaluate_batch(heavier, initial_plan(heavier), initial_errors=errors)
     assert batch._batched._cache_size() == compiled
-    np.testing.assert_allclose(second["objective"] - first["objective"],
-                               (m.weights["effort"] + 1.0) * first["term_effort"], rtol=1e-9)
+    np.testing.assert_allclose(
+        second["objective"] - first["objective"], (m.weights["effort"] + 1.0) * first["term_effort"], rtol=1e-9
+    )
 
 
 def test_plans_of_different_schedules_batch_together(small_mission):
@@ -331,16 +345,21 @@ def test_plans_of_different_schedules_batch_together(small_mission):
 
 
 def test_missions_that_differ_in_gains_limits_radii_and_weights_share_one_compilation():
-    from rhf_opt import batch, optimizer, scan
-    from rhf_opt.mission import DEFAULT_WEIGHTS, mission_from_dict
-
     from conftest import SMALL_MISSION
 
+    from rhf_opt.mission import DEFAULT_WEIGHTS, mission_from_dict
+    from rhf_opt.planning import _fit as optimizer
+    from rhf_opt.score import _batch as batch
+    from rhf_opt.simulation import _rollout as scan
+
     active = next(k for k, v in DEFAULT_WEIGHTS.items() if v > 0)
-    other = {**SMALL_MISSION, "control": {"kp_leader": 3.0, "kv_follower": 5.0},
-             "vehicle": {"max_speed": 2.5, "max_accel": 3.5, "radius": 0.09},
-             "reorganization": {**SMALL_MISSION["reorganization"], "comm_range": 7.0},
-             "objective": {active: 2 * DEFAULT_WEIGHTS[active]}}
+    other = {
+        **SMALL_MISSION,
+        "control": {"kp_leader": 3.0, "kv_follower": 5.0},
+        "vehicle": {"max_speed": 2.5, "max_accel": 3.5, "radius": 0.09},
+        "reorganization": {**SMALL_MISSION["reorganization"], "comm_range": 7.0},
+        "objective": {active: 2 * DEFAULT_WEIGHTS[active]},
+    }
     missions = [mission_from_dict(SMALL_MISSION), mission_from_dict(other)]
     calls = [
         (scan._run_jit, lambda m: rollout(m, initial_plan(m)).positions),
@@ -352,8 +371,9 @@ def test_missions_that_differ_in_gains_limits_radii_and_weights_share_one_compil
         second = call(missions[1])
         assert fn._cache_size() == size, fn  # the second mission found the first's compilation
         assert not np.allclose(np.asarray(first), np.asarray(second))  # and its own numbers mattered
-    st = [optimizer._static(m, initial_plan(m)) for m in missions]
-    assert st[0] == st[1]  # the optimizer's static key: one compiled value-and-gradient for both
+    problems = [optimizer.fit_problem(m, initial_plan(m), optimizer.Options()) for m in missions]
+    treedefs = [jax.tree_util.tree_structure(p) for p in problems]
+    assert treedefs[0] == treedefs[1]  # the fit's static key: one compiled value-and-gradient for both
 
 
 def test_the_small_loop_backend_option_is_known_to_this_xla():
@@ -373,8 +393,13 @@ print(len(jax.devices()), pool, runtime.usable_cores())
 
 def _devices_and_pool(threads):
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", runtime.XLA_THREADS_ENV)}
-    res = subprocess.run([sys.executable, "-c", _DEVICES_AND_POOL.format(threads=threads)], capture_output=True,
-                         text=True, env=env, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-c", _DEVICES_AND_POOL.format(threads=threads)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     return [int(x) for x in res.stdout.split()]
 
@@ -413,15 +438,19 @@ def test_the_compilation_cache_directory_follows_the_environment(monkeypatch, tm
 
 
 def test_a_second_process_loads_its_compilations_from_the_cache_quietly(tmp_path):
-    # the CLI's set-up (runtime.configure) keeps compiled programs on disk for the next run, and
+    # the CLI's set-up (runtime.configure) keeps compiled programs on disk for the next run_rollout, and
     # XLA's error notice on each load (tuning pseudo-features, same machine) stays off stderr
-    code = ("from rhf_opt import runtime; runtime.configure()\nimport jax, jax.numpy as jnp\n"
-            "print(float(jax.jit(lambda x: jnp.sin(x).sum())(jnp.ones(3))))\n")
+    code = (
+        "from rhf_opt import runtime; runtime.configure()\nimport jax, jax.numpy as jnp\n"
+        "print(float(jax.jit(lambda x: jnp.sin(x).sum())(jnp.ones(3))))\n"
+    )
     drop = ("JAX_COMPILATION_CACHE_DIR", "TF_CPP_MIN_LOG_LEVEL")
     env = {k: v for k, v in os.environ.items() if k not in drop}
     env.update({"RHF_OPT_COMPILATION_CACHE": str(tmp_path), "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"})
-    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
-            for _ in range(2)]
+    runs = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+        for _ in range(2)
+    ]
     for res in runs:
         assert res.returncode == 0, res.stderr[-3000:]
         assert "cpu_aot_loader" not in res.stderr, res.stderr[-3000:]
@@ -458,8 +487,9 @@ print(min(shares))
 def test_tuned_malloc_reuses_a_freed_aligned_block_instead_of_faulting_it_in_again():
     def pages_faulted_per_cycle(setting):
         env = dict(os.environ, RHF_OPT_MALLOC_TUNING=setting)
-        res = subprocess.run([sys.executable, "-c", _ALIGNED_CYCLES], capture_output=True, text=True, env=env,
-                             timeout=120)
+        res = subprocess.run(
+            [sys.executable, "-c", _ALIGNED_CYCLES], capture_output=True, text=True, env=env, timeout=120
+        )
         assert res.returncode == 0, res.stderr[-3000:]
         took, share = res.stdout.split()
         return took, float(share)
@@ -475,9 +505,9 @@ def test_tuned_malloc_reuses_a_freed_aligned_block_instead_of_faulting_it_in_aga
 @settings(max_examples=20)
 @given(st.integers(1, 5), st.integers(2, 6), st.integers(0, 2**31 - 1))
 def test_materialize_is_exact_and_stays_a_dot(rows, k, seed):
-    from rhf_opt.materialize import materialize
+    from rhf_opt._xla import computed_once
 
     x = jnp.asarray(np.random.default_rng(seed).normal(scale=1e3, size=(rows, 3, k)))
-    np.testing.assert_array_equal(np.asarray(jax.jit(materialize)(x)), np.asarray(x))
+    np.testing.assert_array_equal(np.asarray(jax.jit(computed_once)(x)), np.asarray(x))
     # the mechanism: XLA keeps the product with the identity as a dot (else nothing is stored)
-    assert " dot(" in jax.jit(lambda y: materialize(jnp.sin(y)) * 2).lower(x).compile().as_text()
+    assert " dot(" in jax.jit(lambda y: computed_once(jnp.sin(y)) * 2).lower(x).compile().as_text()

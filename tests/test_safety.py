@@ -2,7 +2,6 @@
 as a good one (feasible / violations, exit 3), bounded keyframes, gates, random missions."""
 
 import dataclasses
-import importlib
 import json
 import subprocess
 import sys
@@ -16,16 +15,24 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from rhf_opt import shape_keys
-from rhf_opt.constraints import violations
-from rhf_opt.environment import obstacle_distances, signed_distance
 from rhf_opt.errors import MissionError
-from rhf_opt.flight_metrics import metrics
-from rhf_opt.mission import mission_from_dict
-from rhf_opt.optimizer import _blend_fits, collapse, evaluate, fixed_plan, heuristic_plan, inert_padding, optimize, solve
-from rhf_opt.plan import initial_plan
-from rhf_opt.random_missions import random_mission, to_toml
-from rhf_opt.scan import rollout
+from rhf_opt.mission import mission_from_dict, obstacle_distances, random_mission, signed_distance, to_toml
+from rhf_opt.plan import _keyframes as shape_keys
+from rhf_opt.plan import as_arrays, initial_plan, with_noop_switches
+from rhf_opt.planning import (
+    Options,
+    blend_fits,
+    collapse,
+    evaluate,
+    fit_problem,
+    fixed_plan,
+    hard_score,
+    heuristic_plan,
+    optimize,
+    solve,
+)
+from rhf_opt.score import metrics, violations
+from rhf_opt.simulation import rollout
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,19 +50,24 @@ def _grid(rows, cols, spacing):
 def test_keyframes_stay_within_the_scale(d, seed):
     rng = np.random.default_rng(seed)
     q = 3
-    params = {"left": rng.normal(0, 2, (q, shape_keys.n_angles(d))), "stretch": rng.normal(0, 4, (q, d)),
-              "right": rng.normal(0, 2, (q, shape_keys.n_angles(d)))}
-    keys = np.asarray(shape_keys.keys(jax.tree_util.tree_map(jnp.asarray, params), jnp.array([0.5, 1.5])))
+    params = {
+        "left": rng.normal(0, 2, (q, shape_keys.n_angles(d))),
+        "stretch": rng.normal(0, 4, (q, d)),
+        "right": rng.normal(0, 2, (q, shape_keys.n_angles(d))),
+    }
+    keys = np.asarray(shape_keys.keyframe_matrices(jax.tree_util.tree_map(jnp.asarray, params), jnp.array([0.5, 1.5])))
     sv = np.linalg.svd(keys, compute_uv=False)
     assert np.all(sv >= 0.5 - 1e-9) and np.all(sv <= 1.5 + 1e-9)
     assert np.all(np.linalg.det(keys) > 0)  # never a reflection
-    back = shape_keys.keys(jax.tree_util.tree_map(jnp.asarray, shape_keys.params(keys, (0.5, 1.5))), jnp.array([0.5, 1.5]))
+    back = shape_keys.keyframe_matrices(
+        jax.tree_util.tree_map(jnp.asarray, shape_keys.keyframe_params(keys, (0.5, 1.5))), jnp.array([0.5, 1.5])
+    )
     np.testing.assert_allclose(np.asarray(back), keys, atol=1e-6)  # params() inverts keys()
 
 
 def test_keyframe_gradient_is_finite_at_identity():
-    p = jax.tree_util.tree_map(jnp.asarray, shape_keys.params(np.eye(3)[None], (0.5, 1.5)))
-    g = jax.grad(lambda p: jnp.sum(shape_keys.keys(p, jnp.array([0.5, 1.5])) ** 2))(p)
+    p = jax.tree_util.tree_map(jnp.asarray, shape_keys.keyframe_params(np.eye(3)[None], (0.5, 1.5)))
+    g = jax.grad(lambda p: jnp.sum(shape_keys.keyframe_matrices(p, jnp.array([0.5, 1.5])) ** 2))(p)
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g))
 
 
@@ -77,9 +89,12 @@ def test_gate_is_a_wall_with_an_opening():
     assert m.obstacle_names == ("obstacles[0] (gate)",) * 2
     sd = np.asarray(signed_distance(m.environment, jnp.array([[6.0, 0.0], [6.0, 1.2], [6.0, -2.0], [6.0, 3.0]])))
     assert sd[0] > 0.6 and sd[1] < 0 and sd[2] < 0 and sd[3] > 0  # opening, walls, beyond the walls
-    three = dict(GATED, formation={"shape": "pyramid", "size": 1.2, "leaders": 4},
-                 route={"waypoints": [[0.0, 0.0, 2.0], [12.0, 0.0, 2.0]], "speed": 1.2},
-                 obstacles=[{"type": "gate", "center": [6.0, 0.0, 2.0], "width": 1.4, "height": 1.2}])
+    three = dict(
+        GATED,
+        formation={"shape": "pyramid", "size": 1.2, "leaders": 4},
+        route={"waypoints": [[0.0, 0.0, 2.0], [12.0, 0.0, 2.0]], "speed": 1.2},
+        obstacles=[{"type": "gate", "center": [6.0, 0.0, 2.0], "width": 1.4, "height": 1.2}],
+    )
     m3 = mission_from_dict(three)
     d = np.asarray(obstacle_distances(m3.environment, jnp.array([[6.0, 0.0, 2.0], [6.0, 0.0, 3.0]])))
     assert d.shape == (2, 4 + 2) and d[0, :4].min() > 0.5 and d[1, :4].min() < 0  # the lintel blocks z = 3
@@ -126,8 +141,12 @@ def test_safety_margin_and_scale_are_validated():
 
 def test_horizon_check_agrees_with_the_initial_timing():
     # 24 m at 1.2 m/s is 20 s of cruise, but starting and stopping at rest takes 1.5x on a lone leg
-    doc = dict(GATED, route={"waypoints": [[0.0, 0.0], [24.0, 0.0]], "speed": 1.2}, time={"dt": 0.05, "horizon": 25.0},
-               obstacles=[])
+    doc = dict(
+        GATED,
+        route={"waypoints": [[0.0, 0.0], [24.0, 0.0]], "speed": 1.2},
+        time={"dt": 0.05, "horizon": 25.0},
+        obstacles=[],
+    )
     with pytest.raises(MissionError, match="starting and stopping at rest, it takes 30.0 s"):
         mission_from_dict(doc)
 
@@ -139,7 +158,9 @@ def test_no_op_switches_are_not_reorganizations():
     met = metrics(m, padded, rollout(m, padded))
     assert met["n_reorganizations"] == 0 and met["switch_times_s"] == []
     assert collapse(padded).n_segments == 1
-    np.testing.assert_allclose(np.asarray(rollout(m, collapse(padded)).positions), np.asarray(rollout(m, padded).positions), atol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(rollout(m, collapse(padded)).positions), np.asarray(rollout(m, padded).positions), atol=1e-12
+    )
 
 
 def test_inert_padding_rolls_out_exactly_the_shorter_plan():
@@ -147,25 +168,29 @@ def test_inert_padding_rolls_out_exactly_the_shorter_plan():
     # and objective as the plan itself, which is how a collapsed plan is scored without compiling
     m = mission_from_dict(GATED)
     plan = heuristic_plan(m)
-    padded = inert_padding(m, plan, plan.n_segments + 2)
+    padded = with_noop_switches(plan, m.steps * m.dt + 1.0 + np.arange(2), 1.0)
     assert padded.n_segments == plan.n_segments + 2
     traj, j, _ = evaluate(m, plan)
-    traj_p, j_p = importlib.import_module("rhf_opt.optimizer")._rolled(m, padded)
+    traj_p, j_p, _ = hard_score(fit_problem(m, padded, Options()), as_arrays(padded))
     np.testing.assert_allclose(np.asarray(traj_p.positions), np.asarray(traj.positions), atol=1e-12)
     assert j_p == pytest.approx(j, abs=1e-12)
 
 
 def test_a_relabelling_too_fast_for_the_vehicles_is_not_a_candidate():
-    doc = {"name": "wide", "formation": {"nominal": _grid(4, 5, 1.5), "leaders": 3},
-           "vehicle": {"max_speed": 2.0}, "time": {"dt": 0.05, "horizon": 60.0},
-           "route": {"waypoints": [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0]], "speed": 1.4},
-           "maneuver": {"transition": 4.0}}
+    doc = {
+        "name": "wide",
+        "formation": {"nominal": _grid(4, 5, 1.5), "leaders": 3},
+        "vehicle": {"max_speed": 2.0},
+        "time": {"dt": 0.05, "horizon": 60.0},
+        "route": {"waypoints": [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0]], "speed": 1.4},
+        "maneuver": {"transition": 4.0},
+    }
     m = mission_from_dict(doc)
     n = m.n
     half_turn = tuple(n - 1 - i for i in range(n))  # the grid turned by 180 degrees
-    assert not _blend_fits(m, tuple(range(n)), half_turn, np.pi / 2)  # 90 deg turn: a 90 deg residual swing
+    assert not blend_fits(m, tuple(range(n)), half_turn, np.pi / 2)  # 90 deg turn: a 90 deg residual swing
     slow = mission_from_dict(dict(doc, vehicle={"max_speed": 5.0}))
-    assert _blend_fits(slow, tuple(range(n)), half_turn, np.pi / 2)
+    assert blend_fits(slow, tuple(range(n)), half_turn, np.pi / 2)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -212,11 +237,16 @@ def test_fixed_flies_the_nominal_shape():
 
 
 def test_twenty_drones_plan_is_feasible():
-    doc = {"name": "grid20_small", "formation": {"nominal": _grid(4, 5, 1.2), "leaders": 3},
-           "vehicle": {"max_speed": 2.0, "max_accel": 3.0}, "time": {"dt": 0.08, "horizon": 34.08},
-           "route": {"waypoints": [[0.0, 0.0], [12.0, 0.0], [12.0, 12.0], [20.0, 16.0]], "speed": 1.4},
-           "maneuver": {"transition": 2.0}, "reorganization": {"max": 2},
-           "obstacles": [{"type": "gate", "center": [12.0, 6.0], "yaw_deg": 90.0, "width": 4.0, "wall": 2.0}]}
+    doc = {
+        "name": "grid20_small",
+        "formation": {"nominal": _grid(4, 5, 1.2), "leaders": 3},
+        "vehicle": {"max_speed": 2.0, "max_accel": 3.0},
+        "time": {"dt": 0.08, "horizon": 34.08},
+        "route": {"waypoints": [[0.0, 0.0], [12.0, 0.0], [12.0, 12.0], [20.0, 16.0]], "speed": 1.4},
+        "maneuver": {"transition": 2.0},
+        "reorganization": {"max": 2},
+        "obstacles": [{"type": "gate", "center": [12.0, 6.0], "yaw_deg": 90.0, "width": 4.0, "wall": 2.0}],
+    }
     m = mission_from_dict(doc)
     res = optimize(m, "optimized", iterations=30)
     assert res.feasible, res.metrics["violations"][:3]
@@ -228,8 +258,24 @@ def test_impassable_gate_is_reported_infeasible_with_exit_3(tmp_path):
     path = tmp_path / "impassable.toml"
     path.write_text(to_toml(doc), encoding="utf-8")
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "rhf_opt.cli", "optimize", str(path), "--out", str(out), "--iterations", "3",
-                           "--quiet", "--no-figures"], capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rhf_opt.cli",
+            "optimize",
+            str(path),
+            "--out",
+            str(out),
+            "--iterations",
+            "3",
+            "--quiet",
+            "--no-figures",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 3, proc.stderr
     assert "infeasible" in proc.stderr and "obstacles[0] (gate)" in proc.stderr
     assert len([line for line in proc.stderr.splitlines() if line.startswith("  ")]) <= 6

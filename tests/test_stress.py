@@ -4,15 +4,9 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from rhf_opt import (
-    FormationError,
-    follower_map,
-    power_centric_edges,
-    stability_margin,
-    stress_matrix,
-)
 from strategies import affine_maps, configurations, leader_sets
+
+from rhf_opt import FormationError, follower_map, power_centric_edges, stability_margin, stress_matrix
 
 ZHAO_W = np.array([4, 4, -2, -2, 8, -2, 8, -2, 1, 4, 4, 2]) / np.sqrt(213)
 ZHAO_MAP = np.array([[-1, 1.5, 0.5], [-1, 0.5, 1.5], [-2, 2, 1], [-2, 1, 2]])
@@ -109,10 +103,7 @@ def test_exact_leaders_give_barycentric_coordinates(r, data):
     fol = [i for i in range(n) if i not in lead]
     bary = np.linalg.solve(pbar(r[list(lead)]).T, pbar(r[fol]).T).T
     complete = list(itertools.combinations(range(n), 2))
-    for omega in (
-        stress_matrix(r, power_centric_edges(n, lead)),
-        stress_matrix(r, complete, kind="undirected"),
-    ):
+    for omega in (stress_matrix(r, power_centric_edges(n, lead)), stress_matrix(r, complete, kind="undirected")):
         np.testing.assert_allclose(follower_map(omega, lead), bary, atol=1e-7)
 
 
@@ -181,14 +172,16 @@ def test_the_unrolled_spd_solve_and_least_squares_match_lapack(seed, c, extra):
     import jax
     import jax.numpy as jnp
 
-    from rhf_opt.spd_solve import least_squares, spd_solve
+    from rhf_opt.geometry import least_squares, spd_solve
 
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(3, c + extra, c))  # a batch of tall, full-column-rank matrices
     b = rng.normal(size=(3, c + extra, 2))
     g = np.swapaxes(a, 1, 2) @ a
     # jitted: one compilation per example's shapes, not one per operation of the unrolled solve
-    np.testing.assert_allclose(jax.jit(spd_solve)(jnp.asarray(g), jnp.asarray(b[:, :c])), np.linalg.solve(g, b[:, :c]),
-                               rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(jax.jit(least_squares)(jnp.asarray(a), jnp.asarray(b)), np.linalg.pinv(a) @ b,
-                               rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(
+        jax.jit(spd_solve)(jnp.asarray(g), jnp.asarray(b[:, :c])), np.linalg.solve(g, b[:, :c]), rtol=1e-8, atol=1e-10
+    )
+    np.testing.assert_allclose(
+        jax.jit(least_squares)(jnp.asarray(a), jnp.asarray(b)), np.linalg.pinv(a) @ b, rtol=1e-8, atol=1e-10
+    )

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 
 from rhf_opt.errors import MissionError
-from rhf_opt.monte_carlo import montecarlo
-from rhf_opt.sweeps import load_sweep, sweep
+from rhf_opt.flight import load_sweep, montecarlo, sweep
 
 MISSION = """
 name = "sweep_small"
@@ -70,13 +69,16 @@ def stable(result: dict) -> dict:
     return {k: v for k, v in result.items() if k not in ("wall_time_s", "workers", "engine")}
 
 
-@pytest.mark.parametrize("change, match", [
-    ("controllers = [\"rollout\", \"mpc\"]", "controllers: 'mpc' is not one of"),
-    ("seeds = 0", "seeds: = 0 must be positive"),
-    ("chunks = 3", "unknown key; did you mean 'chunk'"),
-    ("failures = [\"meteor\"]", "failures: 'meteor' is not one of"),
-    ("missions = [\"nope.toml\"]", "missions: entry 0 = 'nope.toml': no such file"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ('controllers = ["rollout", "mpc"]', "controllers: 'mpc' is not one of"),
+        ("seeds = 0", "seeds: = 0 must be positive"),
+        ("chunks = 3", "unknown key; did you mean 'chunk'"),
+        ('failures = ["meteor"]', "failures: 'meteor' is not one of"),
+        ('missions = ["nope.toml"]', "missions: entry 0 = 'nope.toml': no such file"),
+    ],
+)
 def test_spec_errors_name_the_key(tmp_path, change, match):
     key = change.split(" =")[0]
     base = SPEC.format(seeds=4, extra="", plan='"fixed"')
@@ -112,8 +114,10 @@ def test_local_pool_and_dask_cluster_agree(pooled, tmp_path):
     assert all(files.values()), files
     rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + local["runs"]
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
-            distributed.Client(cl) as client:
+    with (
+        distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl,
+        distributed.Client(cl) as client,
+    ):
         remote = sweep(spec, client.get_executor(pure=False), workers=2)
     assert remote["engine"] == "dask"
     assert stable(remote) == stable(local)
@@ -160,7 +164,7 @@ def test_planning_once_and_resuming_only_the_missing_chunks(tmp_path):
 def test_montecarlo_is_one_cell_of_a_sweep(pooled):
     spec, local = pooled
     s = load_sweep(spec)
-    from rhf_opt.io import read_plan
+    from rhf_opt.interop import read_plan
     from rhf_opt.mission import load_mission
 
     m = load_mission(s.missions[0])

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from strategies import affine_maps, configurations
 
 from rhf_opt import (
     FormationError,
@@ -14,11 +15,9 @@ from rhf_opt import (
     power_centric_edges,
     reexpress,
     regular_polygon,
-    viable_leader_sets,
     viable_role_permutations,
 )
-from rhf_opt.affine import affine_rank
-from strategies import affine_maps, configurations
+from rhf_opt.geometry import affine_rank, viable_leader_sets
 
 
 def test_power_centric_edges():
@@ -103,8 +102,9 @@ def test_reexpress_refuses_non_symmetry():
         reexpress(np.eye(3), np.zeros(2), r, (0, 1, 2, 3, 4), (0, 1, 2, 3, 4))
 
 
-@given(st.sampled_from(["triangle", "square", "pentagon", "hexagon", "pyramid", "bipyramid"]),
-       st.integers(0, 2**31 - 1))
+@given(
+    st.sampled_from(["triangle", "square", "pentagon", "hexagon", "pyramid", "bipyramid"]), st.integers(0, 2**31 - 1)
+)
 def test_symmetries_are_affine_invariant_and_match_the_definition(name, seed):
     from rhf_opt import in_affine_image, named_shape
 

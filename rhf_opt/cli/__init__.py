@@ -1,0 +1,32 @@
+"""The ``rhf-opt`` command line: parse, call the Python API, print or write files.
+
+Exit codes: 0 done; 2 bad input (one line naming the file, key and value); 3 a failed result (an
+infeasible plan, a flight that left its plan, a crashed simulated drone); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``rhf-opt`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    from .. import runtime
+
+    runtime.configure()  # before anything imports JAX: XLA's flags and log level are read then
+    from ..errors import FormationError, MissionError
+    from ._parser import build_parser
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (FormationError, MissionError) as exc:
+        print(f"rhf-opt: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rhf-opt: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0

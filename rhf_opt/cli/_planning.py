@@ -1,0 +1,252 @@
+"""The commands that plan and fly a mission: info, check, optimize, compare, simulate, montecarlo."""
+
+from __future__ import annotations
+
+import json
+import sys
+from math import comb
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__, interrupts
+from ..flight import default_plan, montecarlo, simulate
+from ..geometry import SHAPES, named_shape, viable_leader_sets, viable_role_permutations
+from ..interop import (
+    atomic_write_text,
+    check_output,
+    clean_metrics,
+    plot_run,
+    prepare_output,
+    read_plan,
+    read_trajectories,
+    recovery_histogram,
+    write_json,
+    write_run,
+)
+from ..mission import Disturbance, load_mission
+from ..planning import METHODS, evaluate, optimize, solve
+from ..score import compare_table, report_violations
+
+
+def cmd_info(args) -> int:
+    r = named_shape(args.shape, args.size)
+    n, d = r.shape
+    n_l = d + 1 if args.leaders is None else args.leaders
+    sets = viable_leader_sets(r, n_l)
+    perms = viable_role_permutations(r)
+    info = {
+        "shape": args.shape,
+        "description": SHAPES[args.shape][2],
+        "agents": n,
+        "dimension": d,
+        "nominal": r.round(6).tolist(),
+        "n_leaders": n_l,
+        "viable_leader_sets": [list(s) for s in sets],
+        "role_permutations": [list(p) for p in perms],
+    }
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    print(f"rhf-opt {__version__}")
+    print(f"shape {args.shape}: {info['description']}; {n} agents in R^{d}")
+    for i, row in enumerate(info["nominal"]):
+        print(f"  slot {i}: {row}")
+    print(f"viable leader sets of {n_l} (Theorem 1): {len(sets)} of {comb(n, n_l)}")
+    for s in sets:
+        print(f"  {list(s)}")
+    print(f"viable role permutations (Theorem 2, affine symmetries): {len(perms)}")
+    for p in perms:
+        print(f"  {list(p)}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    mission = load_mission(args.mission)
+    info = {
+        "mission": mission.name,
+        "file": str(args.mission),
+        "agents": mission.n,
+        "dimension": mission.d,
+        "leaders": mission.n_leaders,
+        "waypoints": len(mission.waypoints),
+        "steps": mission.steps,
+        "obstacles": int(
+            sum(
+                len(x)
+                for x in (
+                    mission.environment.spheres,
+                    mission.environment.cylinders,
+                    mission.environment.boxes,
+                    mission.environment.hoops,
+                )
+            )
+        ),
+    }
+    if args.plan:
+        plan = read_plan(args.plan, mission)
+        info["plan"] = {
+            "file": str(args.plan),
+            "segments": plan.n_segments,
+            "switch_times_s": np.asarray(plan.switch_times).round(4).tolist(),
+        }
+    print(json.dumps(info))
+    return 0
+
+
+def run_dir_mission(run_dir: Path):
+    """The mission a run folder was made from (its copy of the TOML), or None."""
+    path = run_dir / "mission.toml"
+    return load_mission(path) if path.is_file() else None
+
+
+def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True) -> None:
+    write_run(out, mission, plan, traj, met)
+    if figures:
+        plot_run(read_trajectories(out / "trajectories.csv"), out, mission, np.asarray(plan.switch_times).tolist())
+
+
+def _summary(met: dict) -> str:
+    keys = [
+        "method",
+        "objective",
+        "path_length_spread_m",
+        "mean_speed_spread_mps",
+        "mission_time_s",
+        "min_clearance_m",
+        "min_separation_m",
+        "collisions",
+        "n_reorganizations",
+        "reached_all_waypoints",
+        "feasible",
+        "n_violations",
+        "wall_time_s",
+    ]
+    return json.dumps({k: met.get(k) for k in keys if k in met})
+
+
+def cmd_optimize(args) -> int:
+    mission = load_mission(args.mission)
+    out = prepare_output(args.out, args.force)
+    res = optimize(mission, args.method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
+    with interrupts.deferred_interrupts() as held:  # the best plan is written whole, whatever the keyboard does
+        _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+    print(_summary(res.metrics))
+    if res.interrupted or held:
+        what = "the fixed baseline" if res.interrupted_in == "search" else "the best plan found so far"
+        print(f"rhf-opt: interrupted; wrote {what} to {out}", file=sys.stderr)
+        return 130
+    if not res.feasible:
+        report_violations(f"{mission.name} [{args.method}]", res.metrics)
+        print(f"rhf-opt: wrote the best plan found, marked infeasible, to {out}", file=sys.stderr)
+        return 3
+    return 0
+
+
+def cmd_compare(args) -> int:
+    mission = load_mission(args.mission)
+    for method in METHODS:  # every folder is checked before the first optimization
+        check_output(Path(args.out) / method, args.force)
+    out = prepare_output(args.out, args.force, files=("compare.json", "compare.md"))
+    solved = solve(mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
+    results, stopped = {}, False
+    with interrupts.deferred_interrupts() as held:
+        for method, res in solved.items():
+            sub = prepare_output(out / method, args.force)
+            _write_outputs(sub, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+            results[method] = clean_metrics(res.metrics)
+            print(_summary(res.metrics))
+            stopped = stopped or res.interrupted
+        write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
+        atomic_write_text(
+            out / "compare.md", f"# {mission.name}: fixed vs heuristic vs optimized\n\n{compare_table(results)}"
+        )
+    if stopped or held:
+        print("rhf-opt: interrupted; the results are the best found so far", file=sys.stderr)
+        return 130
+    if not solved["optimized"].feasible:
+        report_violations(f"{mission.name} [optimized]", solved["optimized"].metrics)
+        return 3
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    mission = load_mission(args.mission)
+    plan = read_plan(args.plan, mission)
+    out = prepare_output(args.out, args.force)
+    dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
+    traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
+    with interrupts.deferred_interrupts() as held:
+        _write_outputs(out, mission, plan, traj, met, not args.no_figures)
+    print(
+        json.dumps(
+            {
+                k: met[k]
+                for k in (
+                    "controller",
+                    "tracking_err_mean_m",
+                    "tracking_err_max_m",
+                    "formation_err_mean_m",
+                    "solver_ms_per_drone_median",
+                    "solver_failures",
+                    "diverged",
+                    "fallbacks",
+                    "collisions",
+                    "interrupted",
+                )
+            }
+        )
+    )
+    if met["diverged"]:
+        when = "" if met["left_plan_at_s"] is None else f" at t = {met['left_plan_at_s']:.2f} s"
+        end = "still off it at the end" if met["ended_off_plan"] else "back on it at the end"
+        print(
+            f"rhf-opt: the closed loop left its plan{when} ({met['divergences']} divergences, fallbacks "
+            f"{[f['to'] for f in met['fallbacks']]}, {end}); wrote the flight to {out}",
+            file=sys.stderr,
+        )
+        return 3
+    if met["interrupted"] or held:
+        print(
+            f"rhf-opt: interrupted; wrote the flight so far ({met['mission_time_s']:.1f} s) to {out}", file=sys.stderr
+        )
+        return 130
+    return 0
+
+
+def cmd_montecarlo(args) -> int:
+    mission = load_mission(args.mission)
+    kind = args.failure or (mission.failure.kind if mission.failure else "leader")
+    out = prepare_output(args.out, args.force, files=("montecarlo.json", "recovery_times.png"))
+    if args.plan:
+        plan = read_plan(args.plan, mission)
+    else:
+        print(
+            "rhf-opt: no --plan given: fitting the fixed baseline's timing first "
+            "(pass a plan.json from `rhf-opt optimize` to study that plan)",
+            file=sys.stderr,
+        )
+        plan = default_plan(mission)
+    _, _, nominal = evaluate(mission, plan)
+    missed = [w for w, ok in enumerate(nominal["waypoints_reached"]) if not ok]
+    if missed:
+        print(
+            f"rhf-opt: warning: without any failure the plan misses waypoint{'s' * (len(missed) > 1)} "
+            f"{', '.join(map(str, missed))}: every run will count as a failure",
+            file=sys.stderr,
+        )
+    res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
+    hist = {m: res[m].pop("recovery_times_s") for m in ("reorganize", "fixed")}
+    write_json(out / "montecarlo.json", res)
+    recovery_histogram(hist, out / "recovery_times.png", kind)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        for m in ("reorganize", "fixed"):
+            s = res[m]
+            print(
+                f"{m:10s} success {100 * s['success_rate']:.1f}% (95% CI {100 * s['ci95'][0]:.1f}-"
+                f"{100 * s['ci95'][1]:.1f}%), collisions {s['collisions']}, median recovery "
+                f"{s['median_recovery_time_s']} s"
+            )
+    return 0

@@ -1,0 +1,233 @@
+"""Nonlinear MPC of a quadrotor's translational dynamics with CasADi.
+
+Model (per drone, yaw held at zero): state ``x = [p (3), v (3)]``, input ``u = [T, phi, theta]``
+(mass-normalized collective thrust, roll, pitch), acceleration
+``a = [T cos(phi) sin(theta), -T sin(phi), T cos(phi) cos(theta) - g]``; thrust and tilt are
+bounded, speed by ``|v|^2 <= v_max^2``. Constraints: clearance to the nearest ``K_OBSTACLES``
+vertical cylinders and separation from the other drones' predicted positions (parameters).
+The NLP is built once (multiple shooting, SX) and solved each step warm-started from the shifted
+previous solution, either converged (``ipopt``, or ``fatrop`` where available) or as a
+real-time iteration (``rti``: one SQP step of ``sqpmethod`` with the ``qrqp`` QP solver: the cost
+is quadratic, so its exact Hessian is the Gauss-Newton one up to the constraint curvature, which
+is regularized where it makes the Hessian indefinite). The separation rows carry a slack per
+step, and a drone without a previous solution starts from a dynamically consistent guess.
+2D missions fly at a fixed altitude: only the horizontal accelerations are returned.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+G = 9.81
+K_OBSTACLES = 4
+#: Active-set iterations of the real-time iteration's one QP: a bounded cost per step (the
+#: shifted previous solution and multipliers warm-start it, so a few usually suffice).
+RTI_QP_ITERATIONS = 50
+#: Cost of the separation rows' slack (linear, quadratic; as the OSQP MPC's): two drones that
+#: start closer than the separation leave a feasible problem that pushes them apart.
+SLACK_LINEAR, SLACK_QUADRATIC = 1e3, 1e4
+
+
+class QuadrotorMPC:
+    def __init__(
+        self,
+        n: int,
+        d: int,
+        dt: float,
+        horizon: int,
+        max_speed: float,
+        max_accel: float,
+        mode: str = "converged",
+        solver: str = "ipopt",
+        separation: float = 0.3,
+        cylinders: np.ndarray | None = None,
+        radius: float = 0.12,
+        tilt_max: float = 0.6,
+        q_pos: float = 100.0,
+        q_vel: float = 10.0,
+        r_u: float = 0.5,
+    ):
+        if mode not in ("converged", "rti"):
+            raise ValueError(f"mode = {mode!r}: expected 'converged' or 'rti'")
+        self.n, self.d, self.dt, self.N, self.mode = n, d, dt, horizon, mode
+        self.name = "casadi" if mode == "converged" else "casadi_rti"
+        self.cylinders = np.zeros((0, 5)) if cylinders is None else np.asarray(cylinders)
+        self.radius = radius
+        N = horizon
+        X, U = ca.SX.sym("X", 6, N + 1), ca.SX.sym("U", 3, N)
+        S = ca.SX.sym("S", N)  # per step, the slack of the separation rows (as the OSQP MPC's)
+        x0, ref = ca.SX.sym("x0", 6), ca.SX.sym("ref", 6, N + 1)
+        others = ca.SX.sym("others", 3 * max(n - 1, 1), N + 1)
+        obst = ca.SX.sym("obst", 3, K_OBSTACLES)
+        t_max = min(2.0 * G, np.hypot(G, max_accel) * 1.2)
+        hover = ca.DM([G, 0.0, 0.0])
+        cost, g, lbg, ubg = 0, [X[:, 0] - x0], [0.0] * 6, [0.0] * 6
+        for k in range(N):
+            t, phi, th = U[0, k], U[1, k], U[2, k]
+            acc = ca.vertcat(t * ca.cos(phi) * ca.sin(th), -t * ca.sin(phi), t * ca.cos(phi) * ca.cos(th) - G)
+            p, v = X[:3, k], X[3:, k]
+            nxt = ca.vertcat(p + dt * v + 0.5 * dt**2 * acc, v + dt * acc)
+            g.append(X[:, k + 1] - nxt)
+            lbg += [0.0] * 6
+            ubg += [0.0] * 6
+            e = X[:, k + 1] - ref[:, k + 1]
+            cost += q_pos * ca.sumsqr(e[:3]) + q_vel * ca.sumsqr(e[3:]) + r_u * ca.sumsqr(U[:, k] - hover)
+            cost += SLACK_LINEAR * S[k] + SLACK_QUADRATIC * S[k] ** 2
+            pk = X[:3, k + 1]
+            g.append(ca.sumsqr(X[3:, k + 1]))
+            lbg.append(-ca.inf)
+            ubg.append(max_speed**2)
+            for j in range(n - 1):
+                g.append(ca.sumsqr(pk - others[3 * j : 3 * j + 3, k + 1]) + S[k])
+                lbg.append(separation**2)
+                ubg.append(ca.inf)
+            for j in range(K_OBSTACLES):
+                g.append(ca.sumsqr(pk[:2] - obst[:2, j]) - (obst[2, j] + radius + 0.05) ** 2)
+                lbg.append(0.0)
+                ubg.append(ca.inf)
+        w = ca.vertcat(ca.vec(X), ca.vec(U), S)
+        params = ca.vertcat(x0, ca.vec(ref), ca.vec(others), ca.vec(obst))
+        nlp = {"x": w, "f": cost, "g": ca.vertcat(*g), "p": params}
+        if mode == "rti":
+            # the separation rows' curvature makes the exact Lagrangian Hessian indefinite away
+            # from the plan (a bad start): regularized, each iteration's QP stays convex
+            opts = {
+                "qpsol": "qrqp",
+                "max_iter": 1,
+                "convexify_strategy": "regularize",
+                "print_time": False,
+                "print_header": False,
+                "print_iteration": False,
+                "print_status": False,
+                "error_on_fail": False,
+                "qpsol_options": {
+                    "max_iter": RTI_QP_ITERATIONS,
+                    "print_iter": False,
+                    "print_header": False,
+                    "error_on_fail": False,
+                },
+            }
+            self.solver = ca.nlpsol("rti", "sqpmethod", nlp, opts)
+        elif solver == "fatrop":
+            self.solver = ca.nlpsol(
+                "mpc",
+                "fatrop",
+                nlp,
+                {
+                    "structure_detection": "auto",
+                    "print_time": False,
+                    "fatrop": {"print_level": 0},
+                    "error_on_fail": False,
+                },
+            )
+        else:
+            self.solver = ca.nlpsol(
+                "mpc",
+                "ipopt",
+                nlp,
+                {
+                    "print_time": False,
+                    "error_on_fail": False,
+                    "ipopt": {
+                        "print_level": 0,
+                        "sb": "yes",
+                        "max_iter": 100,
+                        "warm_start_init_point": "yes",
+                        "tol": 1e-6,
+                    },
+                },
+            )
+        nw = w.shape[0]
+        lbx, ubx = -np.inf * np.ones(nw), np.inf * np.ones(nw)
+        off = 6 * (N + 1)
+        lbx[off : off + 3 * N : 3], ubx[off : off + 3 * N : 3] = 0.2 * G, t_max
+        for c in (1, 2):
+            lbx[off + c : off + 3 * N : 3], ubx[off + c : off + 3 * N : 3] = -tilt_max, tilt_max
+        lbx[off + 3 * N :] = 0.0  # slacks
+        self.lbx, self.ubx, self.lbg, self.ubg = lbx, ubx, np.array(lbg), np.array(ubg)
+        self.off, self.nw = off, nw
+        self.guess = [None] * n
+        self.lam = [None] * n
+
+    def _lift(self, x):
+        """2D (n, 2) arrays to 3D at altitude 0 (the plant keeps its altitude)."""
+        return x if self.d == 3 else np.concatenate([x, np.zeros(x.shape[:-1] + (1,))], -1)
+
+    def __call__(self, p, v, p_ref, v_ref, a_ref):
+        n, N = self.n, self.N
+        p3, v3, pr3, vr3 = (self._lift(x) for x in (p, v, p_ref, v_ref))
+        acc = np.zeros((n, 3))
+        ok_all = True
+        # other drones' predictions: their previous solutions, else where they are now carried
+        # along their references' motion (their references alone may be a metre away)
+        preds = []
+        for i in range(n):
+            if self.guess[i] is not None:
+                preds.append(self.guess[i][: 6 * (N + 1)].reshape(N + 1, 6)[:, :3])
+            else:
+                preds.append(p3[i] + (pr3[:, i] - pr3[:1, i]))
+        for i in range(n):
+            x0 = np.concatenate([p3[i], v3[i]])
+            ref = np.concatenate([pr3[:, i], vr3[:, i]], -1)
+            oth = np.concatenate([preds[j] for j in range(n) if j != i], -1) if n > 1 else np.zeros((N + 1, 3))
+            obst = self._nearest(p3[i])  # (3, K)
+            # casadi's vec() is column-major: per time step (per obstacle) the entries in a row
+            par = np.concatenate([x0, ref.reshape(-1), oth.reshape(-1), obst.T.reshape(-1)])
+            guess = self._initial_guess(i, x0, ref)
+            kw = dict(x0=guess, p=par, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            if self.lam[i] is not None:
+                kw.update(lam_x0=self.lam[i][0], lam_g0=self.lam[i][1])
+            sol = self.solver(**kw)
+            status = self.solver.stats()["return_status"]
+            ok = self.solver.stats()["success"] or (
+                self.mode == "rti" and status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
+            )
+            wsol = np.asarray(sol["x"]).ravel()
+            if ok and np.all(np.isfinite(wsol)):
+                self.guess[i] = wsol
+                self.lam[i] = (np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
+                u = wsol[self.off : self.off + 3]
+            else:
+                ok_all = False
+                u = self._fallback(i)
+            t, phi, th = u
+            acc[i] = [t * np.cos(phi) * np.sin(th), -t * np.sin(phi), t * np.cos(phi) * np.cos(th) - G]
+        return acc[:, : self.d], ok_all
+
+    def _initial_guess(self, i, x0, ref):
+        N = self.N
+        if self.guess[i] is None:
+            # dynamically consistent: hovering thrust, the drone coasting at its velocity (the
+            # references with the measured start would break the dynamics at the first step,
+            # which one real-time iteration does not repair)
+            k = np.arange(N + 1)[:, None] * self.dt
+            xs = np.concatenate([x0[:3] + k * x0[3:], np.broadcast_to(x0[3:], (N + 1, 3))], -1)
+            us = np.tile([G, 0.0, 0.0], N)
+            return np.concatenate([xs.reshape(-1), us, np.zeros(N)])
+        w = self.guess[i]
+        xs = w[: 6 * (N + 1)].reshape(N + 1, 6)
+        us = w[self.off : self.off + 3 * N].reshape(N, 3)
+        slack = w[self.off + 3 * N :]
+        xs = np.vstack([xs[1:], xs[-1:]])
+        xs[0] = x0
+        us = np.vstack([us[1:], us[-1:]])
+        return np.concatenate([xs.reshape(-1), us.reshape(-1), np.concatenate([slack[1:], slack[-1:]])])
+
+    def _fallback(self, i):
+        """Shifted previous solution's next input, else hover."""
+        if self.guess[i] is not None:
+            u = self.guess[i][self.off + 3 : self.off + 6]
+            self.guess[i], self.lam[i] = None, None
+            return u
+        return np.array([G, 0.0, 0.0])
+
+    def _nearest(self, p):
+        far = np.tile([[1e6], [1e6], [0.0]], (1, K_OBSTACLES))
+        cyl = self.cylinders
+        if len(cyl) == 0:
+            return far
+        dist = np.hypot(cyl[:, 0] - p[0], cyl[:, 1] - p[1]) - cyl[:, 2]
+        idx = np.argsort(dist)[:K_OBSTACLES]
+        far[:, : len(idx)] = cyl[idx, :3].T
+        return far

@@ -1,0 +1,52 @@
+"""The controllers by name, built for a mission."""
+
+from __future__ import annotations
+
+from ...errors import MissionError
+from ...mission import Mission
+from ._osqp import LinearMPC
+from ._pd import PDTracker
+from ._protocol import Controller
+
+#: The controllers :func:`make_controller` builds (``rhf-opt simulate --controller``).
+CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
+
+
+def floor_altitude(mission: Mission) -> float:
+    """The lowest altitude an MPC lets a drone's centre plan for: its body 5 cm above the floor."""
+    return float(mission.environment.bounds[0]) + mission.vehicle.radius + 0.05
+
+
+def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controller:
+    """The controller ``name`` (one of :data:`CONTROLLERS`) for ``mission``'s drones, with an MPC
+    horizon of ``horizon`` steps."""
+    v, g, dt = mission.vehicle, mission.gains, mission.dt
+    if name == "pd":
+        return PDTracker(g.kp_leader, g.kv_leader, v.max_accel)
+    if name == "osqp":
+        return LinearMPC(
+            mission.n,
+            mission.d,
+            dt,
+            horizon,
+            v.max_speed,
+            v.max_accel,
+            separation=2 * v.radius + 0.05,
+            floor=floor_altitude(mission),
+        )
+    if name in ("casadi", "casadi_rti"):
+        from ._casadi import QuadrotorMPC  # CasADi's import is slow: only when asked for
+
+        return QuadrotorMPC(
+            mission.n,
+            mission.d,
+            dt,
+            horizon,
+            v.max_speed,
+            v.max_accel,
+            mode="converged" if name == "casadi" else "rti",
+            separation=2 * v.radius + 0.05,
+            cylinders=mission.environment.cylinders,
+            radius=v.radius,
+        )
+    raise MissionError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")

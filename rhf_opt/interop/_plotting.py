@@ -1,0 +1,125 @@
+"""Figures with matplotlib (Agg): trajectories coloured by role, speed curves, an animation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..errors import MissionError  # noqa: E402
+
+
+def _obstacles(ax, mission):
+    if mission is None:
+        return
+    env = mission.environment
+    for c in env.cylinders:
+        ax.add_patch(plt.Circle(c[:2], c[2], color="0.6", alpha=0.6))
+    for s in env.spheres:
+        ax.add_patch(plt.Circle(s[:2], s[-1], color="0.6", alpha=0.6))
+    d = mission.d
+    for b in env.boxes:
+        ang = np.degrees(b[2 * d])
+        corner = b[:2] - b[d : d + 2]
+        ax.add_patch(
+            matplotlib.patches.Rectangle(
+                corner, 2 * b[d], 2 * b[d + 1], angle=ang, rotation_point="center", color="0.6", alpha=0.6
+            )
+        )
+    for h in env.hoops:
+        normal = np.array([np.cos(h[d]), np.sin(h[d])])
+        side = np.array([-normal[1], normal[0]])
+        for sgn in (-1, 1):
+            ax.add_patch(plt.Circle(h[:2] + sgn * h[d + 1] * side, h[d + 2], color="tab:red"))
+    w = mission.waypoints
+    ax.plot(w[:, 0], w[:, 1], "k*", ms=10, label="waypoints")
+
+
+def plot_run(data: dict, out: Path, mission=None, switch_times=()) -> list[Path]:
+    """trajectories.png (paths coloured by agent, leader stretches bold, switch points marked)
+    and speeds.png (speed of every drone against time, as the paper's Fig. 7)."""
+    t, pos, vel, lead = data["t"], data["positions"], data["velocities"], data["leader"]
+    n = pos.shape[1]
+    colors = plt.cm.tab10(np.arange(n) % 10)
+    fig, ax = plt.subplots(figsize=(7, 6))
+    _obstacles(ax, mission)
+    for i in range(n):
+        ax.plot(pos[:, i, 0], pos[:, i, 1], color=colors[i], lw=0.8, label=f"drone {i}")
+        lp = np.where(lead[:, i, None], pos[:, i, :2], np.nan)
+        ax.plot(lp[:, 0], lp[:, 1], color=colors[i], lw=2.5)
+    for s in switch_times:
+        k = int(np.argmin(np.abs(t - s)))
+        ax.plot(pos[k, :, 0], pos[k, :, 1], "ko", ms=4)
+        ax.annotate(f"switch {s:.1f}s", pos[k, :, :2].mean(0), fontsize=7)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title("trajectories (bold: leading)")
+    ax.legend(fontsize=7, loc="best")
+    files = [out / "trajectories.png"]
+    fig.savefig(files[0], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    speed = np.linalg.norm(vel, axis=-1)
+    for i in range(n):
+        ax.plot(t, speed[:, i], color=colors[i], lw=1, label=f"drone {i}")
+    for s in switch_times:
+        ax.axvline(s, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("speed (m/s)")
+    ax.legend(fontsize=7, ncol=min(n, 5))
+    files.append(out / "speeds.png")
+    fig.savefig(files[1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return files
+
+
+def animate_run(data: dict, out: Path, mission=None, frames: int = 80) -> Path:
+    """animation.gif: the formation flying, leaders as triangles."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 2:
+        raise MissionError(f"frames = {frames!r} must be an integer of at least 2")
+    t, pos, lead = data["t"], data["positions"], data["leader"]
+    idx = np.linspace(0, len(t) - 1, frames).astype(int)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    _obstacles(ax, mission)
+    lo, hi = pos[..., :2].min((0, 1)) - 1, pos[..., :2].max((0, 1)) + 1
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    followers = ax.scatter([], [], c="tab:blue", s=30)
+    leaders = ax.scatter([], [], c="tab:red", marker="^", s=50)
+    title = ax.set_title("")
+
+    def draw(k):
+        j = idx[k]
+        leaders.set_offsets(pos[j, lead[j], :2])
+        followers.set_offsets(pos[j, ~lead[j], :2])
+        title.set_text(f"t = {t[j]:.1f} s")
+        return leaders, followers, title
+
+    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+    path = out / "animation.gif"
+    anim.save(path, writer=PillowWriter(fps=12))
+    plt.close(fig)
+    return path
+
+
+def recovery_histogram(times: dict, path: Path, kind: str) -> Path:
+    """Histogram of recovery times per method (runs that recovered)."""
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for method, values in times.items():
+        if values:
+            ax.hist(values, bins=30, alpha=0.6, label=f"{method} ({len(values)} recovered)")
+    ax.set_xlabel("recovery time (s)")
+    ax.set_ylabel("runs")
+    ax.set_title(f"single {kind} failure")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path

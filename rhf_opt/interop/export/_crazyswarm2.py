@@ -1,0 +1,305 @@
+"""Crazyswarm2 export: each drone's planned path as piecewise 7th-degree polynomials.
+
+Crazyswarm2's ``uploadTrajectory`` reads the ``uav_trajectories`` CSV layout: one header line,
+then one row per piece holding its duration and 8 coefficients each for x, y, z and yaw, in
+ascending powers of the time local to the piece. The Crazyflie firmware evaluates them in float32
+and keeps at most 31 pieces (its 4 KB trajectory memory, 132 bytes a piece).
+
+The fit is a least-squares fit of the planned positions, velocities and accelerations by a
+degree-7 B-spline whose interior knots have multiplicity 4, i.e. exactly the piecewise
+polynomials with position, velocity, acceleration and jerk continuous at the knots; each piece's
+coefficients are then its Taylor coefficients at the piece's start. The knots start uniform and
+are then moved to equidistribute the local error density ``(e_m / h_m^8)^(1/8)`` of a degree-7
+fit (error ~ h^8 |p^(8)|), keeping the best knot set. Every error reported is measured by reading
+the written file back and evaluating it in float32 at each sample of ``trajectories.csv``, as the
+firmware would.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.interpolate
+import scipy.linalg
+
+from ...errors import MissionError
+from .._files import atomic_write_text, flight_samples, prepare_output, read_run, write_json
+
+DEGREE = 7
+PIECES_MIN, PIECES_MAX = 2, 31  # Crazyswarm2's reader needs 2 rows; the firmware holds 31
+AXES = ("x", "y", "z", "yaw")
+HEADER = "duration," + ",".join(f"{a}^{k}" for a in AXES for k in range(DEGREE + 1))
+YAW_MODES = ("zero", "heading")
+_KNOT_PASSES = 6  # refinements of the knot placement; the best of them is kept
+
+
+class ExportError(MissionError):
+    """The plan cannot be exported within the tolerance (exit code 2 on the command line)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PiecewisePolynomial:
+    """A Crazyswarm2 trajectory: ``durations`` (M,) s and ``coefficients`` (M, 4, 8), ascending
+    powers of the local time for x, y, z (m) and yaw (rad)."""
+
+    durations: np.ndarray
+    coefficients: np.ndarray
+
+    def evaluate(self, t: np.ndarray, derivative: int = 0, dtype=np.float32) -> np.ndarray:
+        """Values (T, 4) at times ``t`` (clamped to the trajectory), evaluated like the firmware:
+        piece by cumulative duration, Horner's rule in ``dtype``."""
+        dur = self.durations.astype(dtype)
+        starts = np.concatenate([[0], np.cumsum(dur)[:-1]]).astype(dtype)
+        t = np.clip(np.asarray(t, dtype), 0, np.sum(dur, dtype=dtype))
+        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(dur) - 1)
+        tau = (t - starts[k]).astype(dtype)
+        c = self.coefficients.astype(dtype)[k]  # (T, 4, 8)
+        powers = np.arange(DEGREE + 1)
+        for _ in range(derivative):  # d/dtau of sum c_j tau^j
+            c = c[..., 1:] * powers[1 : c.shape[-1]].astype(dtype)
+        out = np.zeros(c.shape[:2], dtype)
+        for j in range(c.shape[-1] - 1, -1, -1):
+            out = out * tau[:, None] + c[..., j]
+        return out
+
+
+def write_csv(path, poly: PiecewisePolynomial) -> None:
+    """The ``uav_trajectories`` CSV (17 significant digits: float32 rounding happens on board)."""
+    rows = [HEADER]
+    for h, c in zip(poly.durations, poly.coefficients):
+        rows.append(",".join(f"{v:.17g}" for v in (h, *c.reshape(-1))))
+    atomic_write_text(path, "\n".join(rows) + "\n")
+
+
+def read_csv(path) -> PiecewisePolynomial:
+    """A trajectory file read the way Crazyswarm2 does (``np.loadtxt(..., skiprows=1)``)."""
+    data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=range(1 + 4 * (DEGREE + 1)), ndmin=2)
+    return PiecewisePolynomial(data[:, 0], data[:, 1:].reshape(-1, 4, DEGREE + 1))
+
+
+def _spline_knots(breaks: np.ndarray) -> np.ndarray:
+    """B-spline knot vector of degree 7 whose pieces meet C3 at ``breaks`` (multiplicity 4)."""
+    inner = np.repeat(breaks[1:-1], DEGREE - 3)
+    return np.concatenate([np.full(DEGREE + 1, breaks[0]), inner, np.full(DEGREE + 1, breaks[-1])])
+
+
+def _fit(t: np.ndarray, samples: np.ndarray, breaks: np.ndarray) -> scipy.interpolate.BSpline:
+    """Least-squares C3 degree-7 spline through ``samples`` (3, T, C): values and their first and
+    second derivatives of C channels. Derivative rows are weighted by a time scale (the mean
+    piece over the degree) so that a velocity error counts like the position error it causes."""
+    knots = _spline_knots(breaks)
+    nb = len(knots) - DEGREE - 1
+    unit = scipy.interpolate.BSpline(knots, np.eye(nb), DEGREE)
+    scale = float(np.mean(np.diff(breaks))) / DEGREE
+    design = np.concatenate([scale**r * unit(t, nu=r) for r in range(3)])
+    target = np.concatenate([scale**r * samples[r] for r in range(3)])
+    coef = scipy.linalg.cho_solve(scipy.linalg.cho_factor(design.T @ design), design.T @ target)
+    return scipy.interpolate.BSpline(knots, coef, DEGREE)
+
+
+def _piecewise(spline: scipy.interpolate.BSpline, breaks: np.ndarray) -> np.ndarray:
+    """Coefficients (M, C, 8) in ascending powers of the local time: the Taylor coefficients
+    p^(j)(start) / j! of each piece (exact: a piece is one polynomial)."""
+    starts = breaks[:-1]
+    taylor = [spline(starts, nu=j) / math.factorial(j) for j in range(DEGREE + 1)]  # each (M, C)
+    return np.stack(taylor, axis=-1)
+
+
+def _piece_errors(t, values, spline, breaks) -> tuple[float, np.ndarray]:
+    piece = np.clip(np.searchsorted(breaks, t, side="right") - 1, 0, len(breaks) - 2)
+    err = np.linalg.norm(spline(t)[:, :3] - values[:, :3], axis=1)
+    per_piece = np.zeros(len(breaks) - 1)
+    np.maximum.at(per_piece, piece, err)
+    return float(err.max()), per_piece
+
+
+def fit_trajectory(
+    t: np.ndarray,
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    accelerations: np.ndarray,
+    yaw: np.ndarray | None = None,
+    pieces: int = PIECES_MAX,
+) -> PiecewisePolynomial:
+    """Fit ``pieces`` C3-continuous degree-7 pieces to one drone's samples.
+
+    Args:
+        t: (T,) sample times from 0.
+        positions, velocities, accelerations: (T, 3).
+        yaw: (T,) unwrapped yaw (rad), or None for a constant 0.
+        pieces: number of pieces, 2 to 31.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    t = t - t[0]
+    yaw = np.zeros_like(t) if yaw is None else np.asarray(yaw, dtype=np.float64)
+    dt = float(np.median(np.diff(t)))
+    yaw_rate = np.gradient(yaw, t)
+    samples = np.stack(
+        [
+            np.column_stack([positions, yaw]),
+            np.column_stack([velocities, yaw_rate]),
+            np.column_stack([accelerations, np.gradient(yaw_rate, t)]),
+        ]
+    )
+    end = t[-1]
+    h_min = max(4 * dt, end / (8 * pieces))  # every piece keeps a few samples
+    breaks = np.linspace(0.0, end, pieces + 1)
+    best = None
+    for _ in range(_KNOT_PASSES):
+        spline = _fit(t, samples, breaks)
+        err, per_piece = _piece_errors(t, samples[0], spline, breaks)
+        if best is None or err < best[0]:
+            best = (err, spline, breaks)
+        # equidistribute the error density of a degree-7 fit, damped by averaging with the old breaks
+        h = np.diff(breaks)
+        density = np.maximum(per_piece, 1e-9) ** (1 / (DEGREE + 1)) / h
+        cum = np.concatenate([[0.0], np.cumsum(density * h)])
+        new = np.interp(np.linspace(0, cum[-1], pieces + 1), cum, breaks)
+        breaks = _with_min_spacing(0.5 * (breaks + new), h_min)
+    _, spline, breaks = best
+    coeffs = _piecewise(spline, breaks)
+    if not np.any(yaw):
+        coeffs[:, 3] = 0.0
+    return PiecewisePolynomial(np.diff(breaks), coeffs)
+
+
+def _with_min_spacing(knots: np.ndarray, h_min: float) -> np.ndarray:
+    """Breaks (ends fixed) with every interval at least ``h_min`` (pushed forward, then back)."""
+    k = knots.copy()
+    for i in range(1, len(k) - 1):
+        k[i] = max(k[i], k[i - 1] + h_min)
+    for i in range(len(k) - 2, 0, -1):
+        k[i] = min(k[i], k[i + 1] - h_min)
+    return k
+
+
+def heading_yaw(velocities: np.ndarray, min_speed: float = 0.05) -> np.ndarray:
+    """The direction of flight (rad, unwrapped), held while the drone is slower than ``min_speed``."""
+    speed = np.linalg.norm(velocities[:, :2], axis=1)
+    raw = np.arctan2(velocities[:, 1], velocities[:, 0])
+    moving = speed >= min_speed
+    if not moving.any():
+        return np.zeros(len(velocities))
+    idx = np.where(moving, np.arange(len(raw)), 0)
+    idx = np.maximum.accumulate(idx)
+    idx[: np.argmax(moving)] = np.argmax(moving)  # before the first motion: the first heading
+    return np.unwrap(raw[idx])
+
+
+def _yaml_fragment(mission_name: str, starts: list[list[float]]) -> str:
+    lines = [
+        f"# Crazyswarm2 robots for the rhf-opt plan of mission {mission_name!r}.",
+        "# Merge into crazyflie/config/crazyflies.yaml; set each uri to that drone's radio address.",
+        "# initial_position is the ground point below the drone's first planned position: take off,",
+        "# go_to(start) and startTrajectory(..., relative=False) (see the README).",
+        "robots:",
+    ]
+    for i, (x, y, _) in enumerate(starts):
+        lines += [
+            f"  cf{i}:",
+            "    enabled: true",
+            f"    uri: radio://0/80/2M/E7E7E7E7{i:02X}",
+            f"    initial_position: [{x:.4f}, {y:.4f}, 0.0]",
+            "    type: cf21",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def export_crazyswarm2(
+    run_dir,
+    out,
+    *,
+    pieces: int = PIECES_MAX,
+    tolerance: float = 0.03,
+    altitude: float = 1.0,
+    yaw: str = "zero",
+    force: bool = False,
+) -> dict:
+    """Write ``drone_<agent>.csv`` per drone, ``export.json`` and ``crazyflies.yaml`` into ``out``.
+
+    Args:
+        run_dir: a run folder (``plan.json``, ``trajectories.csv``, ``mission.toml``).
+        out: output folder (refused if it already holds an export, unless ``force``).
+        pieces: polynomial pieces per drone, 2 to 31.
+        tolerance: largest position error (m) allowed anywhere; above it nothing is written and
+            :class:`ExportError` names the drone and the error reached.
+        altitude: flight height (m) of a 2D mission.
+        yaw: "zero" (constant 0) or "heading" (the drone's direction of flight).
+
+    Returns:
+        The content of ``export.json``.
+    """
+    if isinstance(pieces, bool) or not isinstance(pieces, (int, np.integer)) or not PIECES_MIN <= pieces <= PIECES_MAX:
+        raise MissionError(
+            f"pieces = {pieces!r}: must be an integer from {PIECES_MIN} to {PIECES_MAX} "
+            "(Crazyswarm2 reads at least 2 rows; the firmware holds 31 pieces)"
+        )
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise MissionError(f"tolerance = {tolerance!r}: must be a positive number of metres")
+    if not (np.isfinite(altitude) and altitude > 0):
+        raise MissionError(f"altitude = {altitude!r}: must be a positive height in metres")
+    if yaw not in YAW_MODES:
+        raise MissionError(f"yaw = {yaw!r}: expected one of {', '.join(YAW_MODES)}")
+    t0 = time.perf_counter()
+    mission, data = read_run(run_dir)
+    n = data["positions"].shape[1]
+    names = [f"drone_{i}.csv" for i in range(n)]
+    created = not Path(out).exists()
+    out = prepare_output(out, force, files=(*names, "export.json", "crazyflies.yaml"))
+    t = data["t"]
+    pos, vel, acc = flight_samples(mission, data, altitude)
+    t_fit = time.perf_counter()
+    fits = [
+        fit_trajectory(t, pos[:, i], vel[:, i], acc[:, i], heading_yaw(vel[:, i]) if yaw == "heading" else None, pieces)
+        for i in range(n)
+    ]
+    t_fit = time.perf_counter() - t_fit
+    drones = []
+    # errors of the files as written and read back, evaluated in float32
+    for i, poly in enumerate(fits):
+        write_csv(out / names[i], poly)
+        back = read_csv(out / names[i])
+        tt = t - t[0]
+        p_err = np.linalg.norm(back.evaluate(tt)[:, :3].astype(np.float64) - pos[:, i], axis=1)
+        v_err = np.linalg.norm(back.evaluate(tt, 1)[:, :3].astype(np.float64) - vel[:, i], axis=1)
+        drones.append(
+            {
+                "agent": i,
+                "file": names[i],
+                "pieces": int(len(back.durations)),
+                "duration_s": float(np.sum(back.durations)),
+                "start": [float(v) for v in pos[0, i]],
+                "max_position_error_m": float(p_err.max()),
+                "max_velocity_error_mps": float(v_err.max()),
+            }
+        )
+    worst = max(drones, key=lambda r: r["max_position_error_m"])
+    if worst["max_position_error_m"] > tolerance:
+        for name in names:
+            (out / name).unlink(missing_ok=True)
+        if created and not any(out.iterdir()):
+            out.rmdir()
+        raise ExportError(
+            f"{run_dir}: drone {worst['agent']} cannot be fitted within --tolerance {tolerance} m with "
+            f"{pieces} pieces (error reached {worst['max_position_error_m']:.4f} m over "
+            f"{worst['duration_s']:.1f} s); split the mission into shorter flights or stream setpoints instead"
+        )
+    result = {
+        "format": "crazyswarm2",
+        "mission": mission.name,
+        "pieces_max": PIECES_MAX,
+        "yaw": yaw,
+        "altitude_m": altitude if mission.d == 2 else None,
+        "drones": drones,
+        "max_position_error_m": max(r["max_position_error_m"] for r in drones),
+        "max_velocity_error_mps": max(r["max_velocity_error_mps"] for r in drones),
+        "fit_time_s": t_fit,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    atomic_write_text(out / "crazyflies.yaml", _yaml_fragment(mission.name, [r["start"] for r in drones]))
+    write_json(out / "export.json", result)
+    return result

@@ -1,0 +1,56 @@
+"""Missions: the TOML schema and its reader, the environment, disturbances, random missions,
+and the mission as a compiled computation sees it (:class:`Config`, :class:`Scene`).
+
+Every key of a mission file is listed in docs/missions.md; every error names the file, the key
+and the value.
+"""
+
+from ._disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND, Disturbance, gusts, initial_offsets
+from ._environment import Environment, obstacle_distances, random_forest, signed_distance
+from ._load import load_mission, mission_from_dict
+from ._mission import (
+    DEFAULT_WEIGHTS,
+    FAILURE_KINDS,
+    MAX_COORDINATE,
+    Failure,
+    Gains,
+    Keyframe,
+    Mission,
+    Vehicle,
+    cruise_durations,
+)
+from ._random import random_mission, to_toml
+from ._scene import AgentParams, Config, Scene, config, scene
+from ._tables import TableReader
+
+__all__ = [
+    "DEFAULT_WEIGHTS",
+    "FAILURE_KINDS",
+    "MAX_COORDINATE",
+    "MAX_INITIAL_ERROR",
+    "MAX_NOISE",
+    "MAX_WIND",
+    "AgentParams",
+    "Config",
+    "Disturbance",
+    "Environment",
+    "Failure",
+    "Gains",
+    "Keyframe",
+    "Mission",
+    "Scene",
+    "TableReader",
+    "Vehicle",
+    "config",
+    "cruise_durations",
+    "gusts",
+    "initial_offsets",
+    "load_mission",
+    "mission_from_dict",
+    "obstacle_distances",
+    "random_forest",
+    "random_mission",
+    "scene",
+    "signed_distance",
+    "to_toml",
+]

@@ -1,0 +1,361 @@
+"""Reading a mission file: one reader per TOML table, each error naming file, key and value."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+from scipy.spatial.distance import pdist
+
+from ..errors import FormationError, MissionError
+from ..geometry import affine_rank, named_shape, rotation
+from ._environment import signed_distance
+from ._mission import (
+    DEFAULT_WEIGHTS,
+    FAILURE_KINDS,
+    MAX_COORDINATE,
+    Failure,
+    Gains,
+    Keyframe,
+    Mission,
+    Vehicle,
+    cruise_durations,
+)
+from ._obstacles import read_obstacles
+from ._tables import TableReader
+
+
+def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
+    f = rd.table("formation")
+    shape, nominal = f.get("shape"), f.array("nominal", "an (n, d) list of slot coordinates")
+    if (shape is None) == (nominal is None):
+        raise f.fail("shape", "give exactly one of formation.shape (a bundled name) or formation.nominal")
+    if shape is not None:
+        size = None if f.data.get("size") is None else f.number("size", positive=True)
+        try:
+            nominal = named_shape(str(shape), size)
+        except FormationError as exc:
+            raise f.fail("shape", str(exc)) from None
+    n, d = nominal.shape
+    if d not in (2, 3):
+        raise f.fail("nominal", f"slots must have 2 or 3 coordinates, got {d}")
+    if f.data.get("rotate_deg") is not None:
+        # turn the shape about the vertical axis (e.g. a pentagon with a vertex to the side)
+        nominal = nominal @ rotation(math.radians(f.number("rotate_deg")), d).T
+    if n < d + 1 or affine_rank(nominal) < d + 1:
+        raise f.fail("nominal", f"the {n} slots do not affinely span R^{d}")
+    # the route is the path of the shape's centroid: centre the slots on it
+    nominal = nominal - nominal.mean(axis=0)
+    sep = float(pdist(nominal).min())
+    if sep < 1e-9:
+        raise f.fail("nominal", "two slots coincide")
+    n_l = f.number("leaders", d + 1, integer=True)
+    if not d + 1 <= n_l <= n:
+        raise f.fail("leaders", f"= {n_l}: needs between d+1 = {d + 1} and n = {n}")
+    init = f.get("initial_leaders", ())
+    if init:
+        if not isinstance(init, list) or len(init) != n_l or not all(isinstance(i, int) and 0 <= i < n for i in init):
+            raise f.fail("initial_leaders", f"= {init!r}: expected {n_l} distinct agent indices in 0..{n - 1}")
+        if len(set(init)) != n_l or affine_rank(nominal[init]) < d + 1:
+            raise f.fail("initial_leaders", f"= {init!r}: the leaders' slots must be distinct and affinely span R^{d}")
+    f.check_unknown({"shape", "size", "nominal", "rotate_deg", "leaders", "initial_leaders"})
+    return nominal, n_l, tuple(init)
+
+
+def _vehicle(rd: TableReader, nominal: np.ndarray) -> Vehicle:
+    v = rd.table("vehicle")
+    vehicle = Vehicle(
+        v.number("max_speed", Vehicle.max_speed, positive=True),
+        v.number("max_accel", Vehicle.max_accel, positive=True),
+        v.number("radius", Vehicle.radius, positive=True),
+        v.number("safety_margin", Vehicle.safety_margin, nonneg=True),
+    )
+    v.check_unknown({"max_speed", "max_accel", "radius", "safety_margin"})
+    physical = {
+        "max_speed": (0.01, 100.0),
+        "max_accel": (0.01, 100.0),
+        "radius": (0.005, 10.0),
+        "safety_margin": (0.0, 10.0),
+    }
+    for key, (lo, hi) in physical.items():
+        value = getattr(vehicle, key)
+        if not lo <= value <= hi:
+            raise v.fail(key, f"= {value} is not a physical value (expected {lo} to {hi})")
+    spacing = float(pdist(nominal).min())
+    if 2 * vehicle.radius >= spacing:
+        raise v.fail(
+            "radius",
+            f"= {vehicle.radius} m: two bodies do not fit between the closest slots "
+            f"({spacing:.3f} m apart); shrink the radius or grow formation.size",
+        )
+    if 2 * vehicle.radius + vehicle.safety_margin > spacing:
+        raise v.fail(
+            "safety_margin",
+            f"= {vehicle.safety_margin} m: the closest slots are {spacing:.3f} m apart, less than two radii "
+            f"plus the margin ({2 * vehicle.radius + vehicle.safety_margin:.3f} m): the nominal formation "
+            "itself would violate it",
+        )
+    return vehicle
+
+
+def _gains(rd: TableReader) -> Gains:
+    c = rd.table("control")
+    gains = Gains(*(c.number(f.name, f.default, positive=True) for f in dataclasses.fields(Gains)))
+    c.check_unknown({f.name for f in dataclasses.fields(Gains)})
+    return gains
+
+
+def _time(rd: TableReader) -> tuple[float, float]:
+    t = rd.table("time")
+    dt, horizon = t.number("dt", 0.02, positive=True), t.number("horizon", positive=True)
+    if dt > 0.1:
+        raise t.fail("dt", f"= {dt} s is too coarse for the drones' dynamics (at most 0.1 s)")
+    if horizon / dt < 10:
+        raise t.fail("horizon", f"= {horizon} s is fewer than 10 steps of dt = {dt} s")
+    if horizon / dt > 200_000:
+        raise t.fail("dt", f"= {dt} s gives {horizon / dt:.0f} steps over {horizon} s; keep it under 200000")
+    if abs(horizon / dt - round(horizon / dt)) > 1e-6:
+        raise t.fail("horizon", f"= {horizon} s is not a whole number of dt = {dt} s steps")
+    t.check_unknown({"dt", "horizon"})
+    return dt, horizon
+
+
+def _route(rd: TableReader, d: int, vehicle: Vehicle, horizon: float) -> tuple[np.ndarray, float, float]:
+    route = rd.table("route")
+    wps = route.array("waypoints", f"a list of {d}-coordinate points")
+    if wps is None:
+        raise route.fail("waypoints", "is required (the first one is the start)")
+    if wps.shape[1] != d or len(wps) < 2:
+        raise route.fail(
+            "waypoints",
+            f"expected at least 2 points of {d} coordinates (the formation's dimension), got shape {wps.shape}",
+        )
+    if np.abs(wps).max() > MAX_COORDINATE:
+        raise route.fail("waypoints", f"a coordinate reaches beyond {MAX_COORDINATE:g} m")
+    legs = np.linalg.norm(np.diff(wps, axis=0), axis=1)
+    if np.any(legs < 1e-6):
+        k = int(np.argmax(legs < 1e-6))
+        raise route.fail("waypoints", f"waypoints {k} and {k + 1} coincide at {wps[k].tolist()}")
+    cruise = route.number("speed", 0.8 * vehicle.max_speed, positive=True)
+    if cruise > vehicle.max_speed:
+        raise route.fail("speed", f"= {cruise} m/s exceeds vehicle.max_speed = {vehicle.max_speed} m/s")
+    needed = float(cruise_durations(wps, cruise).sum())
+    if needed > horizon:
+        raise route.fail(
+            "speed",
+            f"the route is {legs.sum():.1f} m long: at {cruise} m/s, starting and stopping at rest, it takes "
+            f"{needed:.1f} s, more than time.horizon = {horizon} s",
+        )
+    tolerance = route.number("tolerance", 1.0, positive=True)
+    route.check_unknown({"waypoints", "speed", "tolerance"})
+    return wps, cruise, tolerance
+
+
+def _keyframes(m: TableReader, d: int) -> list[Keyframe]:
+    keyframes: list[Keyframe] = []
+    for kr in m.tables("keyframes", "{ t = ..., A = [[...]] }"):
+        mat = kr.array("A", f"a {d}x{d} matrix")
+        if mat is None or mat.shape != (d, d):
+            raise kr.fail("A", f"expected a {d}x{d} matrix")
+        sv = np.linalg.svd(mat, compute_uv=False)
+        if sv[0] < 1e-3:  # a line (rank 1, the paper's Exp. 4) is a formation; a point is not
+            raise kr.fail(
+                "A",
+                f"= {mat.tolist()} collapses the formation to a point (singular values {np.round(sv, 4).tolist()})",
+            )
+        time = kr.number("t", nonneg=True)
+        if keyframes and time <= keyframes[-1].time:
+            raise kr.fail("t", f"= {time} must be after the previous keyframe's {keyframes[-1].time}")
+        kr.check_unknown({"A", "t"})
+        keyframes.append(Keyframe(time, mat))
+    return keyframes
+
+
+def _maneuver(rd: TableReader, d: int, horizon: float) -> dict:
+    m = rd.table("maneuver")
+    kind = m.get("kind", "heading")
+    if kind not in ("heading", "free"):
+        raise m.fail("kind", f"= {kind!r}: expected 'heading' (A = R(psi) S) or 'free'")
+    transition = m.number("transition", 1.0, positive=True)
+    if transition > horizon / 2:
+        raise m.fail(
+            "transition",
+            f"= {transition} s: a relabelling blend cannot take more than half the horizon ({horizon} s)",
+        )
+    keyframes = _keyframes(m, d)
+    optimize_shape = m.get("optimize_shape", not keyframes)
+    if not isinstance(optimize_shape, bool):
+        raise m.fail("optimize_shape", f"= {optimize_shape!r}: expected true or false")
+    scale = m.array("scale", "[min, max] singular values of a shape keyframe", default=[0.5, 1.5], ndim=1)
+    if scale.shape != (2,) or not 0 < scale[0] <= 1 <= scale[1] <= 10:
+        raise m.fail("scale", f"= {scale.tolist()}: expected [min, max] with 0 < min <= 1 <= max <= 10")
+    if optimize_shape:
+        for k, key in enumerate(keyframes):
+            sv = np.linalg.svd(key.matrix, compute_uv=False)
+            det = np.linalg.det(key.matrix)
+            if det <= 0 or sv.min() < scale[0] - 1e-9 or sv.max() > scale[1] + 1e-9:
+                raise m.fail(
+                    f"keyframes[{k}].A",
+                    f"has singular values {np.round(sv, 4).tolist()} (det {det:.3g}) outside maneuver.scale = "
+                    f"{scale.tolist()}; the optimizer keeps each keyframe a rotation-scaling within the scale "
+                    "(or set optimize_shape = false)",
+                )
+    m.check_unknown({"kind", "transition", "keyframes", "optimize_shape", "scale"})
+    return dict(
+        maneuver=kind,
+        transition=transition,
+        keyframes=tuple(keyframes),
+        optimize_shape=optimize_shape,
+        scale=(float(scale[0]), float(scale[1])),
+    )
+
+
+def _reorganization(rd: TableReader, nominal: np.ndarray, n_l: int, horizon: float) -> dict:
+    n, d = nominal.shape
+    ro = rd.table("reorganization")
+    max_reorg = ro.number("max", 5, integer=True, nonneg=True)
+    switch = ro.get("switch_times", [])
+    if not isinstance(switch, list) or not all(isinstance(s, (int, float)) and not isinstance(s, bool) for s in switch):
+        raise ro.fail("switch_times", f"expected a list of times, got {switch!r}")
+    if any(not 0 < s < horizon for s in switch) or any(b <= a for a, b in zip(switch, switch[1:])):
+        raise ro.fail("switch_times", f"= {switch}: must increase strictly within (0, {horizon})")
+    if len(switch) > max_reorg:
+        raise ro.fail("switch_times", f"has {len(switch)} switches, more than reorganization.max = {max_reorg}")
+    schedule = ro.get("leaders", [])
+    if not isinstance(schedule, list):
+        raise ro.fail("leaders", f"= {schedule!r}: expected a list of leader sets, one per segment (e.g. [[0, 1, 2]])")
+    if schedule and len(schedule) != len(switch) + 1:
+        raise ro.fail("leaders", f"expected {len(switch) + 1} leader sets (one per segment), got {len(schedule)}")
+    for k, s in enumerate(schedule):
+        agents = isinstance(s, list) and all(isinstance(i, int) and 0 <= i < n for i in s)
+        if not agents or len(s) != n_l or len(set(s)) != n_l:
+            raise ro.fail(f"leaders[{k}]", f"= {s!r}: expected {n_l} distinct agent indices in 0..{n - 1}")
+        if affine_rank(nominal[s]) < d + 1:
+            raise ro.fail(f"leaders[{k}]", f"= {s}: the slots do not affinely span R^{d}")
+    out = dict(
+        max_reorganizations=max_reorg,
+        switch_times=tuple(float(s) for s in switch),
+        leader_schedule=tuple(tuple(s) for s in schedule),
+        comm_range=ro.number("comm_range", 1e9, positive=True),
+        formation_error_threshold=ro.number("formation_error_threshold", 0.3, positive=True),
+        heartbeat_timeout=ro.number("heartbeat_timeout", 0.2, positive=True),
+    )
+    ro.check_unknown({"max", "switch_times", "leaders", "comm_range", "formation_error_threshold", "heartbeat_timeout"})
+    return out
+
+
+def _weights(rd: TableReader) -> Mapping[str, float]:
+    ob = rd.table("objective")
+    weights = dict(DEFAULT_WEIGHTS)
+    for k in ob.data:
+        if k in DEFAULT_WEIGHTS:
+            weights[k] = ob.number(k, nonneg=True)
+    ob.check_unknown(set(DEFAULT_WEIGHTS))
+    return MappingProxyType(weights)
+
+
+def _failure(rd: TableReader, n: int, horizon: float) -> Failure | None:
+    if "failure" not in rd.data:
+        return None
+    fa = rd.table("failure")
+    kind = fa.get("kind")
+    if kind not in FAILURE_KINDS:
+        raise fa.fail("kind", f"= {kind!r}: expected 'leader', 'follower' or 'dropout'")
+    t_f = fa.number("time", positive=True)
+    if t_f >= horizon:
+        raise fa.fail("time", f"= {t_f} s is not before the horizon {horizon} s")
+    agent = fa.number("agent", -1, integer=True)
+    if not -1 <= agent < n:
+        raise fa.fail("agent", f"= {agent}: expected an agent index in 0..{n - 1} (or omit it)")
+    failure = Failure(kind, agent, t_f, fa.number("duration", 2.0, positive=True))
+    fa.check_unknown({"kind", "time", "agent", "duration"})
+    return failure
+
+
+_TABLES = {
+    "name",
+    "description",
+    "formation",
+    "vehicle",
+    "control",
+    "time",
+    "route",
+    "maneuver",
+    "reorganization",
+    "objective",
+    "obstacles",
+    "forest",
+    "bounds",
+    "failure",
+}
+
+
+def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
+    """Validate a parsed mission (the TOML document as a dict) and build a :class:`Mission`."""
+    rd = TableReader(data, source)
+    name = rd.get("name", Path(source).stem)
+    description = rd.get("description", "")
+    if not isinstance(name, str) or not isinstance(description, str):
+        raise rd.fail("name", "name and description must be strings")
+    nominal, n_l, init = _formation(rd)
+    n, d = nominal.shape
+    vehicle = _vehicle(rd, nominal)
+    gains = _gains(rd)
+    dt, horizon = _time(rd)
+    waypoints, cruise, tolerance = _route(rd, d, vehicle, horizon)
+    maneuver = _maneuver(rd, d, horizon)
+    reorganization = _reorganization(rd, nominal, n_l, horizon)
+    weights = _weights(rd)
+    failure = _failure(rd, n, horizon)
+    env, names, gates = read_obstacles(rd, d, waypoints)
+    inside = np.asarray(signed_distance(env, waypoints)) < vehicle.radius
+    if np.any(inside):
+        k = int(np.argmax(inside))
+        raise rd.fail(
+            "route.waypoints", f"waypoint {k} at {waypoints[k].tolist()} is inside an obstacle or out of bounds"
+        )
+    rd.check_unknown(_TABLES)
+    return Mission(
+        name=name,
+        description=description,
+        nominal=nominal,
+        n_leaders=n_l,
+        vehicle=vehicle,
+        gains=gains,
+        waypoints=waypoints,
+        cruise_speed=cruise,
+        dt=dt,
+        horizon=horizon,
+        environment=env,
+        weights=weights,
+        initial_leaders=init,
+        waypoint_tolerance=tolerance,
+        failure=failure,
+        obstacle_names=names,
+        gates=gates,
+        source=source,
+        **maneuver,
+        **reorganization,
+    )
+
+
+def load_mission(path) -> Mission:
+    """Load and validate a mission TOML file (docs/missions.md lists every key)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MissionError(f"{p}: cannot read the mission file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        byte = exc.object[exc.start : exc.start + 1]
+        raise MissionError(f"{p}: not a UTF-8 text file (byte {exc.start} is {byte!r}); TOML files are UTF-8") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise MissionError(f"{p}: not valid TOML ({exc})") from None
+    return mission_from_dict(data, str(p))

@@ -1,0 +1,168 @@
+"""The ``[[obstacles]]``, ``[forest]`` and ``[bounds]`` tables of a mission file."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..errors import MissionError
+from ._environment import Environment, random_forest
+from ._mission import MAX_COORDINATE
+from ._tables import TableReader
+
+
+def _gate_boxes(o: TableReader, d: int) -> list[list[float]]:
+    """A gate is a wall with an opening: ``width`` (m) wide (and ``height`` tall in 3D), walls
+    ``wall`` m long beside it (and above and below it in 3D), ``thickness`` deep along the gate's
+    normal (``yaw_deg``, the direction of flight through it). Built from boxes, so a formation
+    must really fly through the opening."""
+    c = o.array("center", f"{d} numbers", ndim=1)
+    if c is None or c.shape != (d,):
+        raise o.fail("center", f"expected {d} numbers")
+    width, wall = o.number("width", positive=True), o.number("wall", 2.0, positive=True)
+    depth, yaw = o.number("thickness", 0.1, positive=True), math.radians(o.number("yaw_deg", 0.0))
+    across = np.array([-math.sin(yaw), math.cos(yaw)])
+    half_side = width / 2 + wall / 2
+    if d == 2:
+        return [[*(c + sign * half_side * across), depth / 2, wall / 2, yaw] for sign in (-1, 1)]
+    height = o.number("height", positive=True)
+    span = height / 2 + wall
+    sides = [[*(c + np.r_[sign * half_side * across, 0.0]), depth / 2, wall / 2, span, yaw] for sign in (-1, 1)]
+    lintels = [
+        [*(c + np.r_[0.0, 0.0, sign * (height / 2 + wall / 2)]), depth / 2, width / 2, wall / 2, yaw]
+        for sign in (-1, 1)
+    ]
+    return sides + lintels
+
+
+class _Collected:
+    """The obstacles read so far, by Environment kind, each row with its report name."""
+
+    def __init__(self):
+        self.rows = {kind: [] for kind in ("spheres", "cylinders", "boxes", "hoops")}
+        self.names = {kind: [] for kind in self.rows}
+        self.gates: list[tuple[float, ...]] = []
+
+    def add(self, kind: str, rows: list, label: str) -> None:
+        self.rows[kind].extend(rows)
+        self.names[kind].extend([label] * len(rows))
+
+
+def _centre(o: TableReader, d: int) -> np.ndarray:
+    c = o.array("center", f"{d} numbers", ndim=1)
+    if c is None or c.shape != (d,):
+        raise o.fail("center", f"expected {d} numbers")
+    return c
+
+
+def _sphere(o: TableReader, d: int, out: _Collected, label: str) -> None:
+    c = _centre(o, d)
+    out.add("spheres", [[*c, o.number("radius", positive=True)]], label)
+
+
+def _cylinder(o: TableReader, d: int, out: _Collected, label: str) -> None:
+    c = o.array("center", "2 numbers (x, y)", ndim=1)
+    if c is None or c.shape[0] < 2:
+        raise o.fail("center", "expected at least the (x, y) of the axis")
+    row = [c[0], c[1], o.number("radius", positive=True), o.number("z_min", -1e9), o.number("z_max", 1e9)]
+    out.add("cylinders", [row], label)
+
+
+def _box(o: TableReader, d: int, out: _Collected, label: str) -> None:
+    c = o.array("center", f"{d} numbers", ndim=1)
+    s = o.array("size", f"{d} full side lengths", ndim=1)
+    if c is None or c.shape != (d,) or s is None or s.shape != (d,) or np.any(s <= 0):
+        raise o.fail("size", f"center and size must be {d} numbers each, sizes positive")
+    out.add("boxes", [[*c, *(s / 2), math.radians(o.number("yaw_deg", 0.0))]], label)
+
+
+def _gate(o: TableReader, d: int, out: _Collected, label: str) -> None:
+    out.add("boxes", _gate_boxes(o, d), label)
+    out.gates.append(tuple(float(x) for x in o.array("center", f"{d} numbers", ndim=1)))
+
+
+def _hoop(o: TableReader, d: int, out: _Collected, label: str) -> None:
+    c = _centre(o, d)
+    ring, tube = o.number("radius", positive=True), o.number("thickness", 0.05, positive=True)
+    if tube >= ring:
+        raise o.fail("thickness", f"= {tube} must be smaller than the radius {ring}")
+    out.add("hoops", [[*c, math.radians(o.number("yaw_deg", 0.0)), ring, tube]], label)
+    out.gates.append(tuple(float(x) for x in c))
+
+
+#: ``[[obstacles]] type = ...``: the reader of each kind.
+KINDS = {"sphere": _sphere, "cylinder": _cylinder, "box": _box, "gate": _gate, "hoop": _hoop}
+_KEYS = {"type", "center", "radius", "z_min", "z_max", "size", "yaw_deg", "thickness", "width", "wall", "height"}
+
+
+def _forest(fo: TableReader, waypoints: np.ndarray, out: _Collected) -> None:
+    region = fo.array("region", "[[xmin, ymin], [xmax, ymax]]")
+    if region is None or region.shape != (2, 2) or np.any(region[1] <= region[0]):
+        raise fo.fail("region", "expected [[xmin, ymin], [xmax, ymax]] with max > min")
+    if np.abs(region).max() > MAX_COORDINATE:
+        raise fo.fail("region", f"= {region.tolist()} reaches beyond {MAX_COORDINATE:g} m")
+    rad = fo.array("radius", "[rmin, rmax]", default=[0.2, 0.4], ndim=1)
+    if rad.shape != (2,) or not 0 < rad[0] <= rad[1]:
+        raise fo.fail("radius", f"= {rad.tolist()}: expected [rmin, rmax] with 0 < rmin <= rmax")
+    count = fo.number("count", integer=True, positive=True)
+    # trees need their own disc plus the gap: more than the region can hold is refused, not searched for
+    gap = fo.number("min_gap", 1.0, nonneg=True)
+    area = float(np.prod(region[1] - region[0]))
+    room = area / (math.pi * (rad[0] + gap / 2) ** 2) + 1  # float: a huge region is not an overflow
+    if count > room:
+        raise fo.fail(
+            "count",
+            f"= {count} trees of radius >= {rad[0]} m with min_gap {gap} m cannot fit in the "
+            f"{area:.1f} m^2 region (at most about {room:.0f})",
+        )
+    corridor = fo.number("corridor", 0.0, nonneg=True)
+    keep = waypoints
+    if corridor > 0:  # keep trees off the route itself: sample its legs every 0.25 m
+        keep = np.concatenate(
+            [
+                np.linspace(a, b, max(2, int(np.linalg.norm(b - a) / 0.25)))
+                for a, b in zip(waypoints[:-1], waypoints[1:])
+            ]
+        )
+    seed = fo.number("seed", 0, integer=True, nonneg=True)
+    clear = max(corridor, fo.number("clear_radius", 2.0, nonneg=True)) if corridor == 0 else corridor
+    try:
+        trees = random_forest(seed, count, region, tuple(rad), gap, keep, clear)
+    except MissionError as exc:
+        raise fo.fail("count", str(exc).removeprefix("forest: ")) from None
+    fo.check_unknown({"seed", "count", "region", "radius", "min_gap", "clear_radius", "corridor"})
+    out.rows["cylinders"].extend(trees.tolist())
+    out.names["cylinders"].extend(f"forest tree {k}" for k in range(len(trees)))
+
+
+def _bounds(rd: TableReader) -> np.ndarray:
+    b = rd.table("bounds")
+    floor = -np.inf if b.data.get("floor") is None else b.number("floor")
+    ceiling = np.inf if b.data.get("ceiling") is None else b.number("ceiling")
+    b.check_unknown({"floor", "ceiling"})
+    if floor >= ceiling:
+        raise b.fail("ceiling", f"= {ceiling} must be above the floor {floor}")
+    return np.array([floor, ceiling])
+
+
+def read_obstacles(
+    rd: TableReader, d: int, waypoints: np.ndarray
+) -> tuple[Environment, tuple[str, ...], tuple[tuple[float, ...], ...]]:
+    """The environment, one name per obstacle in Environment order (for violation reports), and
+    the centres of the gates and hoops."""
+    out = _Collected()
+    for i, o in enumerate(rd.tables("obstacles", "[[obstacles]]")):
+        kind = o.get("type")
+        if kind not in KINDS:
+            raise o.fail("type", f"= {kind!r}: expected one of {', '.join(KINDS)}")
+        KINDS[kind](o, d, out, f"obstacles[{i}] ({kind})")
+        o.check_unknown(_KEYS)
+    if rd.get("forest") is not None:
+        _forest(rd.table("forest"), waypoints, out)
+    widths = {"spheres": d + 1, "cylinders": 5, "boxes": 2 * d + 1, "hoops": d + 3}
+    arrays = {k: np.asarray(out.rows[k], dtype=np.float64).reshape(-1, w) for k, w in widths.items()}
+    env = dataclasses.replace(Environment.empty(d), **arrays, bounds=_bounds(rd))
+    names = tuple(name for kind in widths for name in out.names[kind])
+    return env, names, tuple(out.gates)

@@ -1,0 +1,77 @@
+"""The discrete search: (role permutation, leader set) at each turn, or no change, by a beam
+search whose candidates are scored together in batched hard-switch rollouts."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from ..geometry import viable_role_permutations
+from ..mission import Mission
+from ..plan import Plan, blend_keeps_shape
+from ..score import evaluate_batch
+from ._schedules import (
+    blend_fits,
+    candidates,
+    fixed_plan,
+    per_turn,
+    scheduled,
+    turn_angle,
+    turn_switch_times,
+    turn_waypoints,
+)
+
+
+def beam_search(
+    mission: Mission, seeds: list[Plan], beam: int = 4, progress=None, keep: int = 1, stop=None
+) -> tuple[list[Plan], list]:
+    """Choose (permutation, leaders) at each turn, or no change, by beam search over batched hard
+    rollouts; returns the ``keep`` best schedules (best first) and a log per stage.
+
+    Candidates per stage: ``beam`` x (options + 1), options being at most two leader sets per
+    symmetry of the shape (linear in n), filtered by :func:`blend_fits`; ``seeds`` (plans with one
+    segment per turn) join every stage. ``stop()`` turning True raises KeyboardInterrupt between
+    stages."""
+    turns = turn_waypoints(mission)
+    base = per_turn(mission, fixed_plan(mission))
+    if not turns:
+        return [base], []
+    switch = turn_switch_times(mission, base.waypoint_times, turns)
+    k_count = len(turns) + 1
+    perms = [p for p in viable_role_permutations(mission.nominal) if blend_keeps_shape(mission.nominal, p)]
+    options = candidates(mission, perms)
+    start = [(tuple(base.perms[0]), tuple(base.leaders[0]))] + [
+        (p, lead) for p, lead in options if p == tuple(range(mission.n))
+    ]
+    legs = np.diff(base.waypoint_times)
+    # a blend may take up to half the shorter leg beside its turn (the continuous phase chooses it)
+    longest = [0.5 * min(legs[k - 1], legs[k]) for k in turns]
+    fits = functools.lru_cache(maxsize=None)(
+        lambda a, b, stage: blend_fits(mission, a, b, turn_angle(mission, turns[stage - 1]), longest[stage - 1])
+    )
+
+    def make(schedule):
+        sched = list(schedule) + [schedule[-1]] * (k_count - len(schedule))
+        return scheduled(mission, base, switch, [s[1] for s in sched], [s[0] for s in sched])
+
+    seed_scheds = [
+        [(tuple(p), tuple(lead)) for p, lead in zip(s.perms, s.leaders)] for s in seeds if s.n_segments == k_count
+    ]
+    beams = [[opt] for opt in dict.fromkeys(start)]
+    log = []
+    size = beam * (len(options) + 1) + len(seed_scheds)
+    for stage in range(1, k_count):
+        if stop is not None and stop():
+            raise KeyboardInterrupt
+        grown = [b + [opt] for b in beams for opt in [b[-1]] + options if fits(b[-1][0], opt[0], stage)]
+        cands = list({tuple(c): c for c in grown + [s[: stage + 1] for s in seed_scheds]}.values())
+        # one batch size for every stage: a single compilation of the batched rollout
+        plans = [make(c) for c in cands] + [make(cands[0])] * (size - len(cands))
+        scores = evaluate_batch(mission, plans)["objective"][: len(cands)]
+        order = np.argsort(scores, kind="stable")
+        beams = [cands[i] for i in order[: max(beam, keep)]]
+        log.append({"stage": stage, "candidates": len(cands), "best_objective": float(scores[order[0]])})
+        if progress is not None:
+            progress(f"beam stage {stage}/{k_count - 1}: {len(cands)} candidates, best {scores[order[0]]:.4f}")
+    return [make(b) for b in beams[:keep]], log

@@ -1,0 +1,244 @@
+"""The continuous phase: Adam through the rollout on an augmented Lagrangian of the safety
+constraints, then an L-BFGS polish, from one start plan.
+
+Gradients flow through a rollout with smoothed switches (``Options.switch_smoothing``); every
+point a fit keeps is judged by the hard-switch rollout. Everything a fit compiles is keyed on the
+mission's shape (:class:`FitProblem`'s static fields), so every method and every start on a
+mission share one compilation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import scipy.optimize
+from jax.flatten_util import ravel_pytree
+
+from ..mission import Mission
+from ..plan import Plan, as_arrays, keyframe_anchors
+from ..score import Context, Objective, context, objective, terms_of
+from ..simulation import run_rollout
+from ._options import Options
+from ._variables import initial_variables, plan_of
+
+#: The safety constraints of the augmented Lagrangian (objective terms; "late" is the arrival
+#: after the horizon).
+AL_CONSTRAINTS = ("separation", "clearance", "limits", "late")
+
+
+@dataclasses.dataclass(frozen=True)
+class FitProblem:
+    """A fit's inputs: static fields (what shapes the compiled functions: one compilation per
+    mission shape) and traced ones (the mission's numbers, the weights, the multipliers, which
+    variables are free: changing them does not recompile)."""
+
+    # static
+    constrained: tuple[str, ...]  # the constraint terms evaluated (AL_CONSTRAINTS less "late" and no-ops)
+    shaped: bool  # the shape keyframes are variables
+    anchors: tuple[float, ...] | None  # keyframes at these fractional waypoint indices (None: prescribed times)
+    switched: bool  # the plan has switches
+    smoothing: float  # s: the role blending the gradients see
+    min_transition: float
+    switch_edge: float
+    # traced
+    ctx: Context
+    objective: Objective
+    base: Plan
+    scale: jax.Array  # (2,): bounds on the keyframes' singular values
+    multipliers: jax.Array  # (C,), C = len(constrained) + 1
+    penalties: jax.Array  # (C,)
+    free: jax.Array  # (2,): 1 where the shape / the switches are variables, 0 where held
+
+
+_STATIC = ["constrained", "shaped", "anchors", "switched", "smoothing", "min_transition", "switch_edge"]
+jax.tree_util.register_dataclass(
+    FitProblem,
+    data_fields=[f.name for f in dataclasses.fields(FitProblem) if f.name not in _STATIC],
+    meta_fields=_STATIC,
+)
+
+
+def fit_problem(
+    mission: Mission, plan: Plan, options: Options, free_shape: bool = False, free_switches: bool = False
+) -> FitProblem:
+    """The fit of ``plan`` on ``mission`` (multipliers 0, penalties at ``options.initial_penalty``)."""
+    env = mission.environment
+    obstacles = env.n_obstacles > 0 or mission.d == 3  # 3D: the floor and ceiling
+    constrained = tuple(c for c in AL_CONSTRAINTS if c != "late" and (c != "clearance" or obstacles))
+    anchors = None if mission.keyframes else tuple(keyframe_anchors(mission).tolist())
+    f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731
+    c = len(constrained) + 1
+    return FitProblem(
+        constrained=constrained,
+        shaped=mission.optimize_shape,
+        anchors=anchors,
+        switched=plan.n_segments > 1,
+        smoothing=options.switch_smoothing,
+        min_transition=options.min_transition,
+        switch_edge=options.switch_edge,
+        ctx=context(mission),
+        objective=objective(mission),
+        base=as_arrays(plan),
+        scale=f(mission.scale),
+        multipliers=jnp.zeros(c),
+        penalties=jnp.full(c, options.initial_penalty),
+        free=f([float(free_shape), float(free_switches)]),
+    )
+
+
+def _measures(plan, traj, problem: FitProblem):
+    """The objective J and the violation measures g (C,) (m, m/s, s; 0 when the constraint holds)."""
+    names = problem.objective.names
+    terms = terms_of(problem.ctx, tuple(dict.fromkeys(names + problem.constrained)), plan, traj)
+    j = problem.objective.total(terms)
+    eps = 1e-6  # sqrt of a squared shortfall, smooth at 0
+    g = [jnp.sqrt(terms[c] + eps * eps) - eps for c in problem.constrained]
+    return j, jnp.stack(g + [jax.nn.relu(plan.waypoint_times[-1] - problem.ctx.horizon + 0.25)])
+
+
+def _lagrangian(theta, problem: FitProblem):
+    """Augmented Lagrangian: the objective plus sum_c (lambda_c g_c + mu_c g_c^2 / 2) of the
+    violation measures g_c. Returns (value, (J, g))."""
+    plan = plan_of(theta, problem)
+    j, g = _measures(plan, run_rollout(problem.ctx.cfg, problem.ctx.scene, plan, problem.smoothing), problem)
+    return j + jnp.sum(problem.multipliers * g + 0.5 * problem.penalties * g * g), (j, g)
+
+
+@jax.jit
+def hard_score(problem: FitProblem, plan: Plan):
+    """Hard-switch rollout, J and g of a plan: the one compiled scorer of a mission shape (fits'
+    checkpoints and every result)."""
+    traj = run_rollout(problem.ctx.cfg, problem.ctx.scene, plan)
+    return (traj, *_measures(plan, traj, problem))
+
+
+_plan_of = jax.jit(plan_of)
+_value_and_grad = jax.jit(jax.value_and_grad(_lagrangian, has_aux=True))
+_ADAM = optax.scale_by_adam()
+
+
+@jax.jit
+def _adam_step(theta, state, grad, learning_rate):
+    updates, state = _ADAM.update(grad, state, theta)
+    return jax.tree_util.tree_map(lambda t, u: t - learning_rate * u, theta, updates), state
+
+
+def fit_continuous(
+    mission: Mission,
+    plan: Plan,
+    *,
+    options: Options | None = None,
+    seed: int = 0,
+    free_shape: bool = True,
+    free_switches: bool = True,
+    progress=None,
+    history=None,
+    deadline=None,
+    stop=None,
+) -> tuple[Plan, bool]:
+    """Adam on the augmented Lagrangian (``options.al_phases`` multiplier updates), then L-BFGS,
+    on the leg durations and, where free, the shape keyframes (if the mission lets them change)
+    and the switch and blend times.
+
+    Returns the best plan seen (a met constraint set first, then the hard-switch objective) and
+    whether the run was interrupted (Ctrl-C, or ``stop()`` turning True, polled each iteration).
+    """
+    options = options or Options()
+    iterations = options.iterations
+    stop = stop or (lambda: False)
+    history = [] if history is None else history
+    free_shape = free_shape and mission.optimize_shape
+    problem = fit_problem(mission, plan, options, free_shape, free_switches)
+    theta = initial_variables(plan, problem, mission.scale, np.random.default_rng(seed), free_shape)
+
+    def key(th):
+        _, j, g = hard_score(problem, _plan_of(th, problem))
+        j, worst = float(j), float(jnp.max(g))
+        if not (math.isfinite(j) and math.isfinite(worst)):
+            return (True, math.inf)  # never the best seen (NaN > tol is False: it read as "met")
+        return (worst > options.violation_tol, j)
+
+    best = (key(theta), theta)
+    interrupted = False
+    state = _ADAM.init(theta)
+    last_gain = 0
+    per_phase = max(1, math.ceil(iterations / options.al_phases))
+    try:
+        for it in range(iterations):
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+            if stop():
+                raise KeyboardInterrupt
+            (value, (_, g)), grad = _value_and_grad(theta, problem)
+            if not math.isfinite(float(value)):
+                break  # a non-finite step: polish from the best point seen instead
+            lr = options.learning_rate * 0.5 * (1 + math.cos(math.pi * it / iterations))
+            theta, state = _adam_step(theta, state, grad, lr)
+            if (it + 1) % per_phase == 0 and it + 1 < iterations:  # method of multipliers
+                problem = dataclasses.replace(
+                    problem,
+                    multipliers=problem.multipliers + problem.penalties * g,
+                    penalties=problem.penalties * options.penalty_growth,
+                )
+            if it % 10 == 9 or it == iterations - 1:
+                k = key(theta)
+                if k < best[0]:
+                    if not k[0] and k[1] < best[0][1] - options.stall_tol * abs(best[0][1]):
+                        last_gain = it
+                    best = (k, theta)
+                history.append(
+                    {
+                        "iteration": it + 1,
+                        "phase": "adam",
+                        "smoothed_objective": float(value),
+                        "objective": k[1],
+                        "constraints_met": not k[0],
+                    }
+                )
+                if progress is not None:
+                    progress(f"adam {it + 1}/{iterations}: objective {k[1]:.4f}")
+                if not best[0][0] and it - last_gain >= options.stall_iterations:
+                    break  # constraints met and no gain for a while: on to the polish
+        # L-BFGS polish of the final Lagrangian from the best point so far: SciPy's L-BFGS-B on the
+        # value-and-gradient already compiled for Adam
+        flat, unravel = ravel_pytree(best[1])
+        first = len(history)
+
+        def fun(x):
+            (value, _), grad = _value_and_grad(unravel(jnp.asarray(x)), problem)
+            return float(value), np.asarray(ravel_pytree(grad)[0], dtype=np.float64)
+
+        def polish_step(intermediate_result):  # scipy passes the OptimizeResult by this name
+            nonlocal best
+            th = unravel(jnp.asarray(intermediate_result.x))
+            k = key(th)
+            if np.isfinite(k[1]) and k < best[0]:
+                best = (k, th)
+            history.append(
+                {
+                    "iteration": iterations + len(history) - first + 1,
+                    "phase": "lbfgs",
+                    "smoothed_objective": float(intermediate_result.fun),
+                    "objective": k[1],
+                    "constraints_met": not k[0],
+                }
+            )
+            if stop():
+                raise KeyboardInterrupt
+            if deadline is not None and time.perf_counter() > deadline:
+                raise StopIteration
+
+        polish = {"maxiter": options.polish_iterations, "maxfun": 2 * options.polish_iterations}
+        scipy.optimize.minimize(
+            fun, np.asarray(flat, dtype=np.float64), jac=True, method="L-BFGS-B", callback=polish_step, options=polish
+        )
+    except KeyboardInterrupt:
+        interrupted = True
+    final = plan_of(best[1], problem)
+    return Plan(*(np.asarray(getattr(final, f.name)) for f in dataclasses.fields(Plan))), interrupted

@@ -1,0 +1,75 @@
+"""Scoring a trajectory: the measures (written once for NumPy and JAX), the objective's terms
+(each defined once, formed from a stored or a streamed trajectory), the hard safety checks that
+decide ``feasible``, the reported metrics, and batched scoring of many plans or scenarios in one
+sharded call (docs/design.md section 5).
+"""
+
+from ._batch import batch_scores, evaluate_batch, stack
+from ._context import GATE_DEPTH, MARGIN_BUFFER, Context, context, penalty_environment
+from ._measures import (
+    det_omega_ff,
+    distance,
+    leaders_ahead,
+    near_waypoints,
+    pair_distances,
+    pairs,
+    path_lengths,
+    shape_scale,
+    step_lengths,
+    waypoints_reached,
+)
+from ._metrics import metrics
+from ._objective import (
+    Objective,
+    active_terms,
+    objective,
+    objective_terms,
+    sample_inputs,
+    sample_sums,
+    streamed_sums,
+    terms_from_sums,
+    terms_of,
+    total,
+)
+from ._report import compare_table, report_violations
+from ._safety import describe, violations
+from ._terms import SEPARATION_SAMPLES, TERMS, Term
+
+__all__ = [
+    "GATE_DEPTH",
+    "MARGIN_BUFFER",
+    "SEPARATION_SAMPLES",
+    "TERMS",
+    "Context",
+    "Objective",
+    "Term",
+    "active_terms",
+    "batch_scores",
+    "compare_table",
+    "context",
+    "describe",
+    "det_omega_ff",
+    "distance",
+    "evaluate_batch",
+    "leaders_ahead",
+    "metrics",
+    "near_waypoints",
+    "objective",
+    "objective_terms",
+    "pair_distances",
+    "pairs",
+    "path_lengths",
+    "penalty_environment",
+    "report_violations",
+    "sample_inputs",
+    "sample_sums",
+    "shape_scale",
+    "stack",
+    "step_lengths",
+    "streamed_sums",
+    "terms_from_sums",
+    "terms_of",
+    "total",
+    "violations",
+    "waypoints_reached",
+]

@@ -1,0 +1,276 @@
+"""Evaluate many plans or many perturbed missions in one ``vmap``, sharded over local devices.
+
+The batch axis is laid over a one-dimensional ``jax.sharding.Mesh`` of all local devices
+(``NamedSharding(mesh, P("batch"))``) and each device scores its own slice (``jax.shard_map``:
+plain GSPMD partitioning of the loop was measured 2x slower for the gradient), so the same call
+uses one CPU, several GPUs, or a CPU split into several XLA devices
+(``XLA_FLAGS=--xla_force_host_platform_device_count=2``) unchanged. The batch is padded to a
+multiple of the device count and the padding dropped from the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ..errors import MissionError
+from ..mission import Environment, Mission, signed_distance
+from ..plan import Plan, as_arrays, check_plan, initial_plan, with_noop_switches
+from ._context import Context, context, penalty_environment
+from ._measures import distance, pair_distances
+from ._objective import Objective, objective, streamed_sums, terms_from_sums
+
+
+def stack(items):
+    """Stack a list of pytrees of equal structure (plans, environments) along a new batch axis."""
+    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *items)
+
+
+def _same_segment_count(mission: Mission, plans: list[Plan]) -> list[Plan]:
+    """The plans with as many segments each: a plan with fewer gets switches that change nothing
+    (its last leaders and roles again), after its last blend has ended. Plans of different shape
+    keyframe counts cannot share a batch (a clear error names the first that differs)."""
+    for i, p in enumerate(plans):
+        if len(p.shape_times) != len(plans[0].shape_times):
+            raise MissionError(
+                f"plans[{i}] has {len(p.shape_times)} shape keyframes and plans[0] "
+                f"{len(plans[0].shape_times)}: plans in one batch need as many keyframes"
+            )
+    most = max(p.n_segments for p in plans)
+    out = []
+    for i, p in enumerate(plans):
+        extra = most - p.n_segments
+        if extra:
+            st, tr = np.asarray(p.switch_times), np.asarray(p.transitions)
+            settled = float(st[-1] + tr[-1]) if len(st) else 0.0
+            if settled >= mission.horizon:
+                raise MissionError(
+                    f"plans[{i}]: has {p.n_segments} segments where others have {most}, and its last blend ends "
+                    f"at {settled:.3g} s, past the horizon: no room for switches that change nothing; batch it apart"
+                )
+            p = with_noop_switches(p, np.linspace(settled, mission.horizon, extra + 2)[1:-1], mission.transition)
+        out.append(p)
+    return out
+
+
+def _summary_sums(ctx: Context, s) -> dict:
+    """One sample's contributions to the summary numbers of :func:`evaluate_batch` (one item)."""
+    env = s.const["environment"]
+    # no obstacles (known from the shapes): skip a reduction XLA would constant-fold at length
+    empty = all(x.shape[0] == 0 for x in (env.spheres, env.cylinders, env.boxes, env.hoops)) and ctx.cfg.d == 2
+    last = s.j == ctx.cfg.steps
+    return {
+        "path_m": jnp.where(last, 0.0, distance(s.dp)),
+        "min_pair": jnp.min(pair_distances(s.p)),
+        "min_clearance": jnp.full((), jnp.inf, s.p.dtype) if empty else jnp.min(signed_distance(env, s.p)),
+        "max_formation_error": jnp.max(s.err),
+        "final_centre": jnp.where(last, jnp.mean(s.p, 0), 0.0),
+    }
+
+
+_SUMMARY_REDUCERS = {
+    "path_m": "sum",
+    "min_pair": "min",
+    "min_clearance": "min",
+    "max_formation_error": "max",
+    "final_centre": "sum",
+}
+
+
+def batch_scores(
+    ctx: Context,
+    objective: Objective,
+    plan,
+    plan_batched: bool,
+    smoothing=None,
+    initial_error=None,
+    disturbance=None,
+    environment=None,
+    environment_batched: bool = False,
+    batch: int | None = None,
+) -> dict:
+    """Roll out and score a batch without storing its trajectories (pure; trace it).
+
+    The objective's terms and the summary numbers are accumulated sample by sample inside the
+    rollout's loop (:func:`rhf_opt.simulation.integrate_streamed`); arguments as
+    :func:`rhf_opt.simulation.run_rollout_batch`, plus ``environment`` (the penalty
+    environment, with a leading batch axis if ``environment_batched``). Returns (B,) arrays:
+    ``objective``, ``term_<name>`` and the summary numbers of :func:`evaluate_batch`.
+    """
+    names = objective.names
+    environment = ctx.scene.environment if environment is None else environment
+    sums = streamed_sums(
+        ctx,
+        names,
+        plan,
+        plan_batched,
+        functools.partial(_summary_sums, ctx),
+        _SUMMARY_REDUCERS,
+        {"environment": environment},
+        {"environment": 0 if environment_batched else None},
+        smoothing,
+        initial_error,
+        disturbance,
+        batch=batch,
+    )
+
+    def one(plan, sums):
+        terms = terms_from_sums(ctx, names, plan, sums)
+        out = {f"term_{k}": v for k, v in terms.items()}
+        out.update(
+            objective=objective.total(terms),
+            path_length_spread_m=jnp.max(sums["path_m"]) - jnp.min(sums["path_m"]),
+            min_separation_m=sums["min_pair"] - 2 * ctx.radius,
+            min_clearance_m=sums["min_clearance"] - ctx.radius,
+            max_formation_error_m=sums["max_formation_error"],
+            final_error_m=distance(sums["final_centre"] - ctx.scene.waypoints[-1]),
+        )
+        return out
+
+    return jax.vmap(one, in_axes=(0 if plan_batched else None, 0))(plan, sums)
+
+
+@functools.partial(jax.jit, static_argnames=("axes", "soft", "mesh"))
+def _batched(axes, soft, mesh, ctx, objective, plan, initial_error, disturbance, environment, smoothing):
+    # the context's numbers, the weights' values and the scene's gains and limits are traced: a
+    # mission that differs in them only does not recompile
+    plan_axis, ie_axis, dist_axis, env_axis = axes
+
+    def local(ctx, objective, plan, initial_error, disturbance, environment, smoothing):
+        # each device scores its own slice of the batch (shard_map: no cross-device traffic)
+        batch = jax.tree_util.tree_leaves(environment)[0].shape[0] if env_axis == 0 else None
+        return batch_scores(
+            ctx,
+            objective,
+            plan,
+            plan_axis == 0,
+            smoothing if soft else None,
+            initial_error,
+            disturbance,
+            environment,
+            env_axis == 0,
+            batch,
+        )
+
+    spec = lambda axis: PartitionSpec("batch") if axis == 0 else PartitionSpec()  # noqa: E731
+    every = PartitionSpec()
+    in_specs = (every, every, spec(plan_axis), spec(ie_axis), spec(dist_axis), spec(env_axis), every)
+    return jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec("batch"), check_vma=False)(
+        ctx, objective, plan, initial_error, disturbance, environment, smoothing
+    )
+
+
+def evaluate_batch(
+    mission: Mission,
+    plans=None,
+    *,
+    initial_errors=None,
+    disturbances=None,
+    environments: Environment | None = None,
+    switch_smoothing: float | None = None,
+    dtype=None,
+) -> dict[str, np.ndarray]:
+    """Roll out and score a batch in one vmapped, sharded, jit-compiled call.
+
+    Args:
+        mission: the mission.
+        plans: one :class:`Plan` (shared by the batch), a list of plans (of as many shape
+            keyframes; fewer segments are padded with switches that change nothing), or a Plan
+            whose every leaf has a leading batch axis (see :func:`stack`). Default: the
+            mission's initial plan.
+        initial_errors: (B, n, d) initial position errors.
+        disturbances: (B, steps, n, d) acceleration disturbances.
+        environments: an Environment whose arrays have a leading batch axis (e.g. random forests
+            of equal size, see :func:`stack`).
+        switch_smoothing: as in :func:`rhf_opt.rollout`.
+        dtype: floating dtype of the computation (default JAX's default float; float32 halves the
+            memory of large batches).
+
+    Returns:
+        NumPy arrays of shape (B,): ``objective``, ``term_<name>`` for every weighted term,
+        ``path_length_spread_m``, ``min_separation_m``, ``min_clearance_m`` (gates counted as the
+        objective sees them, GATE_DEPTH deeper), ``max_formation_error_m``, ``final_error_m``.
+    """
+    dtype = dtype or jnp.result_type(float)
+    if plans is None:
+        plans = initial_plan(mission)
+    if isinstance(plans, (list, tuple)):
+        if not plans:
+            raise MissionError("plans: the list of plans is empty")
+        plans = stack(_same_segment_count(mission, [check_plan(mission, p) for p in plans]))
+        plan_axis = 0
+    elif np.ndim(plans.waypoint_times) == 2:
+        plan_axis = 0
+        for b in range(np.shape(plans.waypoint_times)[0]):
+            check_plan(mission, jax.tree_util.tree_map(lambda x, b=b: np.asarray(x)[b], plans))
+    else:
+        plans, plan_axis = check_plan(mission, plans), None
+    sizes = {}
+    if plan_axis == 0:
+        sizes["plans"] = np.shape(plans.waypoint_times)[0]
+    n, d, steps = mission.n, mission.d, mission.steps
+    arrays = {}
+    for name, value, shape in (
+        ("initial_errors", initial_errors, (n, d)),
+        ("disturbances", disturbances, (steps, n, d)),
+    ):
+        if value is None:
+            arrays[name] = None
+            continue
+        a = np.asarray(value, dtype=np.float64)
+        if a.ndim != len(shape) + 1 or a.shape[1:] != shape:
+            raise MissionError(f"{name}: expected shape (B,) + {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise MissionError(f"{name}: contains non-finite values")
+        arrays[name], sizes[name] = a, a.shape[0]
+    env = penalty_environment(mission)
+    if environments is not None:
+        batch_env = np.shape(environments.cylinders)[0]
+        for f in dataclasses.fields(Environment):
+            got, ref = np.shape(getattr(environments, f.name)), np.shape(getattr(env, f.name))
+            if len(got) != len(ref) + 1 or got[0] != batch_env or got[2:] != ref[1:]:
+                raise MissionError(f"environments.{f.name}: expected shape (B, count) + {ref[1:]}, got {got}")
+        sizes["environments"], env = batch_env, environments
+    if not sizes:
+        raise MissionError(
+            "evaluate_batch: nothing is batched; pass several plans, initial_errors, disturbances or environments"
+        )
+    if len(set(sizes.values())) != 1:
+        raise MissionError(f"evaluate_batch: batch sizes disagree: {sizes}")
+    batch = next(iter(sizes.values()))
+
+    devices = jax.devices()
+    padded = -(-batch // len(devices)) * len(devices)
+    mesh = Mesh(np.array(devices), ("batch",))
+    sharded = NamedSharding(mesh, PartitionSpec("batch"))
+    replicated = NamedSharding(mesh, PartitionSpec())
+
+    def put(x, batched, integer=False):
+        if x is None:
+            return None
+        x = jnp.asarray(x, jnp.int32 if integer else dtype)
+        if not batched:
+            return jax.device_put(x, replicated)
+        pad = [(0, padded - batch)] + [(0, 0)] * (x.ndim - 1)
+        return jax.device_put(jnp.pad(x, pad, mode="edge"), sharded)
+
+    dev_plan = as_arrays(plans, dtype)
+    dev_plan = Plan(
+        *(
+            put(getattr(dev_plan, f.name), plan_axis == 0, f.name in ("leaders", "perms"))
+            for f in dataclasses.fields(Plan)
+        )
+    )
+    dev_env = jax.tree_util.tree_map(lambda x: put(x, environments is not None), env)
+    ie, dist = put(arrays["initial_errors"], True), put(arrays["disturbances"], True)
+    axes = (plan_axis, None if ie is None else 0, None if dist is None else 0, 0 if environments is not None else None)
+    ctx = jax.tree_util.tree_map(lambda x: put(x, False), context(mission, dtype))
+    weights = jax.tree_util.tree_map(lambda x: put(x, False), objective(mission, dtype))
+    smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
+    out = _batched(axes, switch_smoothing is not None, mesh, ctx, weights, dev_plan, ie, dist, dev_env, smoothing)
+    return {k: np.asarray(v)[:batch] for k, v in out.items()}
