@@ -2,7 +2,7 @@
 
 Runs fixed / heuristic / optimized on ``paper_sim3d`` (the paper's Tables I and II), the paper's
 Exp. 4 transform sequence, a leader-failure Monte Carlo, and times a reorganization, then writes
-``OUT/reproduction.md`` (plus the run folders). MODEL.md section 6 lists the paper's figures.
+``OUT/reproduction.md`` (plus the run folders). docs/design.md section 6 lists the paper's figures.
 
     python scripts/reproduce_paper.py --out reproduction [--runs 1000] [--force]
 """

@@ -6,7 +6,9 @@ from pathlib import Path
 # process. It lives in .pytest_cache (never committed: a clean checkout starts cold). Keyed by the
 # program, the flags and the JAX version, so a stale entry is never used.
 # Level 3 silences XLA:CPU's notice on each load that tuning pseudo-features differ (same machine).
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "xla"))
+#: The repository root (problems/, scripts/).
+ROOT = Path(__file__).resolve().parents[1]
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".pytest_cache" / "xla"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 

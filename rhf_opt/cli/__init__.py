@@ -12,21 +12,23 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``rhf-opt`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
-    from .. import runtime
+    from .. import interrupts, runtime
 
     runtime.configure()  # before anything imports JAX: XLA's flags and log level are read then
     from ..errors import FormationError, MissionError
     from ._parser import build_parser
 
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (FormationError, MissionError) as exc:
-        print(f"rhf-opt: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("rhf-opt: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+    # SIGINT and SIGTERM are requests the commands poll: each writes what is whole and returns
+    with interrupts.stop_requests(redeliver_sigterm=False):
+        try:
+            return args.func(args)
+        except (FormationError, MissionError) as exc:
+            print(f"rhf-opt: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("rhf-opt: interrupted", file=sys.stderr)
+            return interrupts.EXIT_CODES.get(interrupts.received(), 130)
+        except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 0

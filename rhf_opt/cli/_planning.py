@@ -94,6 +94,11 @@ def cmd_check(args) -> int:
     return 0
 
 
+def interrupted_exit() -> int:
+    """The exit code of a command stopped by the signal received (130 for SIGINT, 143 for SIGTERM)."""
+    return interrupts.EXIT_CODES.get(interrupts.received(), 130)
+
+
 def run_dir_mission(run_dir: Path):
     """The mission a run folder was made from (its copy of the TOML), or None."""
     path = run_dir / "mission.toml"
@@ -129,13 +134,13 @@ def cmd_optimize(args) -> int:
     mission = load_mission(args.mission)
     out = prepare_output(args.out, args.force)
     res = optimize(mission, args.method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
-    with interrupts.deferred_interrupts() as held:  # the best plan is written whole, whatever the keyboard does
-        _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+    # a signal now is recorded, not acted on: the best plan is written whole
+    _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
     print(_summary(res.metrics))
-    if res.interrupted or held:
+    if res.interrupted or interrupts.requested():
         what = "the fixed baseline" if res.interrupted_in == "search" else "the best plan found so far"
         print(f"rhf-opt: interrupted; wrote {what} to {out}", file=sys.stderr)
-        return 130
+        return interrupted_exit()
     if not res.feasible:
         report_violations(f"{mission.name} [{args.method}]", res.metrics)
         print(f"rhf-opt: wrote the best plan found, marked infeasible, to {out}", file=sys.stderr)
@@ -150,20 +155,19 @@ def cmd_compare(args) -> int:
     out = prepare_output(args.out, args.force, files=("compare.json", "compare.md"))
     solved = solve(mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
     results, stopped = {}, False
-    with interrupts.deferred_interrupts() as held:
-        for method, res in solved.items():
-            sub = prepare_output(out / method, args.force)
-            _write_outputs(sub, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
-            results[method] = clean_metrics(res.metrics)
-            print(_summary(res.metrics))
-            stopped = stopped or res.interrupted
-        write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
-        atomic_write_text(
-            out / "compare.md", f"# {mission.name}: fixed vs heuristic vs optimized\n\n{compare_table(results)}"
-        )
-    if stopped or held:
+    for method, res in solved.items():
+        sub = prepare_output(out / method, args.force)
+        _write_outputs(sub, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+        results[method] = clean_metrics(res.metrics)
+        print(_summary(res.metrics))
+        stopped = stopped or res.interrupted
+    write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
+    atomic_write_text(
+        out / "compare.md", f"# {mission.name}: fixed vs heuristic vs optimized\n\n{compare_table(results)}"
+    )
+    if stopped or interrupts.requested():
         print("rhf-opt: interrupted; the results are the best found so far", file=sys.stderr)
-        return 130
+        return interrupted_exit()
     if not solved["optimized"].feasible:
         report_violations(f"{mission.name} [optimized]", solved["optimized"].metrics)
         return 3
@@ -176,8 +180,7 @@ def cmd_simulate(args) -> int:
     out = prepare_output(args.out, args.force)
     dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
     traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
-    with interrupts.deferred_interrupts() as held:
-        _write_outputs(out, mission, plan, traj, met, not args.no_figures)
+    _write_outputs(out, mission, plan, traj, met, not args.no_figures)
     print(
         json.dumps(
             {
@@ -206,11 +209,11 @@ def cmd_simulate(args) -> int:
             file=sys.stderr,
         )
         return 3
-    if met["interrupted"] or held:
+    if met["interrupted"] or interrupts.requested():
         print(
             f"rhf-opt: interrupted; wrote the flight so far ({met['mission_time_s']:.1f} s) to {out}", file=sys.stderr
         )
-        return 130
+        return interrupted_exit()
     return 0
 
 

@@ -1,5 +1,5 @@
 """Closed loop: leaders track the plan, followers compute their targets online from the leaders'
-*measured* states through the current stress (MODEL.md section 4), a controller (MPC or PD) per
+*measured* states through the current stress (docs/design.md section 4), a controller (MPC or PD) per
 step, the rollout's own step (:mod:`rhf_opt.simulation.dynamics`) with the vehicle's hard limits, seeded
 wind gusts and position noise. Each drone estimates the gust acting on it from the velocity change the plant model does
 not explain under its command (a disturbance observer, :func:`observe_gust`) and subtracts the
@@ -14,10 +14,12 @@ back (shifted previous solution or braking), the failure is counted and reported
 from __future__ import annotations
 
 import dataclasses
+import signal
 import time
 
 import numpy as np
 
+from .. import interrupts
 from ..errors import MissionError
 from ..mission import Disturbance, Mission, initial_offsets
 from ..mission import gusts as ou_gusts
@@ -94,6 +96,13 @@ def simulate(
     The disturbance is drawn from ``seed`` (initial error, then gusts, then noise per step)
     unless ``initial_offset`` (n, d) and ``gusts`` (steps, n, d) are given (a Monte Carlo
     scenario's own draws)."""
+    with interrupts.stop_requests():
+        return _fly(
+            mission, plan, controller, disturbance, seed, horizon, steps, failure, reorganize, initial_offset, gusts
+        )
+
+
+def _fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, reorganize, initial_offset, gusts):
     plan = check_plan(mission, plan)
     if failure is not None and failure.loses_agent and reorganize:
         plan = with_failure(mission, plan, failure, best_survivor_set(mission, plan, failure))
@@ -133,6 +142,9 @@ def simulate(
     interrupted = False
     try:
         for k in range(total):
+            if interrupts.requested():  # SIGINT or SIGTERM: stop here and report the flight so far
+                interrupted = True
+                break
             t = k * dt
             f = forms[seg[k]]
             lead, fol = list(f.leaders), list(f.followers)
@@ -211,11 +223,11 @@ def simulate(
                     over_budget = failing = 0
                 settle_until = t + 1.0  # give the new controller a second before judging again
             alive_t.append(alive)
-    except KeyboardInterrupt:  # Ctrl-C: stop here and report the flight so far
+    except KeyboardInterrupt:  # outside a stop_requests block (another thread's caller): the same
         interrupted = True
     T = min(len(pos), len(vel), len(ferr), len(alive_t), len(acc) + 1, len(times) + 1)
-    if T < 2:
-        raise KeyboardInterrupt
+    if T < 2:  # stopped before the first step: no flight to report
+        raise interrupts.Interrupted(interrupts.received() or signal.SIGINT)
     pos, vel, ferr, alive_t, acc, times = pos[:T], vel[:T], ferr[:T], alive_t[:T], acc[: T - 1], times[: T - 1]
     acc.append(acc[-1])
     leader_mask = (ref.weights @ ref.masks)[:T]

@@ -90,6 +90,6 @@ def rotation(psi, d: int) -> np.ndarray:
 
 
 def heading_aligned(psi, shape) -> np.ndarray:
-    """``A = R(psi) S``: the shape part ``S`` (d, d) turned to heading ``psi`` (MODEL.md section 4)."""
+    """``A = R(psi) S``: the shape part ``S`` (d, d) turned to heading ``psi`` (docs/design.md section 4)."""
     s = np.asarray(shape, dtype=np.float64)
     return rotation(psi, s.shape[0]) @ s

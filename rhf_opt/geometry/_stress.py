@@ -1,6 +1,6 @@
 """Equilibrium stress matrices and the follower map they induce.
 
-Conventions (MODEL.md section 2): a stress matrix ``Omega`` (n, n) has ``Omega_ij = -w_ij`` on an
+Conventions (docs/design.md section 2): a stress matrix ``Omega`` (n, n) has ``Omega_ij = -w_ij`` on an
 edge, ``Omega_ii = sum_j w_ij`` and zeros elsewhere, so that ``Omega @ [r, 1] = 0`` at the nominal
 configuration ``r``. Followers are localized by ``p_F = -inv(Omega_FF) Omega_FL p_L``.
 
@@ -221,7 +221,7 @@ def stress_on_edges(r: np.ndarray, edges, kind: str) -> np.ndarray:
 def stability_margin(omega_ff: np.ndarray) -> float:
     """min Re eig of the follower block normalized by its diagonal, ``diag(gamma)^-1 Omega_FF``.
 
-    Positive means the followers' law (MODEL.md section 4) is exponentially stable.
+    Positive means the followers' law (docs/design.md section 4) is exponentially stable.
     """
     gamma = np.diag(omega_ff)
     if omega_ff.size == 0:

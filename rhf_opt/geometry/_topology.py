@@ -190,7 +190,7 @@ def reexpress(A, b, nominal, perm_old, perm_new) -> tuple[np.ndarray, np.ndarray
 
     With the old roles agent i is at ``A r[perm_old[i]] + b``. If ``r[perm_old] = r[perm_new] T^T
     + c`` (the two assignments differ by a symmetry), the same positions are
-    ``A2 r[perm_new[i]] + b2`` with ``A2 = A T`` and ``b2 = A c + b`` (MODEL.md section 3,
+    ``A2 r[perm_new[i]] + b2`` with ``A2 = A T`` and ``b2 = A c + b`` (docs/design.md section 3,
     written with T the map from the new labelling to the old). ``A`` may be singular.
     """
     r = _checks.points(nominal, "nominal")

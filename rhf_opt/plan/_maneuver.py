@@ -3,10 +3,10 @@
 * ``route``: the formation's centre b(t) through the waypoints at the plan's waypoint times:
   straight legs joined by short cubic Hermite corners (see :func:`corner_knots`), at rest at both
   ends, and its velocity.
-* ``heading``: unit vector of the horizontal direction of travel, from db/dt (MODEL.md section 4).
+* ``heading``: unit vector of the horizontal direction of travel, from db/dt (docs/design.md section 4).
 * ``shape_part``: S(t), smoothstep interpolation between the plan's keyframes (C1 in time).
 * ``relabel_transforms``: for each segment, the transition (M(t), m(t)) that re-expresses the
-  maneuver after a role change (MODEL.md section 3) so that no reference jumps, blended to the
+  maneuver after a role change (docs/design.md section 3) so that no reference jumps, blended to the
   identity (by angle for a rotation about the vertical, so the shape stays rigid; linearly
   otherwise) as the heading turns by the symmetry's angle, and within
   each switch's ``transitions`` time at the latest.

@@ -1,5 +1,5 @@
 """What every agent is asked to do, as functions of time on the rollout's grid: the reference
-positions of the affine maneuver with its reorganizations (MODEL.md sections 3-4), the roles of
+positions of the affine maneuver with its reorganizations (docs/design.md sections 3-4), the roles of
 each segment (follower weights, leader selection, leader mask) and how they blend at a switch.
 
 Depends on the plan only, never on simulated states: the rollout, the heuristic plan and the

@@ -167,7 +167,11 @@ def solve(
     are fitted once and serve both as results and as the optimized method's candidates. See
     :func:`optimize` for the arguments; returns one :class:`Result` per method, in ``methods``
     order."""
-    methods = tuple(methods)
+    with interrupts.stop_requests():
+        return _solve(mission, tuple(methods), seed, options, iterations, beam, progress, time_limit)
+
+
+def _solve(mission, methods, seed, options, iterations, beam, progress, time_limit) -> dict[str, Result]:
     _check_args(methods, seed)
     options = _options(options, iterations, beam)
     t0 = time.perf_counter()
@@ -178,8 +182,7 @@ def solve(
 
         bar = tqdm(total=None, desc=f"{mission.name} [{', '.join(methods)}]", leave=False)
     say = (lambda msg: (bar.set_postfix_str(msg), bar.update(1))) if bar is not None else None
-    interrupting = interrupts.cooperative_interrupts()
-    stop = interrupting.__enter__()  # left in the finally below, once the search is over
+    stop = interrupts.requested
     fit = functools.partial(fit_continuous, mission, options=options, seed=seed, deadline=deadline, stop=stop)
     need = set(methods) | ({"fixed", "heuristic"} if "optimized" in methods else set())
     fitted: dict[str, tuple[Plan, list]] = {}  # label -> (plan, history)
@@ -224,19 +227,17 @@ def solve(
                 fit_all(pool, {f"beam {i + 1}": start for i, start in enumerate(starts)})
     except KeyboardInterrupt:
         stopped = "continuous" if fitted else "search"
-    finally:
-        interrupting.__exit__(None, None, None)
     if bar is not None:
         bar.close()
-    with interrupts.deferred_interrupts() as held:  # a further Ctrl-C waits for the best plan's numbers
-        if not fitted:  # interrupted before any fit ended: the unfitted fixed schedule
-            fitted["fixed"] = (fixed_plan(mission), [])
-        # every candidate has the same segment count: one compiled rollout scores them all
-        done = {label: _candidate(mission, plan, options) for label, (plan, _) in fitted.items()}
-        best = min(done, key=lambda k: _rank(done[k].metrics))
-        for label in {m if m in done and m != "optimized" else best for m in methods}:
-            done[label] = _best_form(mission, done[label], options)
-    stopped = stopped or ("evaluation" if held else None)
+    # a further signal waits (it is recorded, not acted on) for the best plan's numbers
+    if not fitted:  # interrupted before any fit ended: the unfitted fixed schedule
+        fitted["fixed"] = (fixed_plan(mission), [])
+    # every candidate has the same segment count: one compiled rollout scores them all
+    done = {label: _candidate(mission, plan, options) for label, (plan, _) in fitted.items()}
+    best = min(done, key=lambda k: _rank(done[k].metrics))
+    for label in {m if m in done and m != "optimized" else best for m in methods}:
+        done[label] = _best_form(mission, done[label], options)
+    stopped = stopped or ("evaluation" if interrupts.requested() else None)
     out = {}
     for method in methods:
         if method == "optimized":
@@ -288,8 +289,8 @@ def optimize(
     Deterministic for a given ``seed``; ``optimized`` fits both baselines too and never returns a
     plan ranked below them (feasible first, then the hard-switch objective). ``progress`` shows a
     tqdm bar on stderr. ``options`` holds every setting of the search and the fits (``iterations``
-    and ``beam`` are shorthands for two of them). Ctrl-C stops the search and returns the best plan found so far
-    (``Result.interrupted``). ``time_limit`` (s) ends the continuous phase early. A plan that
+    and ``beam`` are shorthands for two of them). Ctrl-C or SIGTERM stops the search and returns
+    the best plan found so far (``Result.interrupted``). ``time_limit`` (s) ends the continuous phase early. A plan that
     breaks a safety constraint is still returned, with ``Result.feasible`` False and the
     violations in its metrics.
     """

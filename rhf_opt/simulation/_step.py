@@ -16,6 +16,7 @@ cotangents of their own shapes (unused ones are removed by the compiler).
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -53,6 +54,30 @@ def _sum_to(x, like):
     return (jnp.sum(x, axis=axes, keepdims=True) if axes else x).astype(jnp.result_type(like))
 
 
+class _Residuals(NamedTuple):
+    """What the forward step keeps for its reverse rule."""
+
+    p: object
+    v: object
+    drive: object
+    wn: object
+    select_t: object
+    mask: object
+    a_lead: object
+    a_follow: object
+    broadcast: object
+    lead: object
+    target: object
+    offset: object
+    err: object
+    sat_lead: object
+    sat_follow: object
+    sat_speed: object
+    sat_net: object
+    dist: object
+    g: object
+
+
 def _forward(dt, p, v, drive, wn, select_t, mask, dist, g):
     d = p.shape[1]
     a_lead, sat_lead = _limited(drive - g.kp_leader * p - g.kv_leader * v, g.max_accel)
@@ -68,27 +93,8 @@ def _forward(dt, p, v, drive, wn, select_t, mask, dist, g):
     v1 = v + net * dt
     offset = p - tp
     err = dynamics.safe_norm(offset, axis=1)
-    saved = (
-        p,
-        v,
-        drive,
-        wn,
-        select_t,
-        mask,
-        a_lead,
-        a_follow,
-        broadcast,
-        lead,
-        target,
-        offset,
-        err,
-        sat_lead,
-        sat_follow,
-        sat_speed,
-        sat_net,
-        dist,
-        g,
-    )
+    saved = _Residuals(p, v, drive, wn, select_t, mask, a_lead, a_follow, broadcast, lead, target, offset, err,
+                       sat_lead, sat_follow, sat_speed, sat_net, dist, g)  # fmt: skip
     return (p + 0.5 * (v + v1) * dt, v1, net, err[:, 0]), saved
 
 
@@ -105,71 +111,51 @@ def step(dt: float, p, v, drive, wn, select_t, mask, dist, g):
     return _forward(dt, p, v, drive, wn, select_t, mask, dist, g)[0]
 
 
-def _step_bwd(dt, saved, cotangents):
-    (
-        p,
-        v,
-        drive,
-        wn,
-        select_t,
-        mask,
-        a_lead,
-        a_follow,
-        broadcast,
-        lead,
-        target,
-        offset,
-        err,
-        sat_lead,
-        sat_follow,
-        sat_speed,
-        sat_net,
-        dist,
-        g,
-    ) = saved
-    d = p.shape[1]
+def _step_bwd(dt, saved: _Residuals, cotangents):
+    r, g = saved, saved.g
+    d = r.p.shape[1]
     gp1, gv1, gnet, gerr = cotangents
     # p1 = p + (v + v1) dt / 2, v1 = v + net dt
     gv1 = gv1 + 0.5 * dt * gp1
     gp, gv = gp1, 0.5 * dt * gp1 + gv1
     gnet = gnet + dt * gv1
     # net = limit((v_limited - v) / dt, max_accel), v_limited = limit(v + a dt, max_speed)
-    gdiff, gaccel = _limited_vjp(sat_net, gnet, g.max_accel)
+    gdiff, gaccel = _limited_vjp(r.sat_net, gnet, g.max_accel)
     gv = gv - gdiff / dt
-    gw, gspeed = _limited_vjp(sat_speed, gdiff / dt, g.max_speed)
+    gw, gspeed = _limited_vjp(r.sat_speed, gdiff / dt, g.max_speed)
     gv = gv + gw
     ga = dt * gw
     # a = mask a_lead + (1 - mask) a_follow (+ dist)
-    gmask = jnp.sum(ga * (a_lead - a_follow), axis=1, keepdims=True)
-    gu, gaccel_f = _limited_vjp(sat_follow, (1.0 - mask) * ga, g.max_accel)
+    gmask = jnp.sum(ga * (r.a_lead - r.a_follow), axis=1, keepdims=True)
+    gu, gaccel_f = _limited_vjp(r.sat_follow, (1.0 - r.mask) * ga, g.max_accel)
     # the follower law on the target [tp, tv, ta], and the formation error |p - tp|
-    ge = gerr[:, None] / err * offset
+    ge = gerr[:, None] / r.err * r.offset
     gp = gp - g.kp_follower * gu + ge
     gv = gv - g.kv_follower * gu
     gtarget = jnp.concatenate([g.kp_follower * gu - ge, g.kv_follower * gu, gu], axis=1)
     # target = wn lead, lead = select_t^T broadcast
-    glead = jnp.sum(jnp.expand_dims(wn, 2) * jnp.expand_dims(gtarget, 1), axis=0)
-    gwn = _outer(gtarget, lead)
-    gselect = _outer(broadcast, glead)
-    gbroadcast = jnp.sum(jnp.expand_dims(select_t, 2) * glead[None], axis=1)
+    glead = jnp.sum(jnp.expand_dims(r.wn, 2) * jnp.expand_dims(gtarget, 1), axis=0)
+    gwn = _outer(gtarget, r.lead)
+    gselect = _outer(r.broadcast, glead)
+    gbroadcast = jnp.sum(jnp.expand_dims(r.select_t, 2) * glead[None], axis=1)
     gp = gp + gbroadcast[:, :d]
     gv = gv + gbroadcast[:, d : 2 * d]
     # a_lead = limit(drive - kp p - kv v, max_accel)
-    gdrive, gaccel_l = _limited_vjp(sat_lead, mask * ga + gbroadcast[:, 2 * d :], g.max_accel)
+    gdrive, gaccel_l = _limited_vjp(r.sat_lead, r.mask * ga + gbroadcast[:, 2 * d :], g.max_accel)
     gp = gp - g.kp_leader * gdrive
     gv = gv - g.kv_leader * gdrive
-    tp, tv = target[:, :d], target[:, d : 2 * d]
+    tp, tv = r.target[:, :d], r.target[:, d : 2 * d]
     gg = type(g)(
-        kp_leader=_sum_to(-gdrive * p, g.kp_leader),
-        kv_leader=_sum_to(-gdrive * v, g.kv_leader),
-        kp_follower=_sum_to(gu * (tp - p), g.kp_follower),
-        kv_follower=_sum_to(gu * (tv - v), g.kv_follower),
+        kp_leader=_sum_to(-gdrive * r.p, g.kp_leader),
+        kv_leader=_sum_to(-gdrive * r.v, g.kv_leader),
+        kp_follower=_sum_to(gu * (tp - r.p), g.kp_follower),
+        kv_follower=_sum_to(gu * (tv - r.v), g.kv_follower),
         max_speed=_sum_to(gspeed, g.max_speed),
         max_accel=_sum_to(gaccel + gaccel_f + gaccel_l, g.max_accel),
     )
     # the step's inputs may broadcast against the states (a batch of states, one plan)
-    rows = (_sum_to(gdrive, drive), _sum_to(gwn, wn), _sum_to(gselect, select_t), _sum_to(gmask, mask))
-    return (gp, gv, *rows, None if dist is None else _sum_to(ga, dist), gg)
+    rows = (_sum_to(gdrive, r.drive), _sum_to(gwn, r.wn), _sum_to(gselect, r.select_t), _sum_to(gmask, r.mask))
+    return (gp, gv, *rows, None if r.dist is None else _sum_to(ga, r.dist), gg)
 
 
 step.defvjp(_forward, _step_bwd)

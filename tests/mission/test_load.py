@@ -2,17 +2,16 @@
 
 import copy
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rhf_opt.errors import FormationError, MissionError
 from rhf_opt.mission import load_mission, mission_from_dict
 
-ROOT = Path(__file__).resolve().parents[1]
 BASE = {
     "name": "t",
     "formation": {"shape": "pentagon", "size": 1.2, "leaders": 3},
@@ -186,3 +185,35 @@ def test_a_scripted_failure_is_a_failure():
     m = load_mission(ROOT / "problems" / "leader_failure.toml")
     assert isinstance(m.failure, Failure) and m.failure.kind == "leader" and m.failure.loses_agent
     assert load_mission(ROOT / "problems" / "hoop.toml").failure is None
+
+
+GATED = {
+    "name": "gated",
+    "formation": {"shape": "square", "size": 1.2, "leaders": 3},
+    "time": {"dt": 0.05, "horizon": 16.0},
+    "route": {"waypoints": [[0.0, 0.0], [12.0, 0.0]], "speed": 1.2},
+    "obstacles": [{"type": "gate", "center": [6.0, 0.0], "width": 1.4, "wall": 2.0}],
+}
+
+
+def test_safety_margin_and_scale_are_validated():
+    with pytest.raises(MissionError, match="vehicle.safety_margin"):
+        mission_from_dict(dict(GATED, vehicle={"safety_margin": -0.1}))
+    with pytest.raises(MissionError, match="vehicle.safety_margin"):  # the nominal shape itself would violate it
+        mission_from_dict(dict(GATED, vehicle={"safety_margin": 1.0}))
+    with pytest.raises(MissionError, match="maneuver.scale"):
+        mission_from_dict(dict(GATED, maneuver={"scale": [1.2, 1.5]}))
+    m = mission_from_dict(dict(GATED, vehicle={"safety_margin": 0.3}, maneuver={"scale": [0.6, 1.2]}))
+    assert m.vehicle.safety_margin == 0.3 and m.scale == (0.6, 1.2)
+
+
+def test_horizon_check_agrees_with_the_initial_timing():
+    # 24 m at 1.2 m/s is 20 s of cruise, but starting and stopping at rest takes 1.5x on a lone leg
+    doc = dict(
+        GATED,
+        route={"waypoints": [[0.0, 0.0], [24.0, 0.0]], "speed": 1.2},
+        time={"dt": 0.05, "horizon": 25.0},
+        obstacles=[],
+    )
+    with pytest.raises(MissionError, match="starting and stopping at rest, it takes 30.0 s"):
+        mission_from_dict(doc)

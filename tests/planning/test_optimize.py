@@ -1,10 +1,10 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from rhf_opt import Formation, in_affine_image
 from rhf_opt.errors import MissionError
@@ -12,7 +12,6 @@ from rhf_opt.interop import read_trajectories
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.planning import METHODS, fixed_plan, heuristic_plan, optimize, solve, turn_waypoints
 
-ROOT = Path(__file__).resolve().parents[1]
 METRIC_KEYS = {
     "method",
     "path_length_m",

@@ -5,16 +5,15 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from rhf_opt.cli import main
 from rhf_opt.errors import MissionError
 from rhf_opt.interop import read_plan
 
-ROOT = Path(__file__).resolve().parents[1]
 EXP4 = str(ROOT / "problems" / "exp4_pentagon.toml")
 
 

@@ -3,10 +3,10 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from test_failures import SMALL_3D
 
 from rhf_opt.errors import MissionError
@@ -14,7 +14,6 @@ from rhf_opt.flight import montecarlo, run_scenarios, sample_scenarios
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.planning import fixed_plan
 
-ROOT = Path(__file__).resolve().parents[1]
 # One mission object for the module: its batch evaluator compiles once (batches of 4 = the
 # survivor candidates scored per reorganization, so that shape is shared too).
 M3D = mission_from_dict(SMALL_3D)
