@@ -10,13 +10,24 @@ an executable compiled for one CPU's instructions crashes on another's.
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
+import signal
+import sys
+import threading
 
 
 @functools.cache
 def setup() -> None:
-    """Process set-up of a worker (once)."""
+    """Process set-up of a worker (once): the runtime, and its signals. A terminal's Ctrl-C reaches
+    the whole process group; the parent decides (it stops the pool and keeps the finished chunks),
+    so a worker ignores SIGINT. On Linux a worker also dies with its parent, however the parent
+    ends (prctl PR_SET_PDEATHSIG), so no worker is left running."""
+    if threading.current_thread() is threading.main_thread():  # a pool's process (a Dask task runs in a thread)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if sys.platform.startswith("linux"):
+            ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
     from . import runtime
 
     runtime.configure()

@@ -10,70 +10,50 @@ import numpy as np
 
 from ..errors import MissionError
 from ..flight import load_sweep, summary_table, sweep
-from ..interop import animate_run, export_crazyswarm2, plot_run, read_plan, read_trajectories, validate
-from ._planning import run_dir_mission
+from ..interop import ANIMATION, FIGURES, Output, animate_run, export_crazyswarm2, plot_run, read_run, validate
+from ._planning import interrupted_exit
+
+
+def _executor(address: str):
+    """A Dask cluster's executor and its thread count, or a clear error."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise MissionError("--address needs Dask: pip install -e '.[dask]'") from None
+    try:
+        client = Client(address, timeout="20s")
+    except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address (a bad port, a bad IPv6)
+        raise MissionError(f"--address {address}: cannot reach a Dask scheduler there ({exc})") from None
+    return client.get_executor(pure=False), sum(client.nthreads().values())
 
 
 def cmd_sweep(args) -> int:
     spec = load_sweep(args.spec)
-    executor, workers = None, args.workers
-    if args.address:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise MissionError("--address needs Dask: pip install -e '.[dask]'") from None
-        try:
-            client = Client(args.address, timeout="20s")
-        except OSError as exc:
-            raise MissionError(f"--address {args.address}: cannot reach the Dask scheduler ({exc})") from None
-        executor, workers = client.get_executor(pure=False), sum(client.nthreads().values())
+    executor, workers = _executor(args.address) if args.address else (None, args.workers)
     try:
-        res = sweep(
-            spec, executor, out=args.out, workers=workers, resume=args.resume, force=args.force, progress=not args.quiet
-        )
+        res = sweep(spec, executor, out=args.out, workers=workers, resume=args.resume, force=args.force,
+                    progress=not args.quiet)  # fmt: skip
     except KeyboardInterrupt:
-        print(
-            f"rhf-opt: interrupted; the finished chunks are kept: rerun with --resume --out {args.out}", file=sys.stderr
-        )
-        return 130
+        print(f"rhf-opt: interrupted; the finished chunks are kept: rerun with --resume --out {args.out}",
+              file=sys.stderr)  # fmt: skip
+        return interrupted_exit()
     print(summary_table(res), end="")
     print(f"{res['runs']} runs in {res['wall_time_s']:.1f} s on {res['engine']}; wrote {Path(args.out) / 'sweep.json'}")
     return 0
 
 
 def cmd_export(args) -> int:
-    res = export_crazyswarm2(
-        args.dir,
-        args.out,
-        pieces=args.pieces,
-        tolerance=args.tolerance,
-        altitude=args.altitude,
-        yaw=args.yaw,
-        force=args.force,
-    )
-    print(
-        json.dumps(
-            {k: res[k] for k in ("format", "max_position_error_m", "max_velocity_error_mps", "wall_time_s")}
-            | {"pieces": [d["pieces"] for d in res["drones"]]}
-        )
-    )
+    res = export_crazyswarm2(args.dir, args.out, pieces=args.pieces, tolerance=args.tolerance,
+                             altitude=args.altitude, yaw=args.yaw, force=args.force)  # fmt: skip
+    keys = ("format", "max_position_error_m", "max_velocity_error_mps", "wall_time_s")
+    print(json.dumps({k: res[k] for k in keys} | {"pieces": [d["pieces"] for d in res["drones"]]}))
     return 0
 
 
 def cmd_validate(args) -> int:
-    res = validate(
-        args.dir,
-        args.out,
-        sim=args.sim,
-        drone=args.drone,
-        worlds=args.worlds,
-        wind=args.wind,
-        initial_error=args.initial_error,
-        altitude=args.altitude,
-        seed=args.seed,
-        python=args.python,
-        force=args.force,
-    )
+    res = validate(args.dir, args.out, sim=args.sim, drone=args.drone, worlds=args.worlds, wind=args.wind,
+                   initial_error=args.initial_error, altitude=args.altitude, seed=args.seed, python=args.python,
+                   force=args.force)  # fmt: skip
     print(json.dumps(res))
     if res["crashed"]:
         print(f"rhf-opt: {res['crashed_worlds']} of {res['worlds']} simulated worlds crashed", file=sys.stderr)
@@ -82,15 +62,15 @@ def cmd_validate(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    run = Path(args.dir)
-    mission = run_dir_mission(run)
-    plan = read_plan(run / "plan.json", mission)
-    files = plot_run(read_trajectories(run / "trajectories.csv"), run, mission, np.asarray(plan.switch_times).tolist())
+    run = read_run(args.dir)
+    with Output(run.path, FIGURES, args.force, command="rhf-opt plot") as out:
+        files = plot_run(run.trajectories, out, run.mission, np.asarray(run.plan.switch_times).tolist())
     print("\n".join(str(f) for f in files))
     return 0
 
 
 def cmd_animate(args) -> int:
-    run = Path(args.dir)
-    print(animate_run(read_trajectories(run / "trajectories.csv"), run, run_dir_mission(run), args.frames))
+    run = read_run(args.dir)
+    with Output(run.path, (ANIMATION,), args.force, command="rhf-opt animate") as out:
+        print(animate_run(run.trajectories, out, run.mission, args.frames))
     return 0

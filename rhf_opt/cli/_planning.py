@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import json
 import sys
 from math import comb
@@ -10,14 +12,16 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, interrupts
-from ..flight import default_plan, montecarlo, simulate
+from ..flight import RESPONSES, default_plan, montecarlo, simulate
 from ..geometry import SHAPES, named_shape, viable_leader_sets, viable_role_permutations
 from ..interop import (
+    ANIMATION,
+    FIGURES,
+    RUN_FILES,
+    Output,
     atomic_write_text,
-    check_output,
     clean_metrics,
     plot_run,
-    prepare_output,
     read_plan,
     read_trajectories,
     recovery_histogram,
@@ -99,43 +103,35 @@ def interrupted_exit() -> int:
     return interrupts.EXIT_CODES.get(interrupts.received(), 130)
 
 
-def run_dir_mission(run_dir: Path):
-    """The mission a run folder was made from (its copy of the TOML), or None."""
-    path = run_dir / "mission.toml"
-    return load_mission(path) if path.is_file() else None
+def run_folder(args, command: str) -> Output:
+    """The hold on a run-writing command's ``--out``: every file of a run folder is checked (and
+    with ``--force`` the ones this run will not write, the figures of ``--no-figures`` and a stale
+    animation, are removed)."""
+    writes = RUN_FILES if not args.no_figures else tuple(f for f in RUN_FILES if f not in FIGURES)
+    return Output(args.out, (*RUN_FILES, ANIMATION), args.force, writes=writes, command=command)
 
 
 def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True) -> None:
     write_run(out, mission, plan, traj, met)
     if figures:
-        plot_run(read_trajectories(out / "trajectories.csv"), out, mission, np.asarray(plan.switch_times).tolist())
+        plot_run(
+            read_trajectories(out / "trajectories.csv", mission), out, mission, np.asarray(plan.switch_times).tolist()
+        )
 
 
 def _summary(met: dict) -> str:
-    keys = [
-        "method",
-        "objective",
-        "path_length_spread_m",
-        "mean_speed_spread_mps",
-        "mission_time_s",
-        "min_clearance_m",
-        "min_separation_m",
-        "collisions",
-        "n_reorganizations",
-        "reached_all_waypoints",
-        "feasible",
-        "n_violations",
-        "wall_time_s",
-    ]
+    keys = ["method", "objective", "path_length_spread_m", "mean_speed_spread_mps", "mission_time_s",
+            "min_clearance_m", "min_separation_m", "collisions", "n_reorganizations", "reached_all_waypoints",
+            "feasible", "n_violations", "wall_time_s"]  # fmt: skip
     return json.dumps({k: met.get(k) for k in keys if k in met})
 
 
 def cmd_optimize(args) -> int:
     mission = load_mission(args.mission)
-    out = prepare_output(args.out, args.force)
-    res = optimize(mission, args.method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
-    # a signal now is recorded, not acted on: the best plan is written whole
-    _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+    with run_folder(args, "rhf-opt optimize") as out:
+        res = optimize(mission, args.method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
+        # a signal now is recorded, not acted on: the best plan is written whole
+        _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
     print(_summary(res.metrics))
     if res.interrupted or interrupts.requested():
         what = "the fixed baseline" if res.interrupted_in == "search" else "the best plan found so far"
@@ -150,21 +146,24 @@ def cmd_optimize(args) -> int:
 
 def cmd_compare(args) -> int:
     mission = load_mission(args.mission)
-    for method in METHODS:  # every folder is checked before the first optimization
-        check_output(Path(args.out) / method, args.force)
-    out = prepare_output(args.out, args.force, files=("compare.json", "compare.md"))
-    solved = solve(mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
-    results, stopped = {}, False
-    for method, res in solved.items():
-        sub = prepare_output(out / method, args.force)
-        _write_outputs(sub, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
-        results[method] = clean_metrics(res.metrics)
-        print(_summary(res.metrics))
-        stopped = stopped or res.interrupted
-    write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
-    atomic_write_text(
-        out / "compare.md", f"# {mission.name}: fixed vs heuristic vs optimized\n\n{compare_table(results)}"
-    )
+    root = Path(args.out)
+    with contextlib.ExitStack() as stack:
+        # every folder is checked, and held, before the first optimization
+        out = stack.enter_context(Output(root, ("compare.json", "compare.md"), args.force, command="rhf-opt compare"))
+        subs = {}
+        for m in METHODS:
+            sub = argparse.Namespace(**{**vars(args), "out": root / m})
+            subs[m] = stack.enter_context(run_folder(sub, "rhf-opt compare"))
+        solved = solve(mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
+        results, stopped = {}, False
+        for method, res in solved.items():
+            _write_outputs(subs[method], mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
+            results[method] = clean_metrics(res.metrics)
+            print(_summary(res.metrics))
+            stopped = stopped or res.interrupted
+        write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
+        table = compare_table(results)
+        atomic_write_text(out / "compare.md", f"# {mission.name}: fixed vs heuristic vs optimized\n\n{table}")
     if stopped or interrupts.requested():
         print("rhf-opt: interrupted; the results are the best found so far", file=sys.stderr)
         return interrupted_exit()
@@ -177,29 +176,23 @@ def cmd_compare(args) -> int:
 def cmd_simulate(args) -> int:
     mission = load_mission(args.mission)
     plan = read_plan(args.plan, mission)
-    out = prepare_output(args.out, args.force)
     dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
-    traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
-    _write_outputs(out, mission, plan, traj, met, not args.no_figures)
-    print(
-        json.dumps(
-            {
-                k: met[k]
-                for k in (
-                    "controller",
-                    "tracking_err_mean_m",
-                    "tracking_err_max_m",
-                    "formation_err_mean_m",
-                    "solver_ms_per_drone_median",
-                    "solver_failures",
-                    "diverged",
-                    "fallbacks",
-                    "collisions",
-                    "interrupted",
-                )
-            }
-        )
+    with run_folder(args, "rhf-opt simulate") as out:
+        traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
+        _write_outputs(out, mission, plan, traj, met, not args.no_figures)
+    keys = (
+        "controller",
+        "tracking_err_mean_m",
+        "tracking_err_max_m",
+        "formation_err_mean_m",
+        "solver_ms_per_drone_median",
+        "solver_failures",
+        "diverged",
+        "fallbacks",
+        "collisions",
+        "interrupted",
     )
+    print(json.dumps({k: met[k] for k in keys}))  # fmt: skip
     if met["diverged"]:
         when = "" if met["left_plan_at_s"] is None else f" at t = {met['left_plan_at_s']:.2f} s"
         end = "still off it at the end" if met["ended_off_plan"] else "back on it at the end"
@@ -220,36 +213,33 @@ def cmd_simulate(args) -> int:
 def cmd_montecarlo(args) -> int:
     mission = load_mission(args.mission)
     kind = args.failure or (mission.failure.kind if mission.failure else "leader")
-    out = prepare_output(args.out, args.force, files=("montecarlo.json", "recovery_times.png"))
-    if args.plan:
-        plan = read_plan(args.plan, mission)
-    else:
-        print(
-            "rhf-opt: no --plan given: fitting the fixed baseline's timing first "
-            "(pass a plan.json from `rhf-opt optimize` to study that plan)",
-            file=sys.stderr,
-        )
-        plan = default_plan(mission)
-    _, _, nominal = evaluate(mission, plan)
-    missed = [w for w, ok in enumerate(nominal["waypoints_reached"]) if not ok]
-    if missed:
-        print(
-            f"rhf-opt: warning: without any failure the plan misses waypoint{'s' * (len(missed) > 1)} "
-            f"{', '.join(map(str, missed))}: every run will count as a failure",
-            file=sys.stderr,
-        )
-    res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
-    hist = {m: res[m].pop("recovery_times_s") for m in ("reorganize", "fixed")}
-    write_json(out / "montecarlo.json", res)
-    recovery_histogram(hist, out / "recovery_times.png", kind)
+    plan = read_plan(args.plan, mission) if args.plan else None
+    files = ("montecarlo.json", "recovery_times.png")
+    with Output(args.out, files, args.force, command="rhf-opt montecarlo") as out:
+        if plan is None:
+            print("rhf-opt: no --plan given: fitting the fixed baseline's timing first "
+                  "(pass a plan.json from `rhf-opt optimize` to study that plan)", file=sys.stderr)  # fmt: skip
+            plan = default_plan(mission)
+        _, _, nominal = evaluate(mission, plan)
+        missed = [w for w, ok in enumerate(nominal["waypoints_reached"]) if not ok]
+        if missed:
+            print(f"rhf-opt: warning: without any failure the plan misses waypoint{'s' * (len(missed) > 1)} "
+                  f"{', '.join(map(str, missed))}: every run will count as a failure", file=sys.stderr)  # fmt: skip
+        res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
+        hist = {m: res[m].pop("recovery_times_s") for m in RESPONSES}
+        write_json(out / "montecarlo.json", res)
+        recovery_histogram(hist, out / "recovery_times.png", kind)
     if args.json:
         print(json.dumps(res))
     else:
-        for m in ("reorganize", "fixed"):
+        for m in RESPONSES:
             s = res[m]
-            print(
-                f"{m:10s} success {100 * s['success_rate']:.1f}% (95% CI {100 * s['ci95'][0]:.1f}-"
-                f"{100 * s['ci95'][1]:.1f}%), collisions {s['collisions']}, median recovery "
-                f"{s['median_recovery_time_s']} s"
-            )
+            print(f"{m:10s} success {100 * s['success_rate']:.1f}% (95% CI {100 * s['ci95'][0]:.1f}-"
+                  f"{100 * s['ci95'][1]:.1f}%), collisions {s['collisions']}, median recovery "
+                  f"{s['median_recovery_time_s']} s")  # fmt: skip
+    if res["interrupted"] or interrupts.requested():
+        print(
+            f"rhf-opt: interrupted after {res['runs_done']} of {res['runs']} runs; wrote them to {out}", file=sys.stderr
+        )
+        return interrupted_exit()
     return 0

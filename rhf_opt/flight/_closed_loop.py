@@ -20,15 +20,15 @@ import time
 import numpy as np
 
 from .. import interrupts
-from ..errors import MissionError
+from .._arguments import as_mission, as_plan, choice, integer
 from ..mission import Disturbance, Mission, initial_offsets
 from ..mission import gusts as ou_gusts
-from ..plan import Plan, check_plan, plan_references, segment_formations
+from ..plan import Plan, plan_references, segment_formations
 from ..score import distance
 from ..score import metrics as hard_metrics
 from ..simulation import Trajectory, dynamics
 from ._failures import best_survivor_set, with_failure
-from .control import make_controller
+from .control import CONTROLLERS, make_controller
 
 #: Where a controller that has lost its plan hands over: RTI -> converged solve -> OSQP -> PD.
 FALLBACK = {"casadi_rti": "casadi", "casadi": "osqp", "osqp": "pd", "pd": None}
@@ -96,21 +96,24 @@ def simulate(
     The disturbance is drawn from ``seed`` (initial error, then gusts, then noise per step)
     unless ``initial_offset`` (n, d) and ``gusts`` (steps, n, d) are given (a Monte Carlo
     scenario's own draws)."""
-    with interrupts.stop_requests():
-        return _fly(
-            mission, plan, controller, disturbance, seed, horizon, steps, failure, reorganize, initial_offset, gusts
-        )
-
-
-def _fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, reorganize, initial_offset, gusts):
-    plan = check_plan(mission, plan)
+    mission = as_mission(mission)
+    plan = as_plan(plan, mission)
+    choice("controller", controller, CONTROLLERS)
+    if steps is not None:
+        integer("steps", steps, 1)
+    integer("horizon", horizon, 1, 1000)
+    if disturbance is not None and not isinstance(disturbance, Disturbance):
+        raise TypeError(f"disturbance: expected a Disturbance, got {type(disturbance).__name__}")
     if failure is not None and failure.loses_agent and reorganize:
         plan = with_failure(mission, plan, failure, best_survivor_set(mission, plan, failure))
+    with interrupts.stop_requests():
+        return fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, initial_offset, gusts)
+
+
+def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, initial_offset=None, gusts=None):
+    """:func:`simulate` of a plan derived inside (a failure's reorganization already in it): no
+    argument checks, no reorganization of its own."""
     dist = disturbance or Disturbance()
-    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1):
-        raise MissionError(f"steps = {steps!r} must be a positive number of time steps")
-    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not 1 <= horizon <= 1000:
-        raise MissionError(f"horizon = {horizon!r}: the MPC horizon must be an integer from 1 to 1000 steps")
     ctrl = make_controller(controller, mission, horizon)
     pd = make_controller("pd", mission, horizon)
     ref = plan_references(mission, plan)

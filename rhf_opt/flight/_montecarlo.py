@@ -23,12 +23,14 @@ import zlib
 import jax.numpy as jnp
 import numpy as np
 
+from .. import interrupts
+from .._arguments import as_mission, as_plan, choice, integer
 from ..errors import FormationError, MissionError
 from ..geometry import Formation
 from ..mission import FAILURE_KINDS, Disturbance, Failure, Mission, gusts, initial_offsets
-from ..plan import Plan, check_plan, planned_start, segment_at
+from ..plan import Plan, planned_start, segment_at
 from ..planning import optimize
-from ._closed_loop import simulate
+from ._closed_loop import fly
 from ._failures import (
     best_survivor_set,
     detection_time,
@@ -113,6 +115,7 @@ def run_scenarios(
     noise: float = 0.0,
     batch: int = 250,
     horizon: int = 20,
+    survivors: dict | None = None,
 ) -> dict[str, np.ndarray]:
     """Fly ``scenarios`` and return per-scenario arrays: ``success``, ``collision``, ``waypoints``,
     ``settled``, ``landed`` (no viable leader set remained), ``recovery_time_s``,
@@ -121,6 +124,7 @@ def run_scenarios(
     ``backend`` "rollout" flies them in vmapped batches of ``batch`` (each padded to ``batch``:
     one compilation, and the same numbers however the scenarios are chunked); a controller name
     flies each in closed loop (:func:`rhf_opt.flight.simulate`), with position noise ``noise``.
+    ``survivors`` caches the survivors' leader set per (lost agent, segment) across calls.
     """
     if method not in RESPONSES:
         raise MissionError(f"method = {method!r}: expected one of {', '.join(RESPONSES)}")
@@ -137,7 +141,7 @@ def run_scenarios(
         max_formation_error_m=np.full(n_sc, np.nan),
         reorganization_ms=np.full(n_sc, np.nan),
     )
-    flown, choice = [], {}
+    flown, chosen = [], ({} if survivors is None else survivors)
     for j, sc in enumerate(scenarios):
         f = sc.failure
         if f is None:
@@ -148,8 +152,8 @@ def run_scenarios(
             key = (f.agent, segment_at(plan.switch_times, detection_time(mission, f)))
             t0 = time.perf_counter()
             try:
-                if key not in choice:
-                    choice[key] = best_survivor_set(mission, plan, f)
+                if key not in chosen:
+                    chosen[key] = best_survivor_set(mission, plan, f)
                 seg = min(segment_at(plan.switch_times, f.time), len(plan.leaders) - 1)
                 Formation.create(mission.nominal, plan.leaders[seg].tolist(), plan.perms[seg].tolist()).reorganize(
                     lost=f.agent
@@ -159,7 +163,7 @@ def run_scenarios(
                 flown.append(None)
                 continue
             res["reorganization_ms"][j] = 1e3 * (time.perf_counter() - t0)
-            flown.append(with_failure(mission, plan, f, choice[key]))
+            flown.append(with_failure(mission, plan, f, chosen[key]))
     todo = [j for j in range(n_sc) if flown[j] is not None]
     if backend == "rollout":
         fn = evaluator(mission)
@@ -180,18 +184,12 @@ def run_scenarios(
     else:
         for j in todo:
             sc = scenarios[j]
-            traj, _ = simulate(
-                mission,
-                flown[j],
-                backend,
-                Disturbance(noise=noise),
-                seed=int(_rng(seed, mission, sc.kind, sc.index, _NOISE).integers(2**31)),
-                horizon=horizon,
-                failure=sc.failure,
-                reorganize=False,
-                initial_offset=sc.initial_error,
-                gusts=scenario_gusts(mission, seed, sc, wind),
-            )
+            noise_seed = int(_rng(seed, mission, sc.kind, sc.index, _NOISE).integers(2**31))
+            gusts_j = scenario_gusts(mission, seed, sc, wind)
+            traj, _ = fly(
+                mission, flown[j], backend, Disturbance(noise=noise), noise_seed, horizon, None, sc.failure,
+                sc.initial_error, gusts_j,
+            )  # fmt: skip
             f = sc.failure
             alive = np.array([f is None or not f.loses_agent or i != f.agent for i in range(mission.n)], float)
             o = outcome(
@@ -265,35 +263,59 @@ def montecarlo(
     """Seeded Monte Carlo of single failures, with and without reorganization.
 
     ``plan`` None flies :func:`default_plan`. Returns ``{"runs", "failure", "controller",
-    "reorganize": STATS, "fixed": STATS}`` with STATS
-    from :func:`summarize` (Wilson 95% interval). ``controller`` None flies the batched rollout;
-    a controller name flies each run in closed loop (slower: tens of runs, or use a sweep).
+    "reorganize": STATS, "fixed": STATS, "interrupted", "runs_done"}`` with STATS from
+    :func:`summarize` (Wilson 95% interval). ``controller`` None flies the batched rollout; a
+    controller name flies each run in closed loop (slower: tens of runs, or use a sweep).
+
+    The runs go in chunks of ``batch`` scenarios, each flown both ways; SIGINT or SIGTERM stops
+    after the chunk in flight, and the statistics are those of the runs done (``"interrupted"``
+    true, ``"runs_done"`` below ``runs``).
     """
+    mission = as_mission(mission)
     check_kind(kind)
-    if plan is None:
-        plan = default_plan(mission)
-    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
-        raise MissionError(f"runs = {runs!r} must be a positive integer")
-    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
-        raise MissionError(f"batch = {batch!r} must be a positive integer")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise MissionError(f"seed = {seed!r} must be a non-negative integer")
+    runs = integer("runs", runs, 1)
+    batch = integer("batch", batch, 1)
+    seed = integer("seed", seed, 0)
+    if controller is not None:
+        choice("controller", controller, CONTROLLERS)
     Disturbance(wind=wind, noise=noise, initial_error=initial_error)  # validates the magnitudes
-    plan = check_plan(mission, plan)
-    scenarios = sample_scenarios(mission, plan, kind, seed, range(runs), initial_error)
+    with interrupts.stop_requests():
+        plan = default_plan(mission) if plan is None else as_plan(plan, mission)
+        scenarios = sample_scenarios(mission, plan, kind, seed, range(runs), initial_error)
+        size = min(batch, runs)
+        parts: dict[str, list[dict]] = {method: [] for method in RESPONSES}
+        survivors: dict = {}
+        done = 0
+        for start in range(0, runs, size):
+            if interrupts.requested():
+                break
+            chunk = scenarios[start : start + size]
+            for method in RESPONSES:
+                parts[method].append(
+                    run_scenarios(
+                        mission,
+                        plan,
+                        chunk,
+                        method,
+                        controller or "rollout",
+                        seed=seed,
+                        wind=wind,
+                        noise=noise,
+                        batch=size,
+                        horizon=horizon,
+                        survivors=survivors,
+                    )  # fmt: skip
+                )
+            done += len(chunk)
     out = {"runs": int(runs), "failure": kind, "controller": controller or "rollout"}
     for method in RESPONSES:
-        res = run_scenarios(
-            mission,
-            plan,
-            scenarios,
-            method,
-            controller or "rollout",
-            seed=seed,
-            wind=wind,
-            noise=noise,
-            batch=min(batch, runs),
-            horizon=horizon,
-        )
-        out[method] = summarize(res, kind)
+        res = {k: np.concatenate([p[k] for p in parts[method]]) for k in parts[method][0]} if done else None
+        out[method] = summarize(res, kind) if res is not None else summarize(_empty(), kind)
+    out.update(interrupted=done < runs, runs_done=done)
     return out
+
+
+def _empty() -> dict:
+    """:func:`run_scenarios`'s arrays for no scenario."""
+    flags = {k: np.zeros(0, bool) for k in ("success", "collision", "waypoints", "settled", "landed")}
+    return {**flags, **{k: np.zeros(0) for k in ("recovery_time_s", "max_formation_error_m", "reorganization_ms")}}

@@ -22,13 +22,15 @@ import json
 import multiprocessing
 import os
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
-from .. import _sweep_worker
+from .. import _sweep_worker, interrupts
+from .._arguments import integer
 from ..errors import MissionError
-from ..interop import prepare_output, read_plan, write_json
+from ..interop import Output, read_metrics, read_plan, write_json
 from ._sweep_report import report
-from ._sweep_spec import PLAN_METHODS, SweepSpec, load_sweep
+from ._sweep_spec import PLAN_METHODS, SweepSpec, load_sweep, sweep_from_dict
 
 OUTPUTS = ("sweep.json", "runs.csv", "sweep.md", "sweep.png", "spec.json")
 
@@ -104,36 +106,58 @@ def sweep(
         progress: a progress bar over chunks on stderr.
         on_chunk: called as ``on_chunk(done, total)`` after each finished chunk.
     """
-    spec = load_sweep(spec) if not isinstance(spec, SweepSpec) else spec
-    t0 = time.perf_counter()
-    chunks_dir = None
-    if out is not None:
+    spec = _as_spec(spec)
+    if workers is not None:
+        integer("workers", workers, 1, 1024)
+    with interrupts.stop_requests():
+        if out is None:
+            return _run(spec, executor, None, workers, resume, progress, on_chunk)
         out = Path(out)
-        if resume and not (out / "spec.json").is_file():
-            raise MissionError(f"--resume: {out} holds no sweep to resume (no spec.json)")
         if resume:
-            old = json.loads((out / "spec.json").read_text())
-            if old.get("digest") != spec.digest():
-                raise MissionError(
-                    f"--resume: {out} was started with another spec ({old.get('source')}); "
-                    "use a new --out or the same spec"
-                )
-        else:
-            out = prepare_output(out, force, files=OUTPUTS + ("chunks", "plans"))
-        chunks_dir = out / "chunks"
-        chunks_dir.mkdir(exist_ok=True)
-        (out / "plans").mkdir(exist_ok=True)
-        write_json(out / "spec.json", {"digest": spec.digest(), "source": spec.source, "spec": spec.to_dict()})
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise MissionError(f"workers = {workers!r} must be a positive integer")
+            _check_resumable(out, spec)
+        files = OUTPUTS + ("chunks", "plans")
+        with Output(out, () if resume else files, force, command="rhf-opt sweep") as folder:
+            (folder / "chunks").mkdir(exist_ok=True)
+            (folder / "plans").mkdir(exist_ok=True)
+            write_json(folder / "spec.json", {"digest": spec.digest(), "source": spec.source, "spec": spec.to_dict()})
+            return _run(spec, executor, folder, workers, resume, progress, on_chunk)
+
+
+def _as_spec(spec) -> SweepSpec:
+    """A :class:`SweepSpec` from a spec, a spec file's path or a spec document (a dict)."""
+    if isinstance(spec, SweepSpec):
+        return spec
+    if isinstance(spec, (str, os.PathLike)):
+        return load_sweep(spec)
+    if isinstance(spec, Mapping):
+        return sweep_from_dict(spec)
+    raise TypeError(f"spec: expected a SweepSpec, a spec file's path or a spec dict, got {type(spec).__name__}")
+
+
+def _check_resumable(out: Path, spec: SweepSpec) -> None:
+    """``out`` holds a sweep of the same spec (``spec.json`` whole and matching)."""
+    path = out / "spec.json"
+    if not path.is_file():
+        raise MissionError(f"--resume: {out} holds no sweep to resume (no spec.json)")
+    old = read_metrics(path)  # any JSON object, validated on read
+    if old.get("digest") != spec.digest():
+        raise MissionError(
+            f"--resume: {out} was started with another spec ({old.get('source')}); use a new --out or the same spec"
+        )
+
+
+def _run(spec: SweepSpec, executor, out: Path | None, workers, resume: bool, progress: bool, on_chunk) -> dict:
+    t0 = time.perf_counter()
+    chunks_dir = None if out is None else out / "chunks"
+    stop_requested = interrupts.requested
+    names = [_sweep_worker.cached_mission(m).name for m in spec.missions]
+    if len(set(names)) != len(names):
+        raise MissionError(f"{spec.source}: sweep.missions: two missions share a name ({names}); names key the results")
     own = executor is None
     n_workers = workers or os.cpu_count() or 1
     if own:
         executor = _local_pool(n_workers)
     engine = _engine(executor)
-    names = [_sweep_worker.cached_mission(m).name for m in spec.missions]
-    if len(set(names)) != len(names):
-        raise MissionError(f"{spec.source}: sweep.missions: two missions share a name ({names}); names key the results")
     chunks = [
         _Chunk((names[mi], c, f), mi, s, min(s + spec.chunk, spec.seeds))
         for mi in range(len(names))
@@ -146,14 +170,14 @@ def sweep(
         for ch in chunks:
             f = chunks_dir / f"{ch.key}.json"
             if f.is_file():
-                results[ch.key] = json.loads(f.read_text())
+                results[ch.key] = _read_chunk(f, ch)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(chunks), initial=len(results), desc="sweep chunks", unit="chunk")
     try:
-        plans = _plans(spec, executor, names, out)
+        plans = _plans(spec, executor, names, out, stop_requested)
         executor = _drain(
             spec,
             executor,
@@ -164,16 +188,54 @@ def sweep(
             results,
             chunks_dir,
             lambda: (bar.update(1) if bar else None, on_chunk and on_chunk(len(results), len(chunks))),
+            stop_requested,
         )
     finally:
         if bar is not None:
             bar.close()
         if own:
-            executor.shutdown(wait=True, cancel_futures=True)
+            _stop_pool(executor, wait=not stop_requested())
+    interrupts.check()  # stopped: the finished chunks are on disk for --resume
     return report(spec, names, chunks, results, out, engine, n_workers if own else None, time.perf_counter() - t0)
 
 
-def _plans(spec: SweepSpec, executor, names, out) -> list[dict]:
+def _read_chunk(path: Path, ch: _Chunk) -> list[dict]:
+    """A finished chunk's rows, validated: one row per scenario of the chunk, in order."""
+    try:
+        rows = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise MissionError(f"{path}: not a finished chunk ({exc}); delete it to fly that chunk again") from None
+    want = list(range(ch.start, ch.stop))
+    if not isinstance(rows, list) or [r.get("scenario") if isinstance(r, dict) else None for r in rows] != want:
+        raise MissionError(
+            f"{path}: expected the rows of scenarios {ch.start} to {ch.stop - 1}; delete it to fly that chunk again"
+        )
+    return rows
+
+
+def _wait(futures, stop_requested, return_when=cf.FIRST_COMPLETED):
+    """``cf.wait`` that returns early (with nothing done) once a stop was requested, cancelling
+    what has not started."""
+    while True:
+        done, pending = cf.wait(futures, timeout=0.25, return_when=return_when)
+        if done or not pending:
+            return done
+        if stop_requested():
+            for fut in pending:
+                fut.cancel()
+            interrupts.check()
+
+
+def _stop_pool(executor: cf.ProcessPoolExecutor, wait: bool) -> None:
+    """Shut a local pool down; after a stop request its workers are ended at once (a running task
+    would otherwise keep the process alive to its end)."""
+    if not wait:
+        for proc in list(getattr(executor, "_processes", {}).values()):  # CPython's pool keeps them here
+            proc.terminate()
+    executor.shutdown(wait=wait, cancel_futures=True)
+
+
+def _plans(spec: SweepSpec, executor, names, out, stop_requested) -> list[dict]:
     """One plan per mission: read from a plan.json, reused from ``out/plans`` or planned on a worker."""
     plans: list = [None] * len(names)
     futures = {}
@@ -183,18 +245,22 @@ def _plans(spec: SweepSpec, executor, names, out) -> list[dict]:
             p = read_plan(how, _sweep_worker.cached_mission(spec.missions[mi]))
             plans[mi] = {"mission": names[mi], **p.to_dict()}
         elif saved is not None and saved.is_file():
-            plans[mi] = json.loads(saved.read_text())
+            p = read_plan(saved, _sweep_worker.cached_mission(spec.missions[mi]))
+            plans[mi] = {"mission": names[mi], **p.to_dict()}
         else:
             futures[executor.submit(_sweep_worker.plan_task, spec.missions[mi], how, spec.iterations, spec.seed)] = mi
-    for fut in cf.as_completed(futures):
-        mi = futures[fut]
-        plans[mi] = fut.result()  # a mission that cannot be planned stops the sweep, naming it
-        if out is not None:
-            write_json(out / "plans" / f"{names[mi]}.json", plans[mi])
+    remaining = set(futures)
+    while remaining:
+        for fut in _wait(remaining, stop_requested):
+            remaining.discard(fut)
+            mi = futures[fut]
+            plans[mi] = fut.result()  # a mission that cannot be planned stops the sweep, naming it
+            if out is not None:
+                write_json(out / "plans" / f"{names[mi]}.json", plans[mi])
     return plans
 
 
-def _drain(spec, executor, own, n_workers, chunks, plans, results, chunks_dir, tick):
+def _drain(spec, executor, own, n_workers, chunks, plans, results, chunks_dir, tick, stop_requested):
     """Run the chunks not in ``results``, at most two per worker in flight; retry each once;
     rebuild a broken local pool (every chunk in flight then counts one attempt)."""
     todo = collections.deque(ch for ch in chunks if ch.key not in results)
@@ -230,7 +296,7 @@ def _drain(spec, executor, own, n_workers, chunks, plans, results, chunks_dir, t
                     spec_d,
                 )
             ] = ch
-        done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+        done = _wait(running, stop_requested)
         broken = False
         for fut in done:
             ch = running.pop(fut)
@@ -241,12 +307,14 @@ def _drain(spec, executor, own, n_workers, chunks, plans, results, chunks_dir, t
                 retry(ch, "its worker process died")
             except Exception as exc:  # noqa: BLE001 - a failed task is retried, then recorded
                 retry(ch, f"{type(exc).__name__}: {exc}")
+        if broken and stop_requested():  # the workers died with a signal to the whole group
+            interrupts.check()
         if broken:
             if not own:
                 raise MissionError("the executor's worker pool broke; rerun with --resume")
             for ch in running.values():
                 retry(ch, "its worker process died")
             running = {}
-            executor.shutdown(wait=False, cancel_futures=True)
+            _stop_pool(executor, wait=False)
             executor = _local_pool(n_workers)
     return executor

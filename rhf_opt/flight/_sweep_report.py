@@ -97,7 +97,7 @@ def summary_table(result: dict) -> str:
 
 
 def _figure(path, cells) -> None:
-    from ..interop import plt
+    from ..interop import plt, save_figure
 
     labels = [f"{c['mission']}\n{c['controller']} / {c['failure']}" for c in cells]
     rate = np.array([c["success_rate"] for c in cells])
@@ -109,5 +109,4 @@ def _figure(path, cells) -> None:
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 105)
     ax.set_title("sweep: success rate per cell (95% Wilson interval)")
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

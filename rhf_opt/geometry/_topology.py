@@ -160,6 +160,8 @@ def viable_role_permutations(nominal) -> list[tuple[int, ...]]:
             basis.append(i)
             if len(basis) == d:
                 break
+    if len(basis) < d:  # numerically flat after whitening (extreme coordinates): no map to search
+        return [tuple(range(n))]
     gram = y[basis] @ y[basis].T
     options = [np.flatnonzero(shell[b]) for b in basis]
     pbar = np.hstack([r, np.ones((n, 1))])

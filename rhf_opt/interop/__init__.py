@@ -2,26 +2,34 @@
 flight stacks, validation in an independent simulator (crazyflow), figures."""
 
 from ._crazyflow import DRONES, SIMULATORS, SimulatorError, validate
-from ._files import (
+from ._output import LOCK_NAME, Output, atomic_write_bytes, atomic_write_text, check_output, prepare_output, write_json
+from ._plotting import animate_run, plot_run, plt, recovery_histogram, save_figure
+from ._run_folder import (
+    ANIMATION,
     CSV_COLUMNS,
+    FIGURES,
     RUN_FILES,
-    atomic_write_text,
-    check_output,
+    RunFolder,
     clean_metrics,
     flight_samples,
-    prepare_output,
+    read_metrics,
     read_plan,
     read_run,
     read_trajectories,
-    write_json,
     write_run,
     write_trajectories,
 )
-from ._plotting import animate_run, plot_run, plt, recovery_histogram
 from .export import ExportError, export_crazyswarm2
 
 __all__ = [
+    "ANIMATION",
     "CSV_COLUMNS",
+    "FIGURES",
+    "LOCK_NAME",
+    "Output",
+    "RunFolder",
+    "atomic_write_bytes",
+    "read_metrics",
     "DRONES",
     "RUN_FILES",
     "SIMULATORS",
@@ -40,6 +48,7 @@ __all__ = [
     "read_run",
     "read_trajectories",
     "recovery_histogram",
+    "save_figure",
     "validate",
     "write_json",
     "write_run",

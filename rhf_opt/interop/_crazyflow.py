@@ -24,10 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import interrupts
 from ..errors import MissionError
 from ..mission import gusts, initial_offsets
 from ..score import distance, pair_distances
-from ._files import atomic_write_text, flight_samples, prepare_output, read_run, write_json
+from ._output import Output, atomic_write_text, write_json
+from ._run_folder import flight_samples, read_run
 
 SIMULATORS = ("crazyflow",)
 DRONES = ("cf2x_L250", "cf2x_P250", "cf2x_T350", "cf21B_500")
@@ -68,16 +70,36 @@ def _affine_residual(planned: np.ndarray, flown: np.ndarray) -> np.ndarray:
 
 
 def _run_worker(python: str, payload: dict) -> dict:
+    """Fly ``payload`` in a crazyflow subprocess. The child runs in a session of its own (a
+    terminal's Ctrl-C reaches this process, which decides) and dies with this process (the worker
+    asks the kernel for that); a stop request kills it and raises :class:`rhf_opt.interrupts.Interrupted`."""
     with tempfile.TemporaryDirectory(prefix="rhf-crazyflow-") as tmp:
         src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
         np.savez(src, **payload)
         env = {**os.environ, "SCIPY_ARRAY_API": "1"}
         # in the temporary folder: MuJoCo drops a MUJOCO_LOG.TXT into the working directory
-        proc = subprocess.run(
-            [python, str(_WORKER), str(src), str(dst)], capture_output=True, text=True, env=env, cwd=tmp
+        proc = subprocess.Popen(
+            [python, str(_WORKER), str(src), str(dst)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            cwd=tmp,
+            start_new_session=True,
         )
+        try:
+            while True:
+                try:
+                    _, stderr = proc.communicate(timeout=0.2)
+                    break
+                except subprocess.TimeoutExpired:
+                    interrupts.check()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
         if proc.returncode != 0:
-            err = proc.stderr.strip().splitlines()
+            err = stderr.strip().splitlines()
             if any("No module named 'crazyflow'" in line for line in err):
                 raise SimulatorError(
                     f"crazyflow is not installed for {python}: pip install -e '.[sim]' "
@@ -135,8 +157,15 @@ def validate(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise MissionError(f"seed = {seed!r}: must be a non-negative integer")
     t0 = time.perf_counter()
-    mission, data = read_run(run_dir)
-    out = prepare_output(out, force, files=("validate.json", "flown.csv", "validate.png"))
+    run = read_run(run_dir)
+    with interrupts.stop_requests():
+        files = ("validate.json", "flown.csv", "validate.png")
+        with Output(out, files, force, command="rhf-opt validate") as folder:
+            return _validate(run, folder, sim, drone, worlds, wind, initial_error, altitude, seed, python, t0)
+
+
+def _validate(run, out, sim, drone, worlds, wind, initial_error, altitude, seed, python, t0) -> dict:
+    mission, data = run.mission, run.trajectories
     t = data["t"]
     pos, vel, acc = flight_samples(mission, data, altitude)
     n = pos.shape[1]
@@ -202,7 +231,7 @@ def _write_flown(path, t, p, v) -> None:
 
 
 def _figure(path, t, planned, flown, name) -> None:
-    from ._plotting import plt
+    from ._plotting import plt, save_figure
 
     fig, (top, side) = plt.subplots(1, 2, figsize=(11, 4.5))
     colors = plt.cm.tab10(np.arange(planned.shape[1]) % 10)
@@ -215,5 +244,4 @@ def _figure(path, t, planned, flown, name) -> None:
     top.set(xlabel="x (m)", ylabel="y (m)", title=f"{name}: planned (wide) vs crazyflow (thin)")
     side.set(xlabel="t (s)", ylabel="z (m)", title="altitude")
     top.legend(fontsize=7)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

@@ -15,6 +15,9 @@ environment than rhf-opt (it pins its own JAX). ``IN.npz`` holds:
 
 from __future__ import annotations
 
+import ctypes
+import os
+import signal
 import sys
 
 import crazyflow  # first: it must set SCIPY_ARRAY_API before anything imports SciPy
@@ -51,7 +54,17 @@ def fly(ref, start, gust, drone, control_hz, physics_hz, hover_ticks):
     return np.asarray(pos)[hover_ticks:], np.asarray(vel)[hover_ticks:]
 
 
+def _die_with_parent() -> None:
+    """Ask Linux to kill this process when its parent dies (prctl PR_SET_PDEATHSIG): the parent
+    runs it in a session of its own, so a signal to the parent's group does not reach it."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent died before the call
+            sys.exit(1)
+
+
 def main(argv):
+    _die_with_parent()
     src, dst = argv
     with np.load(src) as f:
         args = {key: f[key] for key in f.files}

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import io
+import os
+import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -10,7 +13,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .. import interrupts  # noqa: E402
 from ..errors import MissionError  # noqa: E402
+from ._output import atomic_write_bytes  # noqa: E402
+
+
+def save_figure(fig, path, dpi: int = 120) -> Path:
+    """``fig`` as a PNG at ``path``, written atomically (whole or not at all), then closed."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return Path(path)
 
 
 def _obstacles(ax, mission):
@@ -61,8 +75,7 @@ def plot_run(data: dict, out: Path, mission=None, switch_times=()) -> list[Path]
     ax.set_title("trajectories (bold: leading)")
     ax.legend(fontsize=7, loc="best")
     files = [out / "trajectories.png"]
-    fig.savefig(files[0], dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, files[0])
     fig, ax = plt.subplots(figsize=(7, 3.5))
     speed = np.linalg.norm(vel, axis=-1)
     for i in range(n):
@@ -73,8 +86,7 @@ def plot_run(data: dict, out: Path, mission=None, switch_times=()) -> list[Path]
     ax.set_ylabel("speed (m/s)")
     ax.legend(fontsize=7, ncol=min(n, 5))
     files.append(out / "speeds.png")
-    fig.savefig(files[1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, files[1])
     return files
 
 
@@ -104,9 +116,16 @@ def animate_run(data: dict, out: Path, mission=None, frames: int = 80) -> Path:
         return leaders, followers, title
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
-    path = out / "animation.gif"
-    anim.save(path, writer=PillowWriter(fps=12))
-    plt.close(fig)
+    path = Path(out) / "animation.gif"
+    # written beside its place, then renamed: a stop between frames leaves no half GIF
+    fd, tmp = tempfile.mkstemp(prefix=".animation.", suffix=".gif", dir=path.parent)
+    os.close(fd)
+    try:
+        anim.save(tmp, writer=PillowWriter(fps=12), progress_callback=lambda i, n: interrupts.check())
+        atomic_write_bytes(path, Path(tmp).read_bytes())
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+        plt.close(fig)
     return path
 
 
@@ -120,6 +139,5 @@ def recovery_histogram(times: dict, path: Path, kind: str) -> Path:
     ax.set_ylabel("runs")
     ax.set_title(f"single {kind} failure")
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path)
     return path

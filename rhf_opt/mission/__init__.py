@@ -21,6 +21,7 @@ from ._mission import (
 )
 from ._random import random_mission, to_toml
 from ._scene import AgentParams, Config, Scene, config, scene
+from ._shape_checks import blend_issue, keyframe_issue
 from ._tables import TableReader
 
 __all__ = [
@@ -40,11 +41,13 @@ __all__ = [
     "Mission",
     "Scene",
     "TableReader",
+    "blend_issue",
     "Vehicle",
     "config",
     "cruise_durations",
     "gusts",
     "initial_offsets",
+    "keyframe_issue",
     "load_mission",
     "mission_from_dict",
     "obstacle_distances",

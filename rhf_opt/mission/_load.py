@@ -27,6 +27,8 @@ from ._mission import (
     cruise_durations,
 )
 from ._obstacles import read_obstacles
+from ._route_checks import check_height, check_turns
+from ._shape_checks import blend_issue, keyframe_issue
 from ._tables import TableReader
 
 
@@ -44,9 +46,11 @@ def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
     n, d = nominal.shape
     if d not in (2, 3):
         raise f.fail("nominal", f"slots must have 2 or 3 coordinates, got {d}")
+    if np.abs(nominal).max() > MAX_COORDINATE:
+        raise f.fail("shape" if shape is not None else "nominal", f"reaches beyond {MAX_COORDINATE:g} m")
     if f.data.get("rotate_deg") is not None:
         # turn the shape about the vertical axis (e.g. a pentagon with a vertex to the side)
-        nominal = nominal @ rotation(math.radians(f.number("rotate_deg")), d).T
+        nominal = nominal @ rotation(math.radians(f.angle("rotate_deg")), d).T
     if n < d + 1 or affine_rank(nominal) < d + 1:
         raise f.fail("nominal", f"the {n} slots do not affinely span R^{d}")
     # the route is the path of the shape's centroid: centre the slots on it
@@ -156,21 +160,24 @@ def _route(rd: TableReader, d: int, vehicle: Vehicle, horizon: float) -> tuple[n
     return wps, cruise, tolerance
 
 
-def _keyframes(m: TableReader, d: int) -> list[Keyframe]:
+def _keyframes(m: TableReader, d: int, horizon: float) -> list[Keyframe]:
     keyframes: list[Keyframe] = []
     for kr in m.tables("keyframes", "{ t = ..., A = [[...]] }"):
         mat = kr.array("A", f"a {d}x{d} matrix")
         if mat is None or mat.shape != (d, d):
             raise kr.fail("A", f"expected a {d}x{d} matrix")
-        sv = np.linalg.svd(mat, compute_uv=False)
-        if sv[0] < 1e-3:  # a line (rank 1, the paper's Exp. 4) is a formation; a point is not
-            raise kr.fail(
-                "A",
-                f"= {mat.tolist()} collapses the formation to a point (singular values {np.round(sv, 4).tolist()})",
-            )
+        issue = keyframe_issue(mat)
+        if issue:
+            raise kr.fail("A", f"= {mat.tolist()} {issue}")
         time = kr.number("t", nonneg=True)
+        if time > horizon:
+            raise kr.fail("t", f"= {time} s is beyond time.horizon = {horizon} s")
         if keyframes and time <= keyframes[-1].time:
             raise kr.fail("t", f"= {time} must be after the previous keyframe's {keyframes[-1].time}")
+        if keyframes:
+            issue = blend_issue(keyframes[-1].matrix, mat)
+            if issue:
+                raise kr.fail("A", f"= {mat.tolist()} after {keyframes[-1].matrix.tolist()}: {issue}")
         kr.check_unknown({"A", "t"})
         keyframes.append(Keyframe(time, mat))
     return keyframes
@@ -187,7 +194,7 @@ def _maneuver(rd: TableReader, d: int, horizon: float) -> dict:
             "transition",
             f"= {transition} s: a relabelling blend cannot take more than half the horizon ({horizon} s)",
         )
-    keyframes = _keyframes(m, d)
+    keyframes = _keyframes(m, d, horizon)
     optimize_shape = m.get("optimize_shape", not keyframes)
     if not isinstance(optimize_shape, bool):
         raise m.fail("optimize_shape", f"= {optimize_shape!r}: expected true or false")
@@ -313,6 +320,16 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     weights = _weights(rd)
     failure = _failure(rd, n, horizon)
     env, names, gates = read_obstacles(rd, d, waypoints)
+    keyframes, shape_free = maneuver["keyframes"], maneuver["optimize_shape"]
+    smallest = (
+        maneuver["scale"][0]
+        if shape_free
+        else min((float(np.linalg.svd(k.matrix, compute_uv=False).min()) for k in keyframes), default=1.0)
+    )
+    key = "formation.size" if rd.data["formation"].get("shape") is not None else "formation.nominal"
+    if maneuver["maneuver"] == "heading":
+        check_turns(rd, key, nominal, smallest, vehicle.max_speed, horizon, waypoints)
+    check_height(rd, key, nominal, smallest, vehicle.radius, vehicle.safety_margin, env.bounds)
     inside = np.asarray(signed_distance(env, waypoints)) < vehicle.radius
     if np.any(inside):
         k = int(np.argmax(inside))

@@ -22,7 +22,7 @@ def _gate_boxes(o: TableReader, d: int) -> list[list[float]]:
     if c is None or c.shape != (d,):
         raise o.fail("center", f"expected {d} numbers")
     width, wall = o.number("width", positive=True), o.number("wall", 2.0, positive=True)
-    depth, yaw = o.number("thickness", 0.1, positive=True), math.radians(o.number("yaw_deg", 0.0))
+    depth, yaw = o.number("thickness", 0.1, positive=True), math.radians(o.angle("yaw_deg", 0.0))
     across = np.array([-math.sin(yaw), math.cos(yaw)])
     half_side = width / 2 + wall / 2
     if d == 2:
@@ -75,7 +75,7 @@ def _box(o: TableReader, d: int, out: _Collected, label: str) -> None:
     s = o.array("size", f"{d} full side lengths", ndim=1)
     if c is None or c.shape != (d,) or s is None or s.shape != (d,) or np.any(s <= 0):
         raise o.fail("size", f"center and size must be {d} numbers each, sizes positive")
-    out.add("boxes", [[*c, *(s / 2), math.radians(o.number("yaw_deg", 0.0))]], label)
+    out.add("boxes", [[*c, *(s / 2), math.radians(o.angle("yaw_deg", 0.0))]], label)
 
 
 def _gate(o: TableReader, d: int, out: _Collected, label: str) -> None:
@@ -88,7 +88,7 @@ def _hoop(o: TableReader, d: int, out: _Collected, label: str) -> None:
     ring, tube = o.number("radius", positive=True), o.number("thickness", 0.05, positive=True)
     if tube >= ring:
         raise o.fail("thickness", f"= {tube} must be smaller than the radius {ring}")
-    out.add("hoops", [[*c, math.radians(o.number("yaw_deg", 0.0)), ring, tube]], label)
+    out.add("hoops", [[*c, math.radians(o.angle("yaw_deg", 0.0)), ring, tube]], label)
     out.gates.append(tuple(float(x) for x in c))
 
 

@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from .._arguments import integer
+from ..errors import MissionError
 from ..geometry import SHAPES, named_shape
 from ._mission import cruise_durations
 
@@ -74,6 +76,13 @@ def random_mission(
     """A random valid mission document (see the module doc); the same seed, the same mission.
     The keywords narrow the class (e.g. small missions of one size, which share one compilation,
     for tests); ``horizon`` must cover the route at the drawn speed (checked at load)."""
+    integer("seed", seed, 0)
+    integer("min_drones", min_drones, 4, 500)
+    integer("max_drones", max_drones, min_drones, 500)
+    integer("min_turns", min_turns, 0, 50)
+    integer("max_turns", max_turns, min_turns, 50)
+    if not set(dims) <= {2, 3} or not dims:
+        raise MissionError(f"dims = {dims!r}: expected 2, 3 or both")
     rng = np.random.default_rng(seed)
     d = int(rng.choice(list(dims)))
     names = [name for name in NAMED[d] if min_drones <= len(named_shape(name)) <= max_drones]

@@ -43,6 +43,13 @@ class TableReader:
             raise self.fail(k, f"= {v!r} must not be negative")
         return int(v) if integer else float(v)
 
+    def angle(self, k: str, default=None) -> float:
+        """A number of degrees within one turn either way (``yaw_deg``, ``rotate_deg``)."""
+        v = self.number(k, default)
+        if not -360.0 <= v <= 360.0:
+            raise self.fail(k, f"= {v!r} degrees: expected an angle from -360 to 360")
+        return v
+
     def array(self, k: str, shape_hint: str, default=None, ndim: int = 2) -> np.ndarray | None:
         v = self.get(k, default)
         if v is None:

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import MissionError
 from ..geometry import Formation, fit_affine, viable_role_permutations
-from ..mission import Mission
+from ..mission import Mission, blend_issue, keyframe_issue
 from ._plan import Plan
 
 
@@ -34,44 +34,27 @@ def relabelling(prev, new) -> list[int]:
     return q
 
 
-def check_plan(mission: Mission, plan: Plan) -> Plan:
-    """Check a plan against its mission; returns it as NumPy arrays or raises :class:`MissionError`."""
-    n, d, n_l = mission.n, mission.d, mission.n_leaders
+def check_plan(mission: Mission, plan: Plan, limits: bool = True) -> Plan:
+    """Check a plan against its mission; returns it as NumPy arrays or raises :class:`MissionError`
+    (a ``TypeError`` for what is not a Plan).
+
+    Every plan keeps the model's rules: shapes, finite and increasing times within the horizon,
+    keyframes the formation can fly (:func:`rhf_opt.mission.keyframe_issue`, and within the
+    mission's scale when it optimizes the shape), symmetries whose blend keeps the shape, viable
+    leader sets. With ``limits`` (every plan a user gives) also the mission's own limits: at most
+    ``reorganization.max`` switches, and each blend over before the next switch. Plans derived
+    inside (a failure's extra switch, a batch's padding) are checked without them."""
     if not isinstance(plan, Plan):
-        raise MissionError(
-            f"plan: expected a Plan (see initial_plan, optimize or read_plan), got {type(plan).__name__}"
-        )
+        raise TypeError(f"plan: expected a Plan (see initial_plan, optimize or read_plan), got {type(plan).__name__}")
     p = Plan(*(np.asarray(getattr(plan, f.name)) for f in dataclasses.fields(Plan)))
-    w = len(mission.waypoints)
-    checks = [
-        ("waypoint_times", (w,)),
-        ("shape_keys", (len(p.shape_times), d, d)),
-        ("leaders", (p.leaders.shape[0] if p.leaders.ndim == 2 else -1, n_l)),
-        ("perms", (p.leaders.shape[0] if p.leaders.ndim == 2 else -1, n)),
-        ("switch_times", (p.leaders.shape[0] - 1 if p.leaders.ndim == 2 else -1,)),
-        ("transitions", (p.leaders.shape[0] - 1 if p.leaders.ndim == 2 else -1,)),
-    ]
-    for name, shape in checks:
-        if getattr(p, name).shape != shape:
-            raise MissionError(f"plan.{name}: expected shape {shape}, got {getattr(p, name).shape}")
-    for name in ("waypoint_times", "shape_times", "shape_keys", "switch_times", "transitions"):
-        arr = getattr(p, name)
-        if not np.all(np.isfinite(arr)):
-            raise MissionError(f"plan.{name}: contains a non-finite value ({arr.tolist()})")
-    for name in ("waypoint_times", "shape_times", "switch_times"):
-        arr = getattr(p, name)
-        if np.any(np.diff(arr) <= 0):
-            k = int(np.argmax(np.diff(arr) <= 0))
-            raise MissionError(
-                f"plan.{name}: must increase strictly, but entry {k + 1} = {arr[k + 1]} follows {arr[k]}"
-            )
-    if np.any(p.transitions <= 0):
-        k = int(np.argmax(p.transitions <= 0))
-        raise MissionError(f"plan.transitions[{k}] = {p.transitions[k]}: a relabelling blend must last a positive time")
-    if p.waypoint_times[0] != 0:
-        raise MissionError(f"plan.waypoint_times[0] = {p.waypoint_times[0]}: the route starts at t = 0")
-    if len(p.switch_times) and not (0 < p.switch_times[0] and p.switch_times[-1] < mission.horizon):
-        raise MissionError(f"plan.switch_times = {p.switch_times.tolist()}: must lie within (0, {mission.horizon})")
+    _check_shapes(mission, p)
+    if limits and len(p.switch_times) > mission.max_reorganizations:
+        raise MissionError(
+            f"plan: {len(p.switch_times)} switches ({len(p.switch_times) + 1} segments), more than "
+            f"reorganization.max = {mission.max_reorganizations}"
+        )
+    _check_times(mission, p, limits)
+    _check_keyframes(mission, p)
     symmetries = set(viable_role_permutations(mission.nominal))
     for k in range(p.leaders.shape[0]):
         perm = tuple(int(i) for i in p.perms[k])
@@ -90,6 +73,85 @@ def check_plan(mission: Mission, plan: Plan) -> Plan:
         except ValueError as exc:
             raise MissionError(f"plan segment {k}: {exc}") from None
     return p
+
+
+def brief(values, most: int = 6) -> str:
+    """A list for an error message: its first entries and how many there are in all."""
+    items = np.asarray(values).ravel().tolist()
+    return str(items) if len(items) <= most else f"[{', '.join(map(str, items[:most]))}, ... ({len(items)} in all)]"
+
+
+def _check_shapes(mission: Mission, p: Plan) -> None:
+    n, d, n_l = mission.n, mission.d, mission.n_leaders
+    k = p.leaders.shape[0] if p.leaders.ndim == 2 else -1
+    expected = {
+        "waypoint_times": (len(mission.waypoints),),
+        "shape_times": (len(p.shape_times),) if p.shape_times.ndim == 1 else (-1,),
+        "shape_keys": (len(p.shape_times), d, d),
+        "leaders": (k, n_l),
+        "perms": (k, n),
+        "switch_times": (k - 1,),
+        "transitions": (k - 1,),
+    }
+    for name, shape in expected.items():
+        if getattr(p, name).shape != shape:
+            raise MissionError(f"plan.{name}: expected shape {shape}, got {getattr(p, name).shape}")
+    if k < 1 or len(p.shape_times) < 1:
+        raise MissionError("plan: needs at least one segment and one shape keyframe")
+
+
+def _check_times(mission: Mission, p: Plan, limits: bool) -> None:
+    for name in ("waypoint_times", "shape_times", "shape_keys", "switch_times", "transitions"):
+        arr = getattr(p, name)
+        if not np.all(np.isfinite(arr)):
+            raise MissionError(f"plan.{name}: contains a non-finite value ({brief(arr)})")
+    for name in ("waypoint_times", "shape_times", "switch_times"):
+        arr = getattr(p, name)
+        if np.any(np.diff(arr) <= 0):
+            k = int(np.argmax(np.diff(arr) <= 0))
+            raise MissionError(
+                f"plan.{name}: must increase strictly, but entry {k + 1} = {arr[k + 1]} follows {arr[k]}"
+            )
+    if np.any(p.transitions <= 0):
+        k = int(np.argmax(p.transitions <= 0))
+        raise MissionError(f"plan.transitions[{k}] = {p.transitions[k]}: a relabelling blend must last a positive time")
+    if p.waypoint_times[0] != 0:
+        raise MissionError(f"plan.waypoint_times[0] = {p.waypoint_times[0]}: the route starts at t = 0")
+    horizon = mission.horizon
+    st, kt = p.switch_times, p.shape_times
+    if len(st) and not (0 < st[0] and st[-1] < horizon):
+        raise MissionError(f"plan.switch_times = {brief(st)}: must lie within (0, {horizon}) s, the horizon")
+    if not (0 <= kt[0] and kt[-1] <= horizon):
+        raise MissionError(f"plan.keyframes' times = {brief(kt)}: must lie within [0, {horizon}] s, the horizon")
+    if not limits:
+        return
+    gaps = np.diff(p.switch_times)
+    early = np.flatnonzero(gaps < p.transitions[:-1] - 1e-9)
+    if early.size:
+        k = int(early[0])
+        raise MissionError(
+            f"plan segment {k + 2}: switch at {p.switch_times[k + 1]:.4g} s, {gaps[k]:.4g} s after the previous one, "
+            f"whose blend lasts {p.transitions[k]:.4g} s: a switch must wait for the blend before it"
+        )
+
+
+def _check_keyframes(mission: Mission, p: Plan) -> None:
+    lo, hi = mission.scale
+    for k, a in enumerate(p.shape_keys):
+        issue = keyframe_issue(a)
+        if issue:
+            raise MissionError(f"plan.keyframes[{k}]: A = {np.round(a, 6).tolist()} {issue}")
+        if k:
+            issue = blend_issue(p.shape_keys[k - 1], a)
+            if issue:
+                raise MissionError(f"plan.keyframes[{k - 1}] to [{k}]: {issue}")
+        if mission.optimize_shape:
+            sv = np.linalg.svd(a, compute_uv=False)
+            if np.linalg.det(a) <= 0 or sv.min() < lo - 1e-6 or sv.max() > hi + 1e-6:
+                raise MissionError(
+                    f"plan.keyframes[{k}]: singular values {np.round(sv, 4).tolist()} outside maneuver.scale = "
+                    f"[{lo}, {hi}] (the mission lets the shape change only within it)"
+                )
 
 
 def segment_formations(mission: Mission, plan: Plan) -> list[Formation]:

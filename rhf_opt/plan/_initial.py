@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._arguments import as_mission
 from ..geometry import greedy_leaders
 from ..mission import Mission, cruise_durations
-from ._plan import Plan
+from ._plan import Plan, capped_blends
 
 
 def cruise_times(mission: Mission, speed: float | None = None) -> np.ndarray:
@@ -46,6 +47,7 @@ def initial_plan(mission: Mission, *, leaders=None, perms=None, switch_times=Non
     """A feasible starting plan: cruise timing, the mission's keyframes (or the identity shape at
     every :func:`keyframe_anchors`), its prescribed schedule if any, else one segment led by the
     front of the shape."""
+    mission = as_mission(mission)
     d, n = mission.d, mission.n
     wt = cruise_times(mission)
     if mission.keyframes:
@@ -67,4 +69,4 @@ def initial_plan(mission: Mission, *, leaders=None, perms=None, switch_times=Non
         else:
             leaders = [front_leaders(mission, p, np.eye(d)[0]) for p in perms]
     leaders = np.sort(np.asarray(leaders, dtype=np.int32).reshape(k_count, mission.n_leaders), axis=1)
-    return Plan(wt, st, keys, switch, np.full(len(switch), mission.transition), leaders, perms)
+    return Plan(wt, st, keys, switch, capped_blends(switch, np.full(len(switch), mission.transition)), leaders, perms)

@@ -99,6 +99,15 @@ def segment_at(switch_times, t):
     return int(count) if np.ndim(t) == 0 and xp is np else count
 
 
+def capped_blends(switch_times, transitions):
+    """The blend times, each shortened to end by the next switch (a switch waits for the blend
+    before it); NumPy or JAX (traceable)."""
+    xp = jnp if isinstance(switch_times, jax.Array) or isinstance(transitions, jax.Array) else np
+    st = xp.asarray(switch_times)
+    room = xp.concatenate([st[1:] - st[:-1], xp.full((1,), xp.inf, st.dtype)]) if st.shape[0] else st
+    return xp.minimum(xp.asarray(transitions), room)
+
+
 def as_arrays(plan: Plan, dtype=None) -> Plan:
     """The plan's leaves as JAX arrays: times and keyframes in ``dtype`` (default JAX's default
     float), leaders and permutations int32 (what a compiled rollout takes)."""

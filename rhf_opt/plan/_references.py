@@ -140,7 +140,7 @@ _references = jax.jit(references, static_argnames="cfg")
 def plan_references(mission: Mission, plan: Plan) -> References:
     """The plan's references and roles on the mission's grid, as NumPy arrays (validated first):
     what the closed loop and the heuristic read without a rollout."""
-    plan = check_plan(mission, plan)
+    plan = check_plan(mission, plan, limits=False)
     sc = scene(mission)
     out = _references(config(mission), sc, as_arrays(plan, sc.nominal.dtype))
     return References(*(np.asarray(x) for x in out))
@@ -153,6 +153,6 @@ def _start(cfg: Config, sc: Scene, plan: Plan):
 
 def planned_start(mission: Mission, plan: Plan) -> np.ndarray:
     """Every agent's reference position at t = 0 (n, d), without a rollout."""
-    plan = check_plan(mission, plan)
+    plan = check_plan(mission, plan, limits=False)
     sc = scene(mission)
     return np.asarray(_start(config(mission), sc, as_arrays(plan, sc.nominal.dtype)))

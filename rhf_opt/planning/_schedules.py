@@ -10,7 +10,15 @@ import numpy as np
 
 from ..geometry import fit_affine, front_leader_sets, greedy_leaders
 from ..mission import Mission
-from ..plan import Plan, blend_keeps_shape, initial_plan, plan_references, relabelling, with_noop_switches
+from ..plan import (
+    Plan,
+    blend_keeps_shape,
+    capped_blends,
+    initial_plan,
+    plan_references,
+    relabelling,
+    with_noop_switches,
+)
 
 
 def turn_waypoints(mission: Mission) -> list[int]:
@@ -39,10 +47,11 @@ def turn_switch_times(mission: Mission, times: np.ndarray, turns: list[int]) -> 
 
 def scheduled(mission: Mission, base: Plan, switch, leaders, perms) -> Plan:
     """``base`` with these switches (blended over the mission's transition), leader sets and roles."""
+    switch = np.asarray(switch, dtype=np.float64)
     return dataclasses.replace(
         base,
-        switch_times=np.asarray(switch, dtype=np.float64),
-        transitions=np.full(len(switch), mission.transition),
+        switch_times=switch,
+        transitions=capped_blends(switch, np.full(len(switch), mission.transition)),
         leaders=np.sort(np.asarray(leaders, dtype=np.int32), axis=1),
         perms=np.asarray(perms, dtype=np.int32),
     )
@@ -80,7 +89,8 @@ def per_turn(mission: Mission, plan: Plan) -> Plan:
     turns = turn_waypoints(mission)
     if plan.n_segments != 1 or not turns:
         return plan
-    return with_noop_switches(plan, turn_switch_times(mission, plan.waypoint_times, turns), mission.transition)
+    padded = with_noop_switches(plan, turn_switch_times(mission, plan.waypoint_times, turns), mission.transition)
+    return dataclasses.replace(padded, transitions=capped_blends(padded.switch_times, padded.transitions))
 
 
 def collapse(plan: Plan) -> Plan:

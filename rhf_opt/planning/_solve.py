@@ -38,6 +38,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .. import interrupts
+from .._arguments import as_mission, as_plan
 from ..errors import MissionError
 from ..geometry import Formation, viable_role_permutations
 from ..mission import Mission
@@ -84,7 +85,8 @@ def _hard_rollout(mission: Mission, plan: Plan, options: Options) -> tuple[Any, 
 
 def evaluate(mission: Mission, plan: Plan, options: Options | None = None) -> tuple[Any, float, dict]:
     """Hard-switch rollout, objective and metrics (with the safety check) of a plan."""
-    plan = check_plan(mission, plan)
+    mission = as_mission(mission)
+    plan = as_plan(plan, mission)
     traj, j = _hard_rollout(mission, plan, options or Options())
     return traj, j, hard_metrics(mission, plan, traj, j)
 
@@ -167,6 +169,9 @@ def solve(
     are fitted once and serve both as results and as the optimized method's candidates. See
     :func:`optimize` for the arguments; returns one :class:`Result` per method, in ``methods``
     order."""
+    mission = as_mission(mission)
+    if isinstance(methods, str):
+        methods = (methods,)
     with interrupts.stop_requests():
         return _solve(mission, tuple(methods), seed, options, iterations, beam, progress, time_limit)
 

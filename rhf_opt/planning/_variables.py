@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..plan import Plan, keyframe_matrices, keyframe_params
+from ..plan import Plan, capped_blends, keyframe_matrices, keyframe_params
 
 #: The shortest leg duration (s) a fit may choose.
 MIN_LEG = 0.05
@@ -45,10 +45,10 @@ def plan_of(theta: dict, problem) -> Plan:
         w, edge = times.shape[0], problem.switch_edge
         frac = jnp.cumsum(jax.nn.softmax(held(theta["switch"], problem.free[1])))[:-1]
         index = edge + (w - 1 - 2 * edge) * frac
+        switch = jnp.interp(index, jnp.arange(w, dtype=times.dtype), times)
         blends = problem.min_transition + jax.nn.softplus(held(theta["blend"], problem.free[1]))
-        plan = dataclasses.replace(
-            plan, switch_times=jnp.interp(index, jnp.arange(w, dtype=times.dtype), times), transitions=blends
-        )
+        # a switch waits for the blend before it: a longer blend ends at the next switch
+        plan = dataclasses.replace(plan, switch_times=switch, transitions=capped_blends(switch, blends))
     return plan
 
 

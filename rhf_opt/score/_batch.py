@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from .._arguments import as_mission
 from ..errors import MissionError
 from ..mission import Environment, Mission, signed_distance
 from ..plan import Plan, as_arrays, check_plan, initial_plan, with_noop_switches
@@ -196,6 +197,7 @@ def evaluate_batch(
         ``path_length_spread_m``, ``min_separation_m``, ``min_clearance_m`` (gates counted as the
         objective sees them, GATE_DEPTH deeper), ``max_formation_error_m``, ``final_error_m``.
     """
+    mission = as_mission(mission)
     dtype = dtype or jnp.result_type(float)
     if plans is None:
         plans = initial_plan(mission)

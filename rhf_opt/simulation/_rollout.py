@@ -9,9 +9,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._arguments import as_mission, as_plan
 from ..errors import MissionError
 from ..mission import Config, Mission, Scene, config, scene
-from ..plan import Plan, References, as_arrays, check_plan, references
+from ..plan import Plan, References, as_arrays, references
 from ._loop import Events
 from ._stored import integrate
 from ._trajectory import Trajectory
@@ -111,7 +112,8 @@ def rollout(
     blending around each switch time (e.g. 0.1), which makes the result differentiable in the
     switch times. Returns a :class:`Trajectory` of JAX arrays.
     """
-    plan = check_plan(mission, plan)
+    mission = as_mission(mission)
+    plan = as_plan(plan, mission)
     if switch_smoothing is not None and not (np.isfinite(switch_smoothing) and switch_smoothing > 0):
         raise MissionError(f"switch_smoothing = {switch_smoothing!r} must be None or a positive number of seconds")
     cfg, sc = config(mission), scene(mission)

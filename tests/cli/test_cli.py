@@ -127,38 +127,36 @@ def test_a_reflection_between_segments_is_refused():
         check_plan(m, plan)
 
 
-def test_ctrl_c_in_optimize_writes_the_best_plan_and_exits_130(tmp_path):
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_in_optimize_writes_the_best_plan_and_exits_with_its_code(tmp_path, signum, code):
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "rhf_opt.cli",
-            "optimize",
-            EXP4,
-            "--out",
-            str(out),
-            "--iterations",
-            "400",
-            "--no-figures",
-        ],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    cmd = [
+        sys.executable,
+        "-m",
+        "rhf_opt.cli",
+        "optimize",
+        EXP4,
+        "--out",
+        str(out),
+        "--iterations",
+        "400",
+        "--no-figures",
+    ]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     proc.stderr.read(1)  # the progress bar has started: the search is under way
     time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     time.sleep(0.3)
-    proc.send_signal(signal.SIGINT)  # a second Ctrl-C still leaves the best plan
+    proc.send_signal(signum)  # a second signal still leaves the best plan
     _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 130, err[-2000:]
+    assert proc.returncode == code, err[-2000:]
     assert "Traceback" not in err and "interrupted; wrote" in err
     met = json.loads((out / "metrics.json").read_text())
     assert met["interrupted"] is True and met["interrupted_in"] in ("search", "continuous", "evaluation")
     from rhf_opt.mission import load_mission
 
     read_plan(out / "plan.json", load_mission(EXP4))  # a valid plan for the mission
-    assert (out / "trajectories.csv").stat().st_size > 0
+    assert (out / "trajectories.csv").stat().st_size > 0 and not (out / ".rhf-opt.lock").exists()
 
 
 def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
@@ -204,7 +202,7 @@ def test_library_edge_cases_are_clean_errors():
     f = Formation.create(named_shape("pentagon"), [0, 1, 4])
     with pytest.raises(FormationError, match="one loss at a time"):
         f.reorganize(lost=[0, 1])
-    with pytest.raises(MissionError, match="expected a Plan"):
+    with pytest.raises(TypeError, match="expected a Plan"):
         rollout(load_mission(EXP4), None)
     dense = {
         "name": "t",

@@ -217,3 +217,30 @@ def test_horizon_check_agrees_with_the_initial_timing():
     )
     with pytest.raises(MissionError, match="starting and stopping at rest, it takes 30.0 s"):
         mission_from_dict(doc)
+
+
+def test_absurd_angles_are_refused():
+    doc = copy.deepcopy(BASE)
+    doc["formation"]["rotate_deg"] = 1e300
+    with pytest.raises(MissionError, match=r"formation.rotate_deg: = 1e\+300 degrees: expected an angle"):
+        mission_from_dict(doc)
+    doc = copy.deepcopy(BASE)
+    doc["obstacles"] = [{"type": "box", "center": [2.5, 3.0], "size": [0.5, 0.5], "yaw_deg": 720.0}]
+    with pytest.raises(MissionError, match=r"obstacles\[0\].yaw_deg: = 720.0 degrees"):
+        mission_from_dict(doc)
+
+
+def test_a_formation_that_cannot_fly_its_route_is_refused_with_the_reason():
+    doc = copy.deepcopy(BASE)
+    doc["formation"]["size"] = 1e5  # a 1e5 m pentagon on a 10 m route with a right-angle turn
+    with pytest.raises(MissionError, match="formation.size: the formation .* cannot turn with its route"):
+        mission_from_dict(doc)
+    doc = copy.deepcopy(BASE)
+    doc["formation"] = {"shape": "pyramid", "size": 2.0, "leaders": 4}
+    doc["route"] = {"waypoints": [[0.0, 0.0, 1.0], [5.0, 0.0, 1.0]], "speed": 1.0}
+    doc["maneuver"] = {"optimize_shape": False}  # the nominal pyramid: 1.41 m tall, with bodies and margins 1.85 m
+    doc["bounds"] = {"floor": 0.0, "ceiling": 1.6}
+    with pytest.raises(MissionError, match="formation.size: the formation needs .* between floor and ceiling"):
+        mission_from_dict(doc)
+    doc["bounds"] = {"floor": 0.0, "ceiling": 3.0}
+    assert mission_from_dict(doc).d == 3

@@ -116,8 +116,12 @@ def test_cli_optimize_writes_files_and_refuses_overwrite(tmp_path):
     assert again.returncode == 2 and "--force" in again.stderr
     bad = run_cli("optimize", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "x"))
     assert bad.returncode == 2 and "cannot read" in bad.stderr and "Traceback" not in bad.stderr
-    plot = run_cli("plot", str(out))
+    plot = run_cli("plot", str(out))  # the figures are there: plot refuses to overwrite them
+    assert plot.returncode == 2 and "already holds trajectories.png" in plot.stderr
+    before = (out / "speeds.png").stat().st_mtime_ns
+    plot = run_cli("plot", str(out), "--force")
     assert plot.returncode == 0, plot.stderr[-2000:]
+    assert (out / "speeds.png").stat().st_mtime_ns > before
 
 
 @pytest.mark.slow

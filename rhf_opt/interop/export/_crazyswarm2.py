@@ -18,16 +18,18 @@ firmware would.
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import scipy.interpolate
 import scipy.linalg
 
+from ... import interrupts
 from ...errors import MissionError
-from .._files import atomic_write_text, flight_samples, prepare_output, read_run, write_json
+from .._output import Output, atomic_write_text, write_json
+from .._run_folder import flight_samples, read_run
 
 DEGREE = 7
 PIECES_MIN, PIECES_MAX = 2, 31  # Crazyswarm2's reader needs 2 rows; the firmware holds 31
@@ -67,17 +69,25 @@ class PiecewisePolynomial:
         return out
 
 
-def write_csv(path, poly: PiecewisePolynomial) -> None:
+def csv_text(poly: PiecewisePolynomial) -> str:
     """The ``uav_trajectories`` CSV (17 significant digits: float32 rounding happens on board)."""
     rows = [HEADER]
     for h, c in zip(poly.durations, poly.coefficients):
         rows.append(",".join(f"{v:.17g}" for v in (h, *c.reshape(-1))))
-    atomic_write_text(path, "\n".join(rows) + "\n")
+    return "\n".join(rows) + "\n"
 
 
-def read_csv(path) -> PiecewisePolynomial:
-    """A trajectory file read the way Crazyswarm2 does (``np.loadtxt(..., skiprows=1)``)."""
-    data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=range(1 + 4 * (DEGREE + 1)), ndmin=2)
+def write_csv(path, poly: PiecewisePolynomial) -> None:
+    """:func:`csv_text` written atomically to ``path``."""
+    atomic_write_text(path, csv_text(poly))
+
+
+def read_csv(source) -> PiecewisePolynomial:
+    """A trajectory file (a path or its text) read the way Crazyswarm2 does
+    (``np.loadtxt(..., skiprows=1)``)."""
+    if isinstance(source, str) and "\n" in source:
+        source = io.StringIO(source)
+    data = np.loadtxt(source, delimiter=",", skiprows=1, usecols=range(1 + 4 * (DEGREE + 1)), ndmin=2)
     return PiecewisePolynomial(data[:, 0], data[:, 1:].reshape(-1, 4, DEGREE + 1))
 
 
@@ -245,61 +255,63 @@ def export_crazyswarm2(
     if yaw not in YAW_MODES:
         raise MissionError(f"yaw = {yaw!r}: expected one of {', '.join(YAW_MODES)}")
     t0 = time.perf_counter()
-    mission, data = read_run(run_dir)
+    run = read_run(run_dir)
+    mission, data = run.mission, run.trajectories
     n = data["positions"].shape[1]
     names = [f"drone_{i}.csv" for i in range(n)]
-    created = not Path(out).exists()
-    out = prepare_output(out, force, files=(*names, "export.json", "crazyflies.yaml"))
-    t = data["t"]
-    pos, vel, acc = flight_samples(mission, data, altitude)
-    t_fit = time.perf_counter()
-    fits = [
-        fit_trajectory(t, pos[:, i], vel[:, i], acc[:, i], heading_yaw(vel[:, i]) if yaw == "heading" else None, pieces)
-        for i in range(n)
-    ]
-    t_fit = time.perf_counter() - t_fit
-    drones = []
-    # errors of the files as written and read back, evaluated in float32
-    for i, poly in enumerate(fits):
-        write_csv(out / names[i], poly)
-        back = read_csv(out / names[i])
-        tt = t - t[0]
-        p_err = np.linalg.norm(back.evaluate(tt)[:, :3].astype(np.float64) - pos[:, i], axis=1)
-        v_err = np.linalg.norm(back.evaluate(tt, 1)[:, :3].astype(np.float64) - vel[:, i], axis=1)
-        drones.append(
-            {
-                "agent": i,
-                "file": names[i],
-                "pieces": int(len(back.durations)),
-                "duration_s": float(np.sum(back.durations)),
-                "start": [float(v) for v in pos[0, i]],
-                "max_position_error_m": float(p_err.max()),
-                "max_velocity_error_mps": float(v_err.max()),
-            }
-        )
-    worst = max(drones, key=lambda r: r["max_position_error_m"])
-    if worst["max_position_error_m"] > tolerance:
-        for name in names:
-            (out / name).unlink(missing_ok=True)
-        if created and not any(out.iterdir()):
-            out.rmdir()
-        raise ExportError(
-            f"{run_dir}: drone {worst['agent']} cannot be fitted within --tolerance {tolerance} m with "
-            f"{pieces} pieces (error reached {worst['max_position_error_m']:.4f} m over "
-            f"{worst['duration_s']:.1f} s); split the mission into shorter flights or stream setpoints instead"
-        )
-    result = {
-        "format": "crazyswarm2",
-        "mission": mission.name,
-        "pieces_max": PIECES_MAX,
-        "yaw": yaw,
-        "altitude_m": altitude if mission.d == 2 else None,
-        "drones": drones,
-        "max_position_error_m": max(r["max_position_error_m"] for r in drones),
-        "max_velocity_error_mps": max(r["max_velocity_error_mps"] for r in drones),
-        "fit_time_s": t_fit,
-        "wall_time_s": time.perf_counter() - t0,
-    }
-    atomic_write_text(out / "crazyflies.yaml", _yaml_fragment(mission.name, [r["start"] for r in drones]))
-    write_json(out / "export.json", result)
+    with (
+        interrupts.stop_requests(),
+        Output(out, (*names, "export.json", "crazyflies.yaml"), force, command="export") as out,
+    ):
+        t = data["t"]
+        pos, vel, acc = flight_samples(mission, data, altitude)
+        t_fit = time.perf_counter()
+        fits = []
+        for i in range(n):
+            interrupts.check()  # between drones: a signal stops the export, nothing written
+            yaw_i = heading_yaw(vel[:, i]) if yaw == "heading" else None
+            fits.append(fit_trajectory(t, pos[:, i], vel[:, i], acc[:, i], yaw_i, pieces))
+        t_fit = time.perf_counter() - t_fit
+        texts = [csv_text(poly) for poly in fits]
+        drones = [_checked_drone(i, names[i], read_csv(text), t, pos[:, i], vel[:, i]) for i, text in enumerate(texts)]
+        worst = max(drones, key=lambda r: r["max_position_error_m"])
+        if worst["max_position_error_m"] > tolerance:
+            raise ExportError(
+                f"{run_dir}: drone {worst['agent']} cannot be fitted within --tolerance {tolerance} m with "
+                f"{pieces} pieces (error reached {worst['max_position_error_m']:.4f} m over "
+                f"{worst['duration_s']:.1f} s); split the mission into shorter flights or stream setpoints instead"
+            )
+        result = {
+            "format": "crazyswarm2",
+            "mission": mission.name,
+            "pieces_max": PIECES_MAX,
+            "yaw": yaw,
+            "altitude_m": altitude if mission.d == 2 else None,
+            "drones": drones,
+            "max_position_error_m": max(r["max_position_error_m"] for r in drones),
+            "max_velocity_error_mps": max(r["max_velocity_error_mps"] for r in drones),
+            "fit_time_s": t_fit,
+            "wall_time_s": time.perf_counter() - t0,
+        }
+        for name, text in zip(names, texts):
+            atomic_write_text(out / name, text)
+        atomic_write_text(out / "crazyflies.yaml", _yaml_fragment(mission.name, [r["start"] for r in drones]))
+        write_json(out / "export.json", result)
     return result
+
+
+def _checked_drone(agent: int, name: str, back: PiecewisePolynomial, t, pos, vel) -> dict:
+    """A drone's entry of export.json: its file read back as written, evaluated in float32 at
+    every sample of the plan (as the firmware would)."""
+    tt = t - t[0]
+    p_err = np.linalg.norm(back.evaluate(tt)[:, :3].astype(np.float64) - pos, axis=1)
+    v_err = np.linalg.norm(back.evaluate(tt, 1)[:, :3].astype(np.float64) - vel, axis=1)
+    return {
+        "agent": agent,
+        "file": name,
+        "pieces": int(len(back.durations)),
+        "duration_s": float(np.sum(back.durations)),
+        "start": [float(v) for v in pos[0]],
+        "max_position_error_m": float(p_err.max()),
+        "max_velocity_error_mps": float(v_err.max()),
+    }

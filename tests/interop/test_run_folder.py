@@ -1,0 +1,79 @@
+"""Run folders are validated on read: a damaged file is one line naming the file, line and field."""
+
+import json
+import shutil
+
+import pytest
+
+from rhf_opt.errors import MissionError
+from rhf_opt.interop import read_run
+
+
+def _copy(run_folder, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(run_folder, out)
+    return out
+
+
+def test_a_whole_run_folder_reads_back(run_folder):
+    run = read_run(run_folder)
+    t, pos = run.trajectories["t"], run.trajectories["positions"]
+    assert pos.shape == (run.mission.steps + 1, run.mission.n, 3) and t[1] - t[0] == pytest.approx(run.mission.dt)
+    assert run.plan.n_segments == 3 and run.metrics["feasible"] in (True, False)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda text: text[: len(text) // 2], r"line \d+: (\d+ fields, expected 13|the file ends inside a sample)"),
+        (
+            lambda text: text.replace(text.split("\n")[7].split(",")[5], "nan", 1),
+            r"line \d+: \w+ = 'nan' is not a finite",
+        ),
+        (lambda text: text.replace("leader", "boss", 1), r"line \d+: role = 'boss', expected leader or follower"),
+        (lambda text: text.replace("t,agent", "time,agent", 1), r"line 1: expected the header"),
+        (lambda text: "", r"line 1: expected the header"),
+    ],
+)
+def test_a_damaged_trajectories_csv_is_named(run_folder, tmp_path, damage, message):
+    out = _copy(run_folder, tmp_path)
+    path = out / "trajectories.csv"
+    path.write_text(damage(path.read_text()))
+    with pytest.raises(MissionError, match=message) as exc:
+        read_run(out)
+    assert str(exc.value).startswith(str(path)) and "\n" not in str(exc.value)
+
+
+def test_a_cut_row_names_its_line(run_folder, tmp_path):
+    out = _copy(run_folder, tmp_path)
+    path = out / "trajectories.csv"
+    lines = path.read_text().split("\n")
+    path.write_text("\n".join(lines[:40]) + "\n" + lines[40][:20] + "\n")  # killed mid-copy
+    with pytest.raises(MissionError, match=r"line 41: \d fields, expected 13"):
+        read_run(out)
+
+
+@pytest.mark.parametrize(
+    "plan, message",
+    [
+        ("", "not valid JSON"),
+        ("{}", "malformed plan data"),
+        (None, r"plan.waypoint_times: contains a non-finite value"),
+    ],
+)
+def test_a_damaged_plan_is_named(run_folder, tmp_path, plan, message):
+    out = _copy(run_folder, tmp_path)
+    if plan is None:
+        data = json.loads((out / "plan.json").read_text())
+        data["waypoint_times"][1] = float("nan")
+        plan = json.dumps(data)
+    (out / "plan.json").write_text(plan)
+    with pytest.raises(MissionError, match=message):
+        read_run(out)
+
+
+def test_a_damaged_metrics_json_is_named(run_folder, tmp_path):
+    out = _copy(run_folder, tmp_path)
+    (out / "metrics.json").write_text('{"objective": 1.0')
+    with pytest.raises(MissionError, match="metrics.json: not valid JSON"):
+        read_run(out)

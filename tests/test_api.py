@@ -1,0 +1,57 @@
+"""The public API checks its arguments as the command line does: a path or a document where a
+Mission is expected is loaded, anything else is a TypeError naming the argument."""
+
+import tomllib
+
+import pytest
+from conftest import ROOT
+
+import rhf_opt as rh
+from rhf_opt.errors import MissionError
+
+HOOP = ROOT / "problems" / "hoop.toml"
+
+
+def test_importing_rhf_opt_loads_nothing_heavy_and_changes_no_environment():
+    import subprocess
+    import sys
+
+    code = "import os, sys; e = dict(os.environ); import rhf_opt; print('jax' in sys.modules, dict(os.environ) == e)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "True"]
+
+
+def test_a_mission_may_be_given_as_a_path_or_a_document():
+    doc = tomllib.loads(HOOP.read_text())
+    for given in (HOOP, str(HOOP), doc):
+        plan = rh.initial_plan(given)
+        assert plan.n_segments == 1 and len(plan.waypoint_times) == len(doc["route"]["waypoints"])
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: rh.optimize(42), "mission: expected a Mission, a mission file's path or a mission dict, got int"),
+        (lambda: rh.rollout(HOOP, 5), "plan: expected a Plan"),
+        (lambda: rh.sweep(3), "spec: expected a SweepSpec, a spec file's path or a spec dict, got int"),
+        (lambda: rh.simulate(HOOP, rh.initial_plan(HOOP), disturbance=1.0), "disturbance: expected a Disturbance"),
+    ],
+)
+def test_arguments_of_the_wrong_kind_are_type_errors_naming_them(call, message):
+    with pytest.raises(TypeError, match=message):
+        call()
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: rh.random_mission(-1), "seed = -1 must be at least 0"),
+        (lambda: rh.optimize(HOOP, "best"), "method = 'best': expected one of fixed, heuristic, optimized"),
+        (lambda: rh.montecarlo(HOOP, runs=0), "runs = 0 must be at least 1"),
+        (lambda: rh.simulate(HOOP, rh.initial_plan(HOOP), controller="lqr"), "controller = 'lqr': expected one of"),
+        (lambda: rh.Options(iterations=0), "options.iterations = 0 must be positive"),
+    ],
+)
+def test_bad_values_are_mission_errors_naming_them(call, message):
+    with pytest.raises(MissionError, match=message):
+        call()
