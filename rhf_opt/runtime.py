@@ -210,6 +210,9 @@ def configure(x64: bool = True, threads: int | None = None) -> None:
             )
             return
         jax.config.update("jax_compilation_cache_dir", cache)
+        # every program, however quick to compile: a fresh process otherwise compiles ~75 small
+        # ones again (1.2 s of paper_sim3d's beam search) where loading them takes 0.3 s
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         if importlib.util.find_spec("filelock") is not None:  # JAX's size cap locks the directory with it
             jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
 

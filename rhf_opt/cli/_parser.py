@@ -79,6 +79,14 @@ def build_parser() -> argparse.ArgumentParser:
             default=Options.iterations,
             help="Adam iterations per start (then an L-BFGS polish)",
         )
+        p.add_argument(
+            "--budget",
+            type=_positive,
+            default=None,
+            metavar="SECONDS",
+            help="wall-time budget: the search stops there with the best plan so far "
+            "(default: its set generations, the same plan for the same seed)",
+        )
         p.add_argument("--force", action="store_true", help="overwrite results already in --out")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
         p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

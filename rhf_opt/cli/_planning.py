@@ -129,7 +129,14 @@ def _summary(met: dict) -> str:
 def cmd_optimize(args) -> int:
     mission = load_mission(args.mission)
     with run_folder(args, "rhf-opt optimize") as out:
-        res = optimize(mission, args.method, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
+        res = optimize(
+            mission,
+            args.method,
+            seed=args.seed,
+            iterations=args.iterations,
+            progress=not args.quiet,
+            budget=args.budget,
+        )
         # a signal now is recorded, not acted on: the best plan is written whole
         _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
     print(_summary(res.metrics))
@@ -154,7 +161,9 @@ def cmd_compare(args) -> int:
         for m in METHODS:
             sub = argparse.Namespace(**{**vars(args), "out": root / m})
             subs[m] = stack.enter_context(run_folder(sub, "rhf-opt compare"))
-        solved = solve(mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet)
+        solved = solve(
+            mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet, budget=args.budget
+        )
         results, stopped = {}, False
         for method, res in solved.items():
             _write_outputs(subs[method], mission, res.plan, res.trajectory, res.metrics, not args.no_figures)

@@ -8,7 +8,7 @@ from ._check import blend_keeps_shape, check_plan, relabelling, segment_formatio
 from ._initial import GATE_REACH, cruise_times, front_leaders, initial_plan, keyframe_anchors
 from ._keyframes import keyframe_matrices, keyframe_params, n_angles
 from ._maneuver import heading, relabel_transforms, route, shape_part
-from ._plan import Plan, as_arrays, capped_blends, segment_at, with_noop_switches
+from ._plan import Plan, as_arrays, as_numpy, capped_blends, segment_at, with_noop_switches
 from ._references import (
     References,
     plan_references,
@@ -24,6 +24,7 @@ __all__ = [
     "Plan",
     "References",
     "as_arrays",
+    "as_numpy",
     "blend_keeps_shape",
     "capped_blends",
     "check_plan",

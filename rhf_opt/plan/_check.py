@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from ..errors import MissionError
 from ..geometry import Formation, fit_affine, viable_role_permutations
 from ..mission import Mission, blend_issue, keyframe_issue
-from ._plan import Plan
+from ._plan import Plan, as_numpy
 
 
 def blend_keeps_shape(nominal: np.ndarray, perm) -> bool:
@@ -46,7 +44,7 @@ def check_plan(mission: Mission, plan: Plan, limits: bool = True) -> Plan:
     inside (a failure's extra switch, a batch's padding) are checked without them."""
     if not isinstance(plan, Plan):
         raise TypeError(f"plan: expected a Plan (see initial_plan, optimize or read_plan), got {type(plan).__name__}")
-    p = Plan(*(np.asarray(getattr(plan, f.name)) for f in dataclasses.fields(Plan)))
+    p = as_numpy(plan)
     _check_shapes(mission, p)
     if limits and len(p.switch_times) > mission.max_reorganizations:
         raise MissionError(

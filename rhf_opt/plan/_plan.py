@@ -125,6 +125,11 @@ def as_arrays(plan: Plan, dtype=None) -> Plan:
     )
 
 
+def as_numpy(plan: Plan) -> Plan:
+    """The plan's leaves as NumPy arrays (a traced or device plan brought home)."""
+    return jax.tree_util.tree_map(np.asarray, plan)
+
+
 def with_noop_switches(plan: Plan, times, transition: float) -> Plan:
     """``plan`` with a switch at each of ``times`` that changes nothing: the segment in force
     there is repeated (same leaders, same roles), its copy blended over ``transition`` seconds.

@@ -9,8 +9,8 @@ import numpy as np
 
 from ..geometry import viable_role_permutations
 from ..mission import Mission
-from ..plan import Plan, blend_keeps_shape
-from ..score import evaluate_batch
+from ..plan import Plan, blend_keeps_shape, check_plan
+from ..score import PlanScorer, stack
 from ._schedules import (
     blend_fits,
     candidates,
@@ -24,12 +24,18 @@ from ._schedules import (
 
 
 def beam_search(
-    mission: Mission, seeds: list[Plan], beam: int = 4, progress=None, keep: int = 1, stop=None
+    mission: Mission,
+    seeds: list[Plan],
+    beam: int = 4,
+    progress=None,
+    keep: int = 1,
+    stop=None,
+    scorer: PlanScorer | None = None,
 ) -> tuple[list[Plan], list]:
     """Choose (permutation, leaders) at each turn, or no change, by beam search over batched hard
     rollouts; returns the ``keep`` best schedules (best first) and a log per stage.
 
-    Candidates per stage: ``beam`` x (options + 1), options being at most two leader sets per
+    Candidates per stage: max(``beam``, ``keep``) x (options + 1), options being at most two leader sets per
     symmetry of the shape (linear in n), filtered by :func:`blend_fits`; ``seeds`` (plans with one
     segment per turn) join every stage. ``stop()`` turning True raises KeyboardInterrupt between
     stages."""
@@ -60,17 +66,16 @@ def beam_search(
     ]
     beams = [[opt] for opt in dict.fromkeys(start)]
     log = []
-    size = beam * (len(options) + 1) + len(seed_scheds)
+    width = max(beam, keep)
+    scorer = scorer or PlanScorer(mission, width * (len(options) + 1) + len(seed_scheds))
     for stage in range(1, k_count):
         if stop is not None and stop():
             raise KeyboardInterrupt
         grown = [b + [opt] for b in beams for opt in [b[-1]] + options if fits(b[-1][0], opt[0], stage)]
         cands = list({tuple(c): c for c in grown + [s[: stage + 1] for s in seed_scheds]}.values())
-        # one batch size for every stage: a single compilation of the batched rollout
-        plans = [make(c) for c in cands] + [make(cands[0])] * (size - len(cands))
-        scores = evaluate_batch(mission, plans)["objective"][: len(cands)]
+        scores = scorer(stack([check_plan(mission, make(c)) for c in cands]))["objective"]
         order = np.argsort(scores, kind="stable")
-        beams = [cands[i] for i in order[: max(beam, keep)]]
+        beams = [cands[i] for i in order[:width]]
         log.append({"stage": stage, "candidates": len(cands), "best_objective": float(scores[order[0]])})
         if progress is not None:
             progress(f"beam stage {stage}/{k_count - 1}: {len(cands)} candidates, best {scores[order[0]]:.4f}")

@@ -14,8 +14,15 @@ class Options:
 
     The discrete search (:func:`rhf_opt.planning.beam_search`):
 
-    * ``beam``: schedules kept per stage; ``beam_starts``: the best of them that the continuous
-      phase starts from (besides both baselines).
+    * ``beam``: schedules kept per stage; ``search_schedules``: the best of them that the
+      population search starts from (besides both baselines' fitted plans).
+
+    The population search (:func:`rhf_opt.planning.population_search`), CMA-ES on the hard-switch
+    objective, every schedule's population scored in one batch:
+
+    * ``search_population`` plans per schedule and generation, ``search_generations``
+      generations in all (split into rounds of successive halving across the schedules);
+    * ``refine``: the best of its plans that a gradient fit then refines.
 
     The continuous fits (:func:`rhf_opt.planning.fit_continuous`), Adam on an augmented
     Lagrangian of the safety constraints, then an L-BFGS polish:
@@ -38,7 +45,10 @@ class Options:
     iterations: int = 100
     learning_rate: float = 0.05
     beam: int = 4
-    beam_starts: int = 2
+    search_schedules: int = 8
+    search_population: int = 16
+    search_generations: int = 30
+    refine: int = 2
     switch_smoothing: float = 0.2
     al_phases: int = 3
     initial_penalty: float = 100.0
@@ -58,7 +68,7 @@ class Options:
             if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
                 kind = "an integer" if integer else "a number"
                 raise MissionError(f"options.{f.name} = {value!r} must be {kind}")
-            floor = 0 if f.name in ("polish_iterations", "stall_tol", "violation_tol") else None
+            floor = 0 if f.name in ("polish_iterations", "stall_tol", "violation_tol", "refine") else None
             if not math.isfinite(value) or not (value >= floor if floor is not None else value > 0):
                 bound = "non-negative" if floor is not None else "positive"
                 raise MissionError(f"options.{f.name} = {value!r} must be {bound}")

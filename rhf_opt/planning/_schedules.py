@@ -57,6 +57,21 @@ def scheduled(mission: Mission, base: Plan, switch, leaders, perms) -> Plan:
     )
 
 
+def retimed(plan: Plan, timing: Plan) -> Plan:
+    """``plan``'s schedule (leaders, roles, blends) on ``timing``'s route timing and shape keyframes,
+    each switch kept at its place along the route (its fractional waypoint index)."""
+    old, new = np.asarray(plan.waypoint_times), np.asarray(timing.waypoint_times)
+    switch = np.interp(np.interp(np.asarray(plan.switch_times), old, np.arange(len(old))), np.arange(len(new)), new)
+    return dataclasses.replace(
+        plan,
+        waypoint_times=new,
+        shape_times=np.asarray(timing.shape_times),
+        shape_keys=np.asarray(timing.shape_keys),
+        switch_times=switch,
+        transitions=capped_blends(switch, np.asarray(plan.transitions)),
+    )
+
+
 def fixed_plan(mission: Mission) -> Plan:
     """One segment, the mission's initial leaders or the front of the shape, identity roles."""
     return initial_plan(

@@ -11,18 +11,20 @@ comparison is fair:
   roles are not relabelled; nominal shape, fitted timing.
 * ``optimized``: a beam search over role permutations (the shape's affine symmetries), leader
   sets and "no change" at each turn, candidates scored together in one batched rollout and seeded
-  with the other two methods' schedules; then the continuous phase from several starts (the best
-  beam schedules and both baselines' plans): route timing, shape keyframes, switch times anywhere
-  along the route and blend times. The plan returned is the best feasible one by the
-  hard-switch objective, so it is never worse than either baseline.
+  with the other two methods' schedules; then a population search (CMA-ES, every schedule's
+  population in one batch of hard-switch rollouts, successive halving across the schedules) over
+  the route timing, shape keyframes, switch times anywhere along the route and blend times of
+  the best beam schedules and both baselines' fitted plans; then gradient fits refining its best
+  points. The plan returned is the best feasible one by the hard-switch objective, so it is never
+  worse than either baseline.
 
 Every discrete candidate is a viable leader set and a symmetry of the shape whose relabelling
 blend keeps the shape and fits the vehicles' speed, so det(Omega_FF) > 0 (1 in the power-centric
 topology) and r in A(r_o) hold by construction; both are checked again on the result.
 
-The continuous phase (:func:`rhf_opt.planning.fit_continuous`) is Adam through the rollout with
+The gradient fits (:func:`rhf_opt.planning.fit_continuous`) are Adam through the rollout with
 smoothed switches on an augmented Lagrangian of the safety constraints (separation, clearance,
-vehicle limits, arrival within the horizon), then an L-BFGS polish; its settings are
+vehicle limits, arrival within the horizon), then an L-BFGS polish; the settings of every phase are
 :class:`rhf_opt.planning.Options`. Every result is checked hard (:func:`rhf_opt.score.violations`):
 ``Result.feasible`` and ``violations``.
 """
@@ -31,24 +33,25 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import functools
 import time
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from .. import interrupts
-from .._arguments import as_mission, as_plan
+from .._arguments import as_mission, as_plan, number
 from ..errors import MissionError
 from ..geometry import Formation, viable_role_permutations
 from ..mission import Mission
 from ..plan import Plan, as_arrays, check_plan, with_noop_switches
-from ..score import det_omega_ff
+from ..score import PlanScorer, det_omega_ff
 from ..score import metrics as hard_metrics
 from ._beam import beam_search
-from ._fit import fit_continuous, fit_problem, hard_score
+from ._fit import fit_continuous
 from ._options import Options
-from ._schedules import collapse, fixed_plan, heuristic_plan, per_turn
+from ._problem import fit_problem, hard_score
+from ._schedules import collapse, fixed_plan, heuristic_plan, per_turn, retimed
+from ._search import SCORE_DTYPE, population_search
 
 METHODS = ("fixed", "heuristic", "optimized")
 
@@ -163,7 +166,7 @@ def solve(
     iterations: int | None = None,
     beam: int | None = None,
     progress: bool = False,
-    time_limit: float | None = None,
+    budget: float | None = None,
 ) -> dict[str, Result]:
     """Plan a mission with several methods at once (what ``rhf-opt compare`` runs): the baselines
     are fitted once and serve both as results and as the optimized method's candidates. See
@@ -172,73 +175,131 @@ def solve(
     mission = as_mission(mission)
     if isinstance(methods, str):
         methods = (methods,)
+    if budget is not None:
+        budget = number("budget", budget, positive=True)
     with interrupts.stop_requests():
-        return _solve(mission, tuple(methods), seed, options, iterations, beam, progress, time_limit)
+        return _solve(mission, tuple(methods), seed, _options(options, iterations, beam), progress, budget)
 
 
-def _solve(mission, methods, seed, options, iterations, beam, progress, time_limit) -> dict[str, Result]:
+class _Run:
+    """The optimizer's working state: the plans fitted or found so far, by label, and what each
+    phase logged (a Ctrl-C keeps everything recorded so far)."""
+
+    def __init__(self, mission: Mission, options: Options, seed: int, deadline, say):
+        self.mission, self.options, self.seed, self.deadline, self.say = mission, options, seed, deadline, say
+        self.plans: dict[str, Plan] = {}
+        self.histories: dict[str, list] = {}
+        self.elapsed: dict[str, float] = {}
+        self.partial: set[str] = set()  # fits a Ctrl-C cut short
+        self.beam_log: list = []
+        self.search_log: dict = {"generations": 0, "evaluations": 0, "best": []}
+
+    def fit_all(self, pool, starts: dict, **free) -> None:
+        """Fit the labelled start plans side by side; record each, then stop if one was cut."""
+        self.collect(self.start_fits(pool, starts, **free))
+
+    def start_fits(self, pool, starts: dict, **free) -> dict:
+        """Start fitting the labelled plans on ``pool``; :meth:`collect` takes their results."""
+
+        def one(label, start):
+            t, hist = time.perf_counter(), []
+            tagged = None if self.say is None else (lambda msg: self.say(f"{label}: {msg}"))
+            plan, cut = fit_continuous(
+                self.mission,
+                start,
+                options=self.options,
+                seed=self.seed,
+                deadline=self.deadline,
+                stop=interrupts.requested,
+                history=hist,
+                progress=tagged,
+                **free,
+            )
+            return plan, hist, cut, time.perf_counter() - t
+
+        return {label: pool.submit(one, label, start) for label, start in starts.items()}
+
+    def collect(self, jobs: dict) -> None:
+        """Record the fits of :meth:`start_fits` (waiting for each), then stop if one was cut."""
+        for label, job in jobs.items():
+            plan, self.histories[label], cut, self.elapsed[label] = job.result()
+            self.plans[label] = plan
+            if cut:
+                self.partial.add(label)
+        if self.partial:
+            raise KeyboardInterrupt
+
+    def search(self, starts: dict[str, Plan], scorer: PlanScorer) -> list[str]:
+        """The population search from ``starts``; records its best points (``search <label>``)
+        and returns their labels, best first."""
+        found, self.search_log = population_search(
+            self.mission, starts, self.options, self.seed, interrupts.requested, self.deadline, self.say, scorer
+        )
+        for label, f in found.items():
+            self.plans[f"search {label}"] = f.plan
+        if interrupts.requested():
+            raise KeyboardInterrupt
+        return [f"search {label}" for label in found]
+
+
+def _best_by(label: str) -> str:
+    """The phase that produced a candidate: a baseline's fit, the search, or a refinement of it."""
+    return label if label in ("fixed", "heuristic") else label.split(" ", 1)[0]
+
+
+def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Result]:
     _check_args(methods, seed)
-    options = _options(options, iterations, beam)
     t0 = time.perf_counter()
-    deadline = None if time_limit is None else t0 + time_limit
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=None, desc=f"{mission.name} [{', '.join(methods)}]", leave=False)
     say = (lambda msg: (bar.set_postfix_str(msg), bar.update(1))) if bar is not None else None
-    stop = interrupts.requested
-    fit = functools.partial(fit_continuous, mission, options=options, seed=seed, deadline=deadline, stop=stop)
+    run = _Run(mission, options, seed, None if budget is None else t0 + budget, say)
     need = set(methods) | ({"fixed", "heuristic"} if "optimized" in methods else set())
-    fitted: dict[str, tuple[Plan, list]] = {}  # label -> (plan, history)
-    elapsed: dict[str, float] = {}
     stopped = None
-    partial: set[str] = set()  # fits a Ctrl-C cut short
-    log: list = []
     schedules = {"fixed": per_turn(mission, fixed_plan(mission))}
-
-    def fit_all(pool, starts: dict, **free):
-        """Fit the labelled start plans side by side; record each, then stop if one was cut."""
-
-        def one(label, start):
-            t, hist = time.perf_counter(), []
-            tagged = None if say is None else (lambda msg: say(f"{label}: {msg}"))
-            plan, cut = fit(start, history=hist, progress=tagged, **free)
-            return plan, hist, cut, time.perf_counter() - t
-
-        jobs = {label: pool.submit(one, label, start) for label, start in starts.items()}
-        for label, job in jobs.items():
-            plan, hist, cut, elapsed[label] = job.result()
-            fitted[label] = (plan, hist)
-            if cut:
-                partial.add(label)
-        if partial:
-            raise KeyboardInterrupt
-
     try:
         with concurrent.futures.ThreadPoolExecutor(options.fit_threads) as pool:
             if "heuristic" in need:
                 schedules["heuristic"] = heuristic_plan(mission)
-            fit_all(
-                pool,
-                {label: schedules[label] for label in ("fixed", "heuristic") if label in need},
-                free_shape=False,
-                free_switches=False,
-            )
-            if "optimized" in methods:
-                starts, log = beam_search(
-                    mission, list(schedules.values()), options.beam, say, keep=options.beam_starts, stop=stop
-                )
-                fit_all(pool, {f"beam {i + 1}": start for i, start in enumerate(starts)})
+            baselines = {label: schedules[label] for label in ("fixed", "heuristic") if label in need}
+            fits = run.start_fits(pool, baselines, free_shape=False, free_switches=False)
+            if "optimized" not in methods:
+                run.collect(fits)
+            else:
+                # one scorer (one compilation) for the beam's stages and the search's generations
+                size = (options.search_schedules + len(baselines)) * options.search_population
+                scorer = PlanScorer(mission, size, SCORE_DTYPE)
+                try:  # the baselines' fits run beside the beam search
+                    beams, run.beam_log = beam_search(
+                        mission,
+                        list(schedules.values()),
+                        options.beam,
+                        say,
+                        keep=options.search_schedules,
+                        stop=interrupts.requested,
+                        scorer=scorer,
+                    )
+                finally:
+                    run.collect(fits)
+                # the beam's schedules on the fixed fit's timing (within the vehicle limits), and
+                # both baselines' fitted plans where they have the beam's segments
+                fitted = run.plans["fixed"]
+                starts = {f"beam {i + 1}": retimed(b, fitted) for i, b in enumerate(beams)}
+                starts.update({k: run.plans[k] for k in baselines if run.plans[k].n_segments == beams[0].n_segments})
+                best = run.search(starts, scorer)
+                run.fit_all(pool, {f"refined {label[7:]}": run.plans[label] for label in best[: options.refine]})
     except KeyboardInterrupt:
-        stopped = "continuous" if fitted else "search"
+        stopped = "continuous" if run.plans else "search"
     if bar is not None:
         bar.close()
     # a further signal waits (it is recorded, not acted on) for the best plan's numbers
-    if not fitted:  # interrupted before any fit ended: the unfitted fixed schedule
-        fitted["fixed"] = (fixed_plan(mission), [])
+    if not run.plans:  # interrupted before any fit ended: the unfitted fixed schedule
+        run.plans["fixed"] = fixed_plan(mission)
     # every candidate has the same segment count: one compiled rollout scores them all
-    done = {label: _candidate(mission, plan, options) for label, (plan, _) in fitted.items()}
+    done = {label: _candidate(mission, plan, options) for label, plan in run.plans.items()}
     best = min(done, key=lambda k: _rank(done[k].metrics))
     for label in {m if m in done and m != "optimized" else best for m in methods}:
         done[label] = _best_form(mission, done[label], options)
@@ -247,25 +308,33 @@ def _solve(mission, methods, seed, options, iterations, beam, progress, time_lim
     for method in methods:
         if method == "optimized":
             label = best
+            search = run.search_log
             extra = {
                 "start": label,
                 "candidates": [
                     {"start": k, "objective": e.metrics["objective"], "feasible": e.metrics["feasible"]}
                     for k, e in done.items()
                 ],
+                "search": {
+                    "generations": search["generations"],
+                    "evaluations": search["evaluations"],
+                    "best_by": _best_by(label),
+                },
             }
-            history = [{"phase": "beam", **entry} for entry in log]
-            history += [{"start": k, **h} for k, (_, hs) in fitted.items() for h in hs]
+            history = [{"phase": "beam", **entry} for entry in run.beam_log]
+            history += [{"phase": "search", "generation": g + 1, "objective": j} for g, j in enumerate(search["best"])]
+            history += [{"start": k, **h} for k, hs in run.histories.items() for h in hs]
             wall = time.perf_counter() - t0
         elif method in done:
-            label, extra, history, wall = method, {}, fitted[method][1], elapsed.get(method, time.perf_counter() - t0)
+            label, extra, history = method, {}, run.histories.get(method, [])
+            wall = run.elapsed.get(method, time.perf_counter() - t0)
         else:  # interrupted before this method's fit: its best stand-in is what exists
             label = best
             extra, history, wall = {"start": label}, [], time.perf_counter() - t0
         ev = done[label]
         # a method is interrupted when its own work was cut (the optimized method's is everything)
-        mine = stopped is not None and (method == "optimized" or method not in fitted or method in partial)
-        cut = stopped if mine else None
+        fitted_here = method in run.plans and method not in run.partial
+        cut = stopped if stopped is not None and (method == "optimized" or not fitted_here) else None
         met = {
             "method": method,
             **ev.metrics,
@@ -287,7 +356,7 @@ def optimize(
     iterations: int | None = None,
     beam: int | None = None,
     progress: bool = False,
-    time_limit: float | None = None,
+    budget: float | None = None,
 ) -> Result:
     """Plan a mission with one of ``fixed``, ``heuristic`` or ``optimized`` (see the module doc).
 
@@ -295,7 +364,9 @@ def optimize(
     plan ranked below them (feasible first, then the hard-switch objective). ``progress`` shows a
     tqdm bar on stderr. ``options`` holds every setting of the search and the fits (``iterations``
     and ``beam`` are shorthands for two of them). Ctrl-C or SIGTERM stops the search and returns
-    the best plan found so far (``Result.interrupted``). ``time_limit`` (s) ends the continuous phase early. A plan that
+    the best plan found so far (``Result.interrupted``). ``budget`` (s of wall time) ends the fits
+    and the search early with the best plan so far (the search otherwise runs its set number of
+    generations: the same mission and seed give the same plan, bit for bit). A plan that
     breaks a safety constraint is still returned, with ``Result.feasible`` False and the
     violations in its metrics.
     """
@@ -307,5 +378,5 @@ def optimize(
         iterations=iterations,
         beam=beam,
         progress=progress,
-        time_limit=time_limit,
+        budget=budget,
     )[method]

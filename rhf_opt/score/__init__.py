@@ -4,7 +4,7 @@ decide ``feasible``, the reported metrics, and batched scoring of many plans or 
 sharded call (docs/design.md section 5).
 """
 
-from ._batch import batch_scores, evaluate_batch, stack
+from ._batch import PlanScorer, batch_scores, evaluate_batch, stack
 from ._context import GATE_DEPTH, MARGIN_BUFFER, Context, context, penalty_environment
 from ._measures import (
     det_omega_ff,
@@ -32,16 +32,22 @@ from ._objective import (
     total,
 )
 from ._report import compare_table, report_violations
-from ._safety import describe, violations
+from ._safety import LIMIT_TOLERANCE, describe, violations
+from ._sharding import BATCH, EVERY, Layout, layout
 from ._terms import SEPARATION_SAMPLES, TERMS, Term
 
 __all__ = [
+    "BATCH",
+    "EVERY",
     "GATE_DEPTH",
+    "LIMIT_TOLERANCE",
     "MARGIN_BUFFER",
     "SEPARATION_SAMPLES",
     "TERMS",
     "Context",
+    "Layout",
     "Objective",
+    "PlanScorer",
     "Term",
     "active_terms",
     "batch_scores",
@@ -51,6 +57,7 @@ __all__ = [
     "det_omega_ff",
     "distance",
     "evaluate_batch",
+    "layout",
     "leaders_ahead",
     "metrics",
     "near_waypoints",

@@ -1,12 +1,6 @@
-"""Evaluate many plans or many perturbed missions in one ``vmap``, sharded over local devices.
-
-The batch axis is laid over a one-dimensional ``jax.sharding.Mesh`` of all local devices
-(``NamedSharding(mesh, P("batch"))``) and each device scores its own slice (``jax.shard_map``:
-plain GSPMD partitioning of the loop was measured 2x slower for the gradient), so the same call
-uses one CPU, several GPUs, or a CPU split into several XLA devices
-(``XLA_FLAGS=--xla_force_host_platform_device_count=2``) unchanged. The batch is padded to a
-multiple of the device count and the padding dropped from the result.
-"""
+"""Evaluate many plans or many perturbed missions in one ``vmap``, sharded over the local devices
+(:mod:`rhf_opt.score` ``_sharding``), their objective and summary numbers streamed through the
+rollout's loop (no trajectory is stored)."""
 
 from __future__ import annotations
 
@@ -16,15 +10,15 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .._arguments import as_mission
 from ..errors import MissionError
 from ..mission import Environment, Mission, signed_distance
-from ..plan import Plan, as_arrays, check_plan, initial_plan, with_noop_switches
+from ..plan import Plan, check_plan, initial_plan, with_noop_switches
 from ._context import Context, context, penalty_environment
 from ._measures import distance, pair_distances
 from ._objective import Objective, objective, streamed_sums, terms_from_sums
+from ._sharding import BATCH, EVERY, layout
 
 
 def stack(items):
@@ -70,7 +64,11 @@ def _summary_sums(ctx: Context, s) -> dict:
         "min_pair": jnp.min(pair_distances(s.p)),
         "min_clearance": jnp.full((), jnp.inf, s.p.dtype) if empty else jnp.min(signed_distance(env, s.p)),
         "max_formation_error": jnp.max(s.err),
+        "max_speed": jnp.max(distance(s.v)),
+        "max_accel": jnp.max(distance(s.a)),
         "final_centre": jnp.where(last, jnp.mean(s.p, 0), 0.0),
+        # (W,): the centre's closest approach to each waypoint, in any order
+        "waypoint_distance": distance(jnp.mean(s.p, 0) - ctx.scene.waypoints),
     }
 
 
@@ -79,7 +77,10 @@ _SUMMARY_REDUCERS = {
     "min_pair": "min",
     "min_clearance": "min",
     "max_formation_error": "max",
+    "max_speed": "max",
+    "max_accel": "max",
     "final_centre": "sum",
+    "waypoint_distance": "min",
 }
 
 
@@ -129,7 +130,10 @@ def batch_scores(
             min_separation_m=sums["min_pair"] - 2 * ctx.radius,
             min_clearance_m=sums["min_clearance"] - ctx.radius,
             max_formation_error_m=sums["max_formation_error"],
+            max_speed_mps=sums["max_speed"],
+            max_accel_mps2=sums["max_accel"],
             final_error_m=distance(sums["final_centre"] - ctx.scene.waypoints[-1]),
+            max_waypoint_distance_m=jnp.max(sums["waypoint_distance"]),
         )
         return out
 
@@ -158,10 +162,9 @@ def _batched(axes, soft, mesh, ctx, objective, plan, initial_error, disturbance,
             batch,
         )
 
-    spec = lambda axis: PartitionSpec("batch") if axis == 0 else PartitionSpec()  # noqa: E731
-    every = PartitionSpec()
-    in_specs = (every, every, spec(plan_axis), spec(ie_axis), spec(dist_axis), spec(env_axis), every)
-    return jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec("batch"), check_vma=False)(
+    spec = lambda axis: BATCH if axis == 0 else EVERY  # noqa: E731
+    in_specs = (EVERY, EVERY, spec(plan_axis), spec(ie_axis), spec(dist_axis), spec(env_axis), EVERY)
+    return jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=BATCH, check_vma=False)(
         ctx, objective, plan, initial_error, disturbance, environment, smoothing
     )
 
@@ -195,7 +198,9 @@ def evaluate_batch(
     Returns:
         NumPy arrays of shape (B,): ``objective``, ``term_<name>`` for every weighted term,
         ``path_length_spread_m``, ``min_separation_m``, ``min_clearance_m`` (gates counted as the
-        objective sees them, GATE_DEPTH deeper), ``max_formation_error_m``, ``final_error_m``.
+        objective sees them, GATE_DEPTH deeper), ``max_formation_error_m``, ``max_speed_mps``,
+        ``max_accel_mps2``, ``final_error_m``, ``max_waypoint_distance_m`` (the centre's closest
+        approach to its worst-served waypoint).
     """
     mission = as_mission(mission)
     dtype = dtype or jnp.result_type(float)
@@ -246,33 +251,66 @@ def evaluate_batch(
         raise MissionError(f"evaluate_batch: batch sizes disagree: {sizes}")
     batch = next(iter(sizes.values()))
 
-    devices = jax.devices()
-    padded = -(-batch // len(devices)) * len(devices)
-    mesh = Mesh(np.array(devices), ("batch",))
-    sharded = NamedSharding(mesh, PartitionSpec("batch"))
-    replicated = NamedSharding(mesh, PartitionSpec())
-
-    def put(x, batched, integer=False):
-        if x is None:
-            return None
-        x = jnp.asarray(x, jnp.int32 if integer else dtype)
-        if not batched:
-            return jax.device_put(x, replicated)
-        pad = [(0, padded - batch)] + [(0, 0)] * (x.ndim - 1)
-        return jax.device_put(jnp.pad(x, pad, mode="edge"), sharded)
-
-    dev_plan = as_arrays(plans, dtype)
-    dev_plan = Plan(
-        *(
-            put(getattr(dev_plan, f.name), plan_axis == 0, f.name in ("leaders", "perms"))
-            for f in dataclasses.fields(Plan)
-        )
-    )
+    lay = layout(batch)
+    put = functools.partial(_put, lay, dtype)
+    dev_plan = _device_plan(lay, plans, plan_axis == 0, dtype)
     dev_env = jax.tree_util.tree_map(lambda x: put(x, environments is not None), env)
     ie, dist = put(arrays["initial_errors"], True), put(arrays["disturbances"], True)
     axes = (plan_axis, None if ie is None else 0, None if dist is None else 0, 0 if environments is not None else None)
-    ctx = jax.tree_util.tree_map(lambda x: put(x, False), context(mission, dtype))
-    weights = jax.tree_util.tree_map(lambda x: put(x, False), objective(mission, dtype))
+    ctx = lay.replicated(context(mission, dtype))
+    weights = lay.replicated(objective(mission, dtype))
     smoothing = jnp.asarray(1.0 if switch_smoothing is None else switch_smoothing, dtype)
-    out = _batched(axes, switch_smoothing is not None, mesh, ctx, weights, dev_plan, ie, dist, dev_env, smoothing)
-    return {k: np.asarray(v)[:batch] for k, v in out.items()}
+    out = _batched(axes, switch_smoothing is not None, lay.mesh, ctx, weights, dev_plan, ie, dist, dev_env, smoothing)
+    return lay.unpadded(out)
+
+
+def _put(lay, dtype, x, batched: bool, integer: bool = False):
+    if x is None:
+        return None
+    kind = jnp.int32 if integer else dtype
+    return lay.batched(x, kind) if batched else lay.replicated(x, kind)
+
+
+def _device_plan(lay, plans, batched: bool, dtype) -> Plan:
+    """A plan (or a batch of them) laid over the devices: times in ``dtype``, indices int32."""
+    return Plan(
+        *(
+            _put(lay, dtype, getattr(plans, f.name), batched, f.name in ("leaders", "perms"))
+            for f in dataclasses.fields(Plan)
+        )
+    )
+
+
+class PlanScorer:
+    """Hard-switch scores of batches of plans, ``size`` at a time: one compiled call for any
+    number of plans (the last chunk padded), shared by every caller of the same mission shape and
+    size (the beam search and the population search). It validates nothing: its plans come from
+    :func:`rhf_opt.plan.check_plan` or from the optimizer's own parametrization.
+
+    ``scorer(plans)`` takes a :class:`Plan` whose every leaf has a leading axis (m, ...) and
+    returns the (m,) NumPy arrays of :func:`evaluate_batch`."""
+
+    def __init__(self, mission: Mission, size: int, dtype=None):
+        self.size, self.dtype = size, dtype or jnp.result_type(float)
+        self.lay = layout(size)
+        self.ctx = self.lay.replicated(context(mission, self.dtype))
+        self.weights = self.lay.replicated(objective(mission, self.dtype))
+        self.env = self.lay.replicated(penalty_environment(mission), self.dtype)
+        self.smoothing = jnp.asarray(1.0, self.dtype)
+
+    def __call__(self, plans: Plan) -> dict[str, np.ndarray]:
+        m = int(np.shape(plans.waypoint_times)[0])
+        parts = []
+        for start in range(0, m, self.size):
+            chunk = jax.tree_util.tree_map(lambda x, s=start: _padded(x[s : s + self.size], self.size), plans)
+            dev = _device_plan(self.lay, chunk, True, self.dtype)
+            out = _batched((0, None, None, None), False, self.lay.mesh, self.ctx, self.weights, dev, None, None,
+                           self.env, self.smoothing)  # fmt: skip
+            parts.append(self.lay.unpadded(out))
+        return {k: np.concatenate([p[k] for p in parts])[:m] for k in parts[0]}
+
+
+def _padded(x, size: int):
+    """``x`` (m, ...) with its last row repeated up to ``size`` rows."""
+    pad = size - x.shape[0]
+    return x if pad == 0 else jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])

@@ -44,7 +44,8 @@ def _never_worse(seed, iterations, **narrow):
     if res["fixed"].feasible or not opt["feasible"]:  # feasible first, then the objective
         assert opt["objective"] <= best + 1e-12
     assert opt["feasible"] or not res["fixed"].feasible
-    assert {c["start"] for c in opt["candidates"]} >= {"fixed", "heuristic", "beam 1"}
+    starts = {c["start"] for c in opt["candidates"]}
+    assert starts >= {"fixed", "heuristic"} and any(s.startswith("search ") for s in starts)
 
 
 @settings(max_examples=2, deadline=None, suppress_health_check=list(HealthCheck))
