@@ -1,5 +1,7 @@
 import dataclasses
 import math
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -119,3 +121,17 @@ def test_budget_ends_the_optimizer_early_with_a_plan(mission):
     assert np.isfinite(met["objective"])
     with pytest.raises(Exception, match="budget"):
         solve(mission, ("optimized",), budget=-1.0)
+
+
+def _moved(doc: dict, shift: float) -> dict:
+    return {**doc, "route": {**doc["route"], "waypoints": [[c + shift for c in w] for w in doc["route"]["waypoints"]]}}
+
+
+def test_a_bundled_mission_moved_by_a_nanometre_keeps_its_objective():
+    path = Path(__file__).parents[2] / "problems" / "paper_sim3d.toml"
+    doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    j = [
+        solve(mission_from_dict(d, path), ("optimized",))["optimized"].metrics["objective"]
+        for d in (doc, _moved(doc, 1e-9))
+    ]
+    assert abs(j[1] - j[0]) < 0.03 * j[0]
