@@ -16,7 +16,8 @@ Rollouts and scores (:mod:`rhf_opt.simulation`, :mod:`rhf_opt.score`)
 Planning (:mod:`rhf_opt.planning`)
     optimize, solve, Options, Result
 Flying it (:mod:`rhf_opt.flight`, :mod:`rhf_opt.interop`)
-    simulate, montecarlo, sweep, load_sweep, SweepSpec, export_crazyswarm2, validate
+    simulate, montecarlo, sweep, load_sweep, SweepSpec, export_crazyswarm2, export_px4, export_mcap,
+    validate
 
 Importing the package loads nothing heavy and changes no process state: each name is imported
 from its subpackage on first use. Call :func:`rhf_opt.runtime.configure` first (before JAX is
@@ -71,7 +72,7 @@ _EXPORTS = {
     "score": ("evaluate_batch", "metrics", "violations"),
     "planning": ("Options", "Result", "optimize", "solve"),
     "flight": ("SweepSpec", "load_sweep", "montecarlo", "simulate", "sweep"),
-    "interop": ("export_crazyswarm2", "validate"),
+    "interop": ("export_crazyswarm2", "export_mcap", "export_px4", "validate"),
 }
 _HOME = {name: package for package, names in _EXPORTS.items() for name in names}
 
@@ -94,6 +95,8 @@ __all__ = [
     "best_leader_set",
     "evaluate_batch",
     "export_crazyswarm2",
+    "export_mcap",
+    "export_px4",
     "fit_affine",
     "follower_map",
     "heading_aligned",
@@ -157,7 +160,7 @@ if TYPE_CHECKING:
         viable_leader_sets,
         viable_role_permutations,
     )
-    from .interop import export_crazyswarm2, validate
+    from .interop import export_crazyswarm2, export_mcap, export_px4, validate
     from .mission import (
         Disturbance,
         Environment,

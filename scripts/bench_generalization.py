@@ -24,12 +24,13 @@ import sys
 import tomllib
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from rhf_opt import runtime
 
 runtime.configure()
+
+import jax
 
 from rhf_opt.mission import load_mission, mission_from_dict, random_mission, to_toml
 from rhf_opt.planning import solve

@@ -8,11 +8,12 @@ metres along each axis. One JSON line per mission goes to stderr; the last line 
 the summary:
 
     {"missions": [{"mission", "n", "d", "fixed", "heuristic", "optimized": {"<seed>" | "shifted":
-      {"objective", "spread_m", "feasible", "optimize_s"}}, "max_over_min", "not_worse"}],
+      {"objective", "spread_m", "feasible", "optimize_s"}}, "max_over_min", "relative_range", "not_worse"}],
      "worst_max_over_min"}
 
 ``max_over_min`` is the largest optimized objective over the smallest among the seeds and the
-shifted run; ``not_worse`` holds when every optimized run is no worse than both baselines.
+shifted run (null unless all are positive), ``relative_range`` their range over the largest
+magnitude; ``not_worse`` holds when every optimized run is no worse than both baselines.
 """
 
 from __future__ import annotations
@@ -23,11 +24,11 @@ import sys
 import tomllib
 from pathlib import Path
 
-import jax
-
 from rhf_opt import runtime
 
 runtime.configure()
+
+import jax
 
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.planning import solve
@@ -67,6 +68,7 @@ def main() -> None:
             row["optimized"][label] = _row(res["optimized"].metrics)
         js = [r["objective"] for r in row["optimized"].values()]
         row["max_over_min"] = max(js) / min(js) if min(js) > 0 else None
+        row["relative_range"] = (max(js) - min(js)) / max(abs(max(js)), abs(min(js)), 1e-12)
         best_baseline = min(row["fixed"]["objective"], row["heuristic"]["objective"])
         row["not_worse"] = all(j <= best_baseline + 1e-12 for j in js)
         rows.append(row)

@@ -10,7 +10,18 @@ import numpy as np
 
 from ..errors import MissionError
 from ..flight import load_sweep, summary_table, sweep
-from ..interop import ANIMATION, FIGURES, Output, animate_run, export_crazyswarm2, plot_run, read_run, validate
+from ..interop import (
+    ANIMATION,
+    FIGURES,
+    Output,
+    animate_run,
+    export_crazyswarm2,
+    export_mcap,
+    export_px4,
+    plot_run,
+    read_run,
+    validate,
+)
 from ._planning import interrupted_exit
 
 
@@ -43,10 +54,19 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_export(args) -> int:
-    res = export_crazyswarm2(args.dir, args.out, pieces=args.pieces, tolerance=args.tolerance,
-                             altitude=args.altitude, yaw=args.yaw, force=args.force)  # fmt: skip
-    keys = ("format", "max_position_error_m", "max_velocity_error_mps", "wall_time_s")
-    print(json.dumps({k: res[k] for k in keys} | {"pieces": [d["pieces"] for d in res["drones"]]}))
+    if args.format == "px4":
+        res = export_px4(args.dir, args.out, rate=args.rate or 50.0, altitude=args.altitude, yaw=args.yaw,
+                         force=args.force)  # fmt: skip
+        keys = ("format", "rate_hz", "max_position_error_m", "wall_time_s")
+        print(json.dumps({k: res[k] for k in keys} | {"setpoints": [d["setpoints"] for d in res["drones"]]}))
+    elif args.format == "mcap":
+        res = export_mcap(args.dir, args.out, rate=args.rate or 10.0, altitude=args.altitude, force=args.force)
+        print(json.dumps({k: res[k] for k in ("format", "file", "rate_hz", "bytes", "wall_time_s")}))
+    else:
+        res = export_crazyswarm2(args.dir, args.out, pieces=args.pieces, tolerance=args.tolerance,
+                                 altitude=args.altitude, yaw=args.yaw, force=args.force)  # fmt: skip
+        keys = ("format", "max_position_error_m", "max_velocity_error_mps", "wall_time_s")
+        print(json.dumps({k: res[k] for k in keys} | {"pieces": [d["pieces"] for d in res["drones"]]}))
     return 0
 
 

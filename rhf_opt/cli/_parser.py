@@ -10,7 +10,7 @@ from .. import __version__
 from ..flight import CONTROLLERS
 from ..geometry import SHAPES
 from ..interop import DRONES, SIMULATORS
-from ..interop.export import PIECES_MAX, YAW_MODES
+from ..interop.export import FORMATS, PIECES_MAX, YAW_MODES
 from ..mission import FAILURE_KINDS
 from ..planning import METHODS, Options
 from . import _folders, _planning
@@ -139,9 +139,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite a finished sweep in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_folders.cmd_sweep)
-    p = sub.add_parser("export", help="Crazyswarm2 piecewise-polynomial trajectories of a run folder")
+    p = sub.add_parser("export", help="a run folder as Crazyswarm2 trajectories, PX4 setpoints or a ROS 2 MCAP log")
     p.add_argument("dir", help="a run folder written by optimize or simulate")
-    p.add_argument("--format", choices=["crazyswarm2"], default="crazyswarm2")
+    p.add_argument("--format", choices=FORMATS, default="crazyswarm2")
+    p.add_argument("--rate", type=_positive, default=None, help="px4: setpoints/s (50); mcap: poses and markers/s (10)")
     p.add_argument("--out", required=True)
     p.add_argument(
         "--pieces", type=_count(2, PIECES_MAX), default=PIECES_MAX, help=f"pieces per drone, 2 to {PIECES_MAX}"

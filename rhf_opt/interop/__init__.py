@@ -19,7 +19,7 @@ from ._run_folder import (
     write_run,
     write_trajectories,
 )
-from .export import ExportError, export_crazyswarm2
+from .export import ExportError, export_crazyswarm2, export_mcap, export_px4
 
 __all__ = [
     "ANIMATION",
@@ -40,6 +40,8 @@ __all__ = [
     "check_output",
     "clean_metrics",
     "export_crazyswarm2",
+    "export_mcap",
+    "export_px4",
     "flight_samples",
     "plot_run",
     "plt",
