@@ -145,7 +145,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=_positive, default=None, help="px4: setpoints/s (50); mcap: poses and markers/s (10)")
     p.add_argument("--out", required=True)
     p.add_argument(
-        "--pieces", type=_count(2, PIECES_MAX), default=PIECES_MAX, help=f"pieces per drone, 2 to {PIECES_MAX}"
+        "--pieces",
+        type=_count(2, PIECES_MAX),
+        default=PIECES_MAX,
+        help=f"pieces of a one-load flight, 2 to {PIECES_MAX} (longer flights are chunked)",
     )
     p.add_argument("--tolerance", type=_positive, default=0.03, help="largest position error allowed (m)")
     p.add_argument("--altitude", type=_positive, default=1.0, help="flight height of a 2D mission (m)")

@@ -92,28 +92,56 @@ def test_pieces_are_continuous_to_jerk(exported):
 def test_two_piece_file_and_tolerance_refusal(run_folder, tmp_path):
     res = export_crazyswarm2(run_folder, tmp_path / "two", pieces=2, tolerance=10.0)
     assert all(len(load_like_crazyswarm2(tmp_path / "two" / d["file"])) == 2 for d in res["drones"])
-    with pytest.raises(ExportError, match=r"drone \d+ cannot be fitted within --tolerance 0.001 m with 2 pieces"):
-        export_crazyswarm2(run_folder, tmp_path / "tight", pieces=2, tolerance=0.001)
+    assert all(len(d["chunks"]) == 1 and d["chunks"][0]["trajectory_id"] == 1 for d in res["drones"])
+    # below float32's resolution no number of pieces will do: refused, nothing written
+    with pytest.raises(ExportError, match=r"drone \d+ cannot be fitted within --tolerance 1e-09 m"):
+        export_crazyswarm2(run_folder, tmp_path / "tight", pieces=2, tolerance=1e-9)
     assert not list((tmp_path / "tight").glob("drone_*.csv"))  # nothing half-written
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "rhf_opt.cli",
-            "export",
-            str(run_folder),
-            "--out",
-            str(tmp_path / "cli"),
-            "--pieces",
-            "2",
-            "--tolerance",
-            "0.001",
-        ],
+        [sys.executable, "-m", "rhf_opt.cli", "export", str(run_folder), "--out", str(tmp_path / "cli"),
+         "--pieces", "2", "--tolerance", "1e-9"],
         capture_output=True,
         text=True,
-    )
+    )  # fmt: skip
     assert proc.returncode == 2
     assert "drone" in proc.stderr and "stream setpoints" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_flight_longer_than_one_load_is_chunked_and_continuous(run_folder, tmp_path):
+    res = export_crazyswarm2(run_folder, tmp_path / "chunks", pieces=2, tolerance=0.001)
+    data = read_trajectories(run_folder / "trajectories.csv")
+    t = data["t"] - data["t"][0]
+    for d in res["drones"]:
+        chunks = d["chunks"]
+        assert len(chunks) >= 2 and d["file"] == chunks[0]["file"]
+        assert [c["trajectory_id"] for c in chunks] == [1 + k % 2 for k in range(len(chunks))]
+        assert [c["piece_offset"] for c in chunks] == [15 * (k % 2) for k in range(len(chunks))]
+        rows = [load_like_crazyswarm2(tmp_path / "chunks" / c["file"]) for c in chunks]
+        assert all(len(r) == c["pieces"] <= 15 for r, c in zip(rows, chunks))
+        for a, b in zip(chunks, chunks[1:]):
+            assert b["start_s"] == pytest.approx(a["start_s"] + a["duration_s"], abs=1e-9)
+        assert chunks[-1]["start_s"] + chunks[-1]["duration_s"] == pytest.approx(t[-1], abs=1e-6)
+        # each chunk on its own clock, until the next starts, read back as Crazyswarm2 does
+        i, err = d["agent"], []
+        for k, (c, r) in enumerate(zip(chunks, rows)):
+            last = k == len(chunks) - 1
+            sel = (t >= c["start_s"] - 1e-9) & ((t < c["start_s"] + c["duration_s"] - 1e-9) | last)
+            got = horner32(r, t[sel] - c["start_s"])[:, :2].astype(float)
+            err.append(np.linalg.norm(got - data["positions"][sel, i, :2], axis=1).max())
+        assert max(err) <= 0.001 and d["max_position_error_m"] <= 0.001
+        # position to jerk continuous where one chunk hands over to the next (its tail is the next's start)
+        for k, (c, r) in enumerate(zip(chunks[:-1], rows[:-1])):
+            for derivative in range(4):
+                end = horner32(r, [c["duration_s"]], derivative)[0]
+                start = horner32(rows[k + 1], [0.0], derivative)[0]
+                assert np.allclose(end, start, atol=1e-3 * max(1.0, np.abs(end).max())), (k, derivative)
+    proc = subprocess.run(
+        [sys.executable, str(tmp_path / "chunks" / "fly_crazyswarm2.py"), "--dry-run"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and proc.stdout.count("id 2 offset 15") >= len(res["drones"])
+    # a shorter export into the same folder (forced) replaces the chunks, leaving none stale
+    export_crazyswarm2(run_folder, tmp_path / "chunks", force=True, tolerance=10.0)
+    assert not list((tmp_path / "chunks").glob("drone_*_*.csv"))
 
 
 def test_bad_arguments_and_overwrite(run_folder, exported, tmp_path):

@@ -21,15 +21,19 @@ import dataclasses
 import io
 import math
 import time
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import scipy.interpolate
 import scipy.linalg
+import scipy.sparse
 
 from ... import interrupts
 from ...errors import MissionError
-from .._output import Output, atomic_write_text, write_json
+from .._output import Output, atomic_write_text, check_output, write_json
 from .._run_folder import flight_samples, read_run
+from ._chunks import CHUNK_OWN, CHUNK_PIECES, CHUNKS_MAX, Chunk, chunk_count, chunk_entries, cut
 
 DEGREE = 7
 PIECES_MIN, PIECES_MAX = 2, 31  # Crazyswarm2's reader needs 2 rows; the firmware holds 31
@@ -37,6 +41,8 @@ AXES = ("x", "y", "z", "yaw")
 HEADER = "duration," + ",".join(f"{a}^{k}" for a in AXES for k in range(DEGREE + 1))
 YAW_MODES = ("zero", "heading")
 _KNOT_PASSES = 6  # refinements of the knot placement; the best of them is kept
+FLY_SCRIPT = "fly_crazyswarm2.py"
+_CHUNK_TRIES = 4  # chunked fits tried per drone, each with more pieces, before giving up
 
 
 class ExportError(MissionError):
@@ -105,9 +111,11 @@ def _fit(t: np.ndarray, samples: np.ndarray, breaks: np.ndarray) -> scipy.interp
     nb = len(knots) - DEGREE - 1
     unit = scipy.interpolate.BSpline(knots, np.eye(nb), DEGREE)
     scale = float(np.mean(np.diff(breaks))) / DEGREE
-    design = np.concatenate([scale**r * unit(t, nu=r) for r in range(3)])
+    # each row has at most DEGREE + 1 nonzeros: the normal equations are cheap in sparse form
+    design = scipy.sparse.csr_array(np.concatenate([scale**r * unit(t, nu=r) for r in range(3)]))
     target = np.concatenate([scale**r * samples[r] for r in range(3)])
-    coef = scipy.linalg.cho_solve(scipy.linalg.cho_factor(design.T @ design), design.T @ target)
+    normal = (design.T @ design).toarray()
+    coef = scipy.linalg.cho_solve(scipy.linalg.cho_factor(normal), design.T @ target)
     return scipy.interpolate.BSpline(knots, coef, DEGREE)
 
 
@@ -141,7 +149,7 @@ def fit_trajectory(
         t: (T,) sample times from 0.
         positions, velocities, accelerations: (T, 3).
         yaw: (T,) unwrapped yaw (rad), or None for a constant 0.
-        pieces: number of pieces, 2 to 31.
+        pieces: number of pieces, 2 or more (one Crazyflie load holds 31).
     """
     t = np.asarray(t, dtype=np.float64)
     t = t - t[0]
@@ -229,14 +237,21 @@ def export_crazyswarm2(
     yaw: str = "zero",
     force: bool = False,
 ) -> dict:
-    """Write ``drone_<agent>.csv`` per drone, ``export.json`` and ``crazyflies.yaml`` into ``out``.
+    """Write each drone's trajectory, ``export.json``, ``crazyflies.yaml`` and
+    ``fly_crazyswarm2.py`` into ``out``.
+
+    A drone whose flight fits ``pieces`` pieces within ``tolerance`` gets one file,
+    ``drone_<agent>.csv``; a longer one is fitted with as many pieces as the tolerance needs and
+    cut into chunks of at most 15 pieces flown from a double buffer (``drone_<agent>_<k>.csv``,
+    see :mod:`rhf_opt.interop.export._chunks`). Each drone's ``"chunks"`` in ``export.json`` say
+    which file starts when, in which trajectory id and at which piece offset.
 
     Args:
         run_dir: a run folder (``plan.json``, ``trajectories.csv``, ``mission.toml``).
         out: output folder (refused if it already holds an export, unless ``force``).
-        pieces: polynomial pieces per drone, 2 to 31.
-        tolerance: largest position error (m) allowed anywhere; above it nothing is written and
-            :class:`ExportError` names the drone and the error reached.
+        pieces: polynomial pieces of a single-load flight, 2 to 31.
+        tolerance: largest position error (m) allowed anywhere; if even the chunked fit cannot
+            meet it, nothing is written and :class:`ExportError` names the drone and the error.
         altitude: flight height (m) of a 2D mission.
         yaw: "zero" (constant 0) or "heading" (the drone's direction of flight).
 
@@ -258,60 +273,97 @@ def export_crazyswarm2(
     run = read_run(run_dir)
     mission, data = run.mission, run.trajectories
     n = data["positions"].shape[1]
-    names = [f"drone_{i}.csv" for i in range(n)]
-    with (
-        interrupts.stop_requests(),
-        Output(out, (*names, "export.json", "crazyflies.yaml"), force, command="export") as out,
-    ):
+    # every file an export may leave here: an older export's chunks are checked and replaced too
+    fixed = ("export.json", "crazyflies.yaml", FLY_SCRIPT)
+    old = sorted(p.name for p in Path(out).glob("drone_*.csv")) if Path(out).is_dir() else []
+    files = sorted({*fixed, *(f"drone_{i}.csv" for i in range(n)), *old})
+    check_output(out, force, files)
+    with interrupts.stop_requests():
         t = data["t"]
         pos, vel, acc = flight_samples(mission, data, altitude)
-        t_fit = time.perf_counter()
-        fits = []
+        drones, texts = [], {}
         for i in range(n):
             interrupts.check()  # between drones: a signal stops the export, nothing written
             yaw_i = heading_yaw(vel[:, i]) if yaw == "heading" else None
-            fits.append(fit_trajectory(t, pos[:, i], vel[:, i], acc[:, i], yaw_i, pieces))
-        t_fit = time.perf_counter() - t_fit
-        texts = [csv_text(poly) for poly in fits]
-        drones = [_checked_drone(i, names[i], read_csv(text), t, pos[:, i], vel[:, i]) for i, text in enumerate(texts)]
-        worst = max(drones, key=lambda r: r["max_position_error_m"])
-        if worst["max_position_error_m"] > tolerance:
-            raise ExportError(
-                f"{run_dir}: drone {worst['agent']} cannot be fitted within --tolerance {tolerance} m with "
-                f"{pieces} pieces (error reached {worst['max_position_error_m']:.4f} m over "
-                f"{worst['duration_s']:.1f} s); split the mission into shorter flights or stream setpoints instead"
-            )
+            entry, written = _drone(i, t, pos[:, i], vel[:, i], acc[:, i], yaw_i, pieces, tolerance)
+            if entry["max_position_error_m"] > tolerance:
+                raise ExportError(
+                    f"{run_dir}: drone {i} cannot be fitted within --tolerance {tolerance} m "
+                    f"(error reached {entry['max_position_error_m']:.4f} m over {entry['duration_s']:.1f} s "
+                    f"with {entry['pieces']} pieces); raise --tolerance or stream setpoints instead"
+                )
+            drones.append(entry)
+            texts.update(written)
         result = {
             "format": "crazyswarm2",
             "mission": mission.name,
             "pieces_max": PIECES_MAX,
+            "chunk_pieces_max": CHUNK_PIECES,
             "yaw": yaw,
             "altitude_m": altitude if mission.d == 2 else None,
             "drones": drones,
             "max_position_error_m": max(r["max_position_error_m"] for r in drones),
             "max_velocity_error_mps": max(r["max_velocity_error_mps"] for r in drones),
-            "fit_time_s": t_fit,
             "wall_time_s": time.perf_counter() - t0,
         }
-        for name, text in zip(names, texts):
-            atomic_write_text(out / name, text)
-        atomic_write_text(out / "crazyflies.yaml", _yaml_fragment(mission.name, [r["start"] for r in drones]))
-        write_json(out / "export.json", result)
+        with Output(out, sorted({*files, *texts}), force, writes={*fixed, *texts}, command="export") as out:
+            for name, text in texts.items():
+                atomic_write_text(out / name, text)
+            atomic_write_text(out / "crazyflies.yaml", _yaml_fragment(mission.name, [r["start"] for r in drones]))
+            atomic_write_text(out / FLY_SCRIPT, resources.files(__package__).joinpath(FLY_SCRIPT).read_text("utf-8"))
+            write_json(out / "export.json", result)
     return result
 
 
-def _checked_drone(agent: int, name: str, back: PiecewisePolynomial, t, pos, vel) -> dict:
-    """A drone's entry of export.json: its file read back as written, evaluated in float32 at
-    every sample of the plan (as the firmware would)."""
+def _drone(i, t, pos, vel, acc, yaw, pieces, tolerance) -> tuple[dict, dict[str, str]]:
+    """One drone's export.json entry and files: one load if ``pieces`` meet the tolerance, else
+    chunks of a fit with the pieces a degree-7 error (~ h^8) needs, one more chunk at a time."""
     tt = t - t[0]
-    p_err = np.linalg.norm(back.evaluate(tt)[:, :3].astype(np.float64) - pos, axis=1)
-    v_err = np.linalg.norm(back.evaluate(tt, 1)[:, :3].astype(np.float64) - vel, axis=1)
-    return {
-        "agent": agent,
-        "file": name,
-        "pieces": int(len(back.durations)),
-        "duration_s": float(np.sum(back.durations)),
-        "start": [float(v) for v in pos[0]],
-        "max_position_error_m": float(p_err.max()),
-        "max_velocity_error_mps": float(v_err.max()),
-    }
+    poly = fit_trajectory(t, pos, vel, acc, yaw, pieces)
+    text = csv_text(poly)
+    p_err, v_err = _errors([(0.0, read_csv(text))], tt, pos, vel)
+    entry = {"agent": i, "file": f"drone_{i}.csv", "pieces": int(len(poly.durations))}
+    files, chunks = {entry["file"]: text}, [Chunk(0, 0, len(poly.durations), 0.0, float(tt[-1]))]
+    count = _chunks_needed(pieces, p_err.max(), tolerance)
+    most = max(2, int(tt[-1] / (4 * float(np.median(np.diff(tt))))) - 1)  # every piece keeps a few samples
+    for _ in range(_CHUNK_TRIES):
+        if p_err.max() <= tolerance or count > CHUNKS_MAX or len(poly.durations) >= most:
+            break
+        interrupts.check()
+        poly = fit_trajectory(t, pos, vel, acc, yaw, min(count * CHUNK_OWN, most))
+        chunks = cut(poly.durations)
+        files = {f"drone_{i}_{c.index}.csv": csv_text(_piece_range(poly, c.first, c.pieces)) for c in chunks}
+        p_err, v_err = _errors([(c.start_s, read_csv(text)) for c, text in zip(chunks, files.values())], tt, pos, vel)
+        entry = {"agent": i, "file": f"drone_{i}_0.csv", "pieces": int(len(poly.durations))}
+        count = max(count + 1, _chunks_needed(len(poly.durations), p_err.max(), tolerance))
+    names = list(files)
+    entry.update(
+        chunks=[{**e, "file": f} for e, f in zip(chunk_entries(chunks, f"drone_{i}"), names)],
+        duration_s=float(tt[-1]),
+        start=[float(v) for v in pos[0]],
+        max_position_error_m=float(p_err.max()),
+        max_velocity_error_mps=float(v_err.max()),
+    )
+    return entry, files
+
+
+def _chunks_needed(pieces: int, error: float, tolerance: float) -> int:
+    """Chunks for the pieces a degree-7 fit needs to bring ``error`` to ``tolerance`` (error ~ h^8)."""
+    return chunk_count(int(pieces * (max(error, 1e-12) / tolerance) ** (1 / (DEGREE + 1))) + 1)
+
+
+def _piece_range(poly: PiecewisePolynomial, first: int, count: int) -> PiecewisePolynomial:
+    return PiecewisePolynomial(poly.durations[first : first + count], poly.coefficients[first : first + count])
+
+
+def _errors(loads, tt, pos, vel) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity errors (T,) of the loads ``[(start_s, read-back trajectory)]``, each
+    flown from its start until the next one starts, evaluated in float32 on the chunk's own
+    clock (as the firmware does after startTrajectory)."""
+    p, v = np.empty_like(pos), np.empty_like(vel)
+    bounds = [s for s, _ in loads[1:]] + [np.inf]
+    for (start, back), stop in zip(loads, bounds):
+        k = (tt >= start - 1e-9) & (tt < stop - 1e-9) if np.isfinite(stop) else tt >= start - 1e-9
+        p[k] = back.evaluate(tt[k] - start)[:, :3]
+        v[k] = back.evaluate(tt[k] - start, 1)[:, :3]
+    return np.linalg.norm(p - pos, axis=1), np.linalg.norm(v - vel, axis=1)
