@@ -299,7 +299,8 @@ class PlanScorer:
         self.smoothing = jnp.asarray(1.0, self.dtype)
 
     def __call__(self, plans: Plan) -> dict[str, np.ndarray]:
-        m = int(np.shape(plans.waypoint_times)[0])
+        plans = jax.tree_util.tree_map(np.asarray, plans)  # sliced and padded on the host
+        m = int(plans.waypoint_times.shape[0])
         parts = []
         for start in range(0, m, self.size):
             chunk = jax.tree_util.tree_map(lambda x, s=start: _padded(x[s : s + self.size], self.size), plans)
@@ -313,4 +314,4 @@ class PlanScorer:
 def _padded(x, size: int):
     """``x`` (m, ...) with its last row repeated up to ``size`` rows."""
     pad = size - x.shape[0]
-    return x if pad == 0 else jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
+    return x if pad == 0 else np.concatenate([x, np.repeat(x[-1:], pad, axis=0)])

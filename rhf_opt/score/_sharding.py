@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -29,13 +28,14 @@ class Layout(NamedTuple):
         """``x`` (size, ...) padded and split over the devices (None stays None)."""
         if x is None:
             return None
-        x = jnp.asarray(x, dtype)
+        # padded in NumPy: an eager jnp.pad would be one more small compiled call per array
+        x = np.asarray(x, dtype)
         pad = [(0, self.padded - self.size)] + [(0, 0)] * (x.ndim - 1)
-        return jax.device_put(jnp.pad(x, pad, mode="edge"), NamedSharding(self.mesh, BATCH))
+        return jax.device_put(np.pad(x, pad, mode="edge"), NamedSharding(self.mesh, BATCH))
 
     def replicated(self, tree, dtype=None):
         """Every leaf of ``tree`` on every device (in ``dtype`` where given)."""
-        put = lambda x: jax.device_put(jnp.asarray(x, dtype), NamedSharding(self.mesh, EVERY))  # noqa: E731
+        put = lambda x: jax.device_put(np.asarray(x, dtype), NamedSharding(self.mesh, EVERY))  # noqa: E731
         return jax.tree_util.tree_map(put, tree)
 
     def unpadded(self, tree):

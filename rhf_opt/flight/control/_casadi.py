@@ -43,6 +43,7 @@ class QuadrotorMPC:
         separation: float = 0.3,
         cylinders: np.ndarray | None = None,
         radius: float = 0.12,
+        margin: float = 0.1,
         tilt_max: float = 0.6,
         q_pos: float = 100.0,
         q_vel: float = 10.0,
@@ -83,7 +84,7 @@ class QuadrotorMPC:
                 lbg.append(separation**2)
                 ubg.append(ca.inf)
             for j in range(K_OBSTACLES):
-                g.append(ca.sumsqr(pk[:2] - obst[:2, j]) - (obst[2, j] + radius + 0.05) ** 2)
+                g.append(ca.sumsqr(pk[:2] - obst[:2, j]) - (obst[2, j] + radius + margin) ** 2)
                 lbg.append(0.0)
                 ubg.append(ca.inf)
         w = ca.vertcat(ca.vec(X), ca.vec(U), S)

@@ -13,8 +13,9 @@ CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
 
 
 def floor_altitude(mission: Mission) -> float:
-    """The lowest altitude an MPC lets a drone's centre plan for: its body 5 cm above the floor."""
-    return float(mission.environment.bounds[0]) + mission.vehicle.radius + 0.05
+    """The lowest altitude an MPC lets a drone's centre plan for: its body ``safety_margin`` above
+    the floor, the margin the planner and the hard check keep."""
+    return float(mission.environment.bounds[0]) + mission.vehicle.radius + mission.vehicle.safety_margin
 
 
 def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controller:
@@ -31,7 +32,7 @@ def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controlle
             horizon,
             v.max_speed,
             v.max_accel,
-            separation=2 * v.radius + 0.05,
+            separation=2 * v.radius + v.safety_margin,
             floor=floor_altitude(mission),
         )
     if name in ("casadi", "casadi_rti"):
@@ -45,8 +46,9 @@ def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controlle
             v.max_speed,
             v.max_accel,
             mode="converged" if name == "casadi" else "rti",
-            separation=2 * v.radius + 0.05,
+            separation=2 * v.radius + v.safety_margin,
             cylinders=mission.environment.cylinders,
             radius=v.radius,
+            margin=v.safety_margin,
         )
     raise MissionError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")
