@@ -8,12 +8,15 @@ once with scipy.sparse; a control step only updates the linear cost, the initial
 when separation is on, the coefficients and bounds of the half-planes
 ``n_ij . (p_i - p_j) + s_ij >= d_min`` linearized along the previous prediction, or along the
 measured positions carried by the planned motion when there is none (on the first
-``separation_steps`` steps of the horizon). The slacks ``s >= 0`` carry a large linear and
-quadratic cost: the QP is feasible from any start (drones that begin closer than ``d_min``
-separate as fast as their limits allow instead of leaving the solver infeasible). In 3D every
-predicted altitude stays above the floor the same way (a soft row per drone and step). OSQP
-warm-starts from the previous solution. All drones share one QP: one factorization and one solve per step
-(measured faster than one QP per drone for five drones).
+``separation_steps`` steps of the horizon). The rows of a pair now farther apart than the
+separation plus twice the distance a drone can fly in those steps are left unbounded (they
+cannot bind), and A is updated (and refactored) only on steps where some pair is near. The
+slacks ``s >= 0`` carry a large linear and quadratic cost: the QP is feasible from any start
+(drones that begin closer than ``d_min`` separate as fast as their limits allow instead of
+leaving the solver infeasible). In 3D every predicted altitude stays above the floor the same
+way (a soft row per drone and step). OSQP warm-starts from the previous solution. All drones
+share one QP: one factorization and one solve per step (measured faster than one QP per drone
+for five drones).
 """
 
 from __future__ import annotations
@@ -60,6 +63,8 @@ class LinearMPC:
         # separation half-planes on the first steps only: they matter for the next moves, and each
         # horizon step adds a row per pair
         self.n_sep = min(horizon, separation_steps)
+        # how far two drones can close in on each other over those steps (per-axis speed boxes)
+        self.reach = 2 * np.sqrt(d) * (max_speed * dt + 0.5 * max_accel * dt**2) * self.n_sep
         n_floor = horizon * n if self.floor is not None else 0
         n_slack = self.n_sep * len(self.pairs) + n_floor
         self.n_z = (horizon + 1) * nx + horizon * nu + n_slack
@@ -173,10 +178,18 @@ class LinearMPC:
                 pred = p[None] + (p_ref - p_ref[:1])
             ks = slice(1, self.n_sep + 1)
             diff = pred[ks, self._pi] - pred[ks, self._pj]  # (n_sep, pairs, d)
-            normal = diff / np.maximum(np.linalg.norm(diff, axis=-1, keepdims=True), 1e-9)
-            coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
-            self.l[self.n_eq + self.n_box : self.n_eq + self.n_box + self.n_sep * len(self.pairs)] = self.separation
-            update.update(Ax=coef, Ax_idx=self._sep_idx, l=self.l)
+            dist = np.linalg.norm(diff, axis=-1, keepdims=True)
+            # a pair farther apart now than the separation plus what both can fly within the
+            # separation steps (at the box's corner speed) cannot break it there: its rows are
+            # left unbounded, and while no pair is near, A is not updated (no refactorization)
+            near = np.linalg.norm(p[self._pi] - p[self._pj], axis=-1) < self.separation + self.reach
+            rows = slice(self.n_eq + self.n_box, self.n_eq + self.n_box + self.n_sep * len(self.pairs))
+            self.l[rows] = np.tile(np.where(near, self.separation, -np.inf), self.n_sep)
+            update.update(l=self.l)
+            if near.any():
+                normal = diff / np.maximum(dist, 1e-9)
+                coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
+                update.update(Ax=coef, Ax_idx=self._sep_idx)
         self.solver.update(**update)
         res = self.solver.solve(raise_error=False)
         solved = res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
