@@ -94,12 +94,19 @@ class OutcomeThresholds(NamedTuple):
 
     threshold: jax.Array  # m: the formation error a recovered formation stays under
     radius: jax.Array  # m: two bodies closer than two radii collide
+    metric: jax.Array  # (d,): the separation's coordinate scales (the vertical over the downwash)
     waypoints: jax.Array  # (W, d)
     tolerance: jax.Array  # m: the centre reaches a waypoint within it
 
 
 def _thresholds(mission: Mission) -> OutcomeThresholds:
-    numbers = (mission.formation_error_threshold, mission.vehicle.radius, mission.waypoints, mission.waypoint_tolerance)
+    numbers = (
+        mission.formation_error_threshold,
+        mission.vehicle.radius,
+        mission.separation_metric,
+        mission.waypoints,
+        mission.waypoint_tolerance,
+    )
     return OutcomeThresholds(*(jnp.asarray(x, jnp.result_type(float)) for x in numbers))
 
 
@@ -153,7 +160,7 @@ def _outcome_sample(thresholds: OutcomeThresholds, t, p, ferr, surv, t_fail) -> 
     bad = (jnp.max(ferr) > thresholds.threshold) & after
     i, j = pairs(p.shape[0])
     both = surv[i] * surv[j]
-    dist = pair_distances(p)
+    dist = pair_distances(p, metric=thresholds.metric)
     centre = jnp.sum(p * surv[:, None], 0) / jnp.sum(surv)
     near = near_waypoints(centre, thresholds.waypoints, thresholds.tolerance)
     return {

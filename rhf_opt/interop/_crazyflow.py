@@ -189,7 +189,11 @@ def _validate(run, out, sim, drone, worlds, wind, initial_error, altitude, seed,
     err = distance(flown_p - pos[None])  # (W, T, n)
     grounded = (flown_p[..., 2] < FLOOR_M) & (pos[None, ..., 2] > 10 * FLOOR_M)
     crashed_worlds = ~finite | grounded.any(axis=(1, 2))
-    sep = pair_distances(flown_p) - 2 * mission.vehicle.radius
+    # flown in 3D: a 2D mission's downwash is 1
+    sep = (
+        pair_distances(flown_p, metric=np.array([1.0, 1.0, 1.0 / mission.vehicle.downwash]))
+        - 2 * mission.vehicle.radius
+    )
     result = {
         "simulator": sim,
         "simulator_version": str(res["version"]),

@@ -78,26 +78,41 @@ def _vehicle(rd: TableReader, nominal: np.ndarray) -> Vehicle:
         v.number("max_accel", Vehicle.max_accel, positive=True),
         v.number("radius", Vehicle.radius, positive=True),
         v.number("safety_margin", Vehicle.safety_margin, nonneg=True),
+        v.number("downwash", Vehicle.downwash, positive=True),
     )
-    v.check_unknown({"max_speed", "max_accel", "radius", "safety_margin"})
+    v.check_unknown({"max_speed", "max_accel", "radius", "safety_margin", "downwash"})
     physical = {
         "max_speed": (0.01, 100.0),
         "max_accel": (0.01, 100.0),
         "radius": (0.005, 10.0),
         "safety_margin": (0.0, 10.0),
+        "downwash": (1.0, 10.0),
     }
     for key, (lo, hi) in physical.items():
         value = getattr(vehicle, key)
         if not lo <= value <= hi:
             raise v.fail(key, f"= {value} is not a physical value (expected {lo} to {hi})")
-    spacing = float(pdist(nominal).min())
+    if vehicle.downwash != 1.0 and nominal.shape[1] == 2:
+        raise v.fail("downwash", f"= {vehicle.downwash}: a 2D mission has no vertical axis; leave it at 1")
+    # in the metric separation is measured in (the vertical scaled down by the downwash ratio)
+    metric = np.ones(nominal.shape[1])
+    metric[-1] = 1.0 / vehicle.downwash
+    spacing = float(pdist(nominal * metric).min())
     if 2 * vehicle.radius >= spacing:
         raise v.fail(
             "radius",
             f"= {vehicle.radius} m: two bodies do not fit between the closest slots "
             f"({spacing:.3f} m apart); shrink the radius or grow formation.size",
         )
-    if 2 * vehicle.radius + vehicle.safety_margin > spacing:
+    need = 2 * vehicle.radius + vehicle.safety_margin
+    if need > spacing and need <= float(pdist(nominal).min()):
+        raise v.fail(
+            "downwash",
+            f"= {vehicle.downwash}: with vertical distances divided by it, the closest slots are {spacing:.3f} m "
+            f"apart, less than two radii plus the margin ({need:.3f} m): the nominal formation stacks drones "
+            "too closely for their downwash",
+        )
+    if need > spacing:
         raise v.fail(
             "safety_margin",
             f"= {vehicle.safety_margin} m: the closest slots are {spacing:.3f} m apart, less than two radii "

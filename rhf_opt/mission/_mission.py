@@ -64,6 +64,9 @@ class Vehicle:
     max_accel: float = 4.0  # m/s^2
     radius: float = 0.12  # m, half the 23 cm frame
     safety_margin: float = 0.1  # m: required gap body to body and body to obstacle
+    # the separation ellipsoid's vertical over its horizontal extent: a drone's downwash makes
+    # flying under another unsafe at distances that are safe side by side (Crazyflie: 0.3 / 0.12)
+    downwash: float = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,6 +130,15 @@ class Mission:
     @property
     def steps(self) -> int:
         return int(round(self.horizon / self.dt))
+
+    @property
+    def separation_metric(self) -> np.ndarray:
+        """(d,) scales of the coordinates in which two drones' separation is measured: the
+        vertical one divided by ``vehicle.downwash`` (3D), so the separation ellipsoid becomes a
+        ball of the vehicles' radius."""
+        metric = np.ones(self.d)
+        metric[-1] = 1.0 / self.vehicle.downwash if self.d == 3 else 1.0
+        return metric
 
 
 def cruise_durations(waypoints: np.ndarray, speed: float) -> np.ndarray:

@@ -33,10 +33,11 @@ class Context:
     comm_range: jax.Array  # m
     horizon: jax.Array  # s
     margin: jax.Array  # m: the gap the clearance and separation terms ask for
+    metric: jax.Array  # (d,): the separation's coordinate scales (the vertical over the downwash)
 
 
 jax.tree_util.register_dataclass(
-    Context, data_fields=["scene", "radius", "comm_range", "horizon", "margin"], meta_fields=["cfg"]
+    Context, data_fields=["scene", "radius", "comm_range", "horizon", "margin", "metric"], meta_fields=["cfg"]
 )
 
 
@@ -58,4 +59,12 @@ def context(mission: Mission, dtype=None) -> Context:
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     sc = dataclasses.replace(scene(mission, dtype), environment=jax.tree_util.tree_map(f, penalty_environment(mission)))
     margin = mission.vehicle.safety_margin + MARGIN_BUFFER
-    return Context(config(mission), sc, f(mission.vehicle.radius), f(mission.comm_range), f(mission.horizon), f(margin))
+    return Context(
+        config(mission),
+        sc,
+        f(mission.vehicle.radius),
+        f(mission.comm_range),
+        f(mission.horizon),
+        f(margin),
+        f(mission.separation_metric),
+    )

@@ -33,10 +33,13 @@ def pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(n, 1)
 
 
-def pair_distances(p, smooth: bool = False):
-    """Distances (..., n(n-1)/2) of every pair of agents (in :func:`pairs` order), p (..., n, d)."""
+def pair_distances(p, smooth: bool = False, metric=None):
+    """Distances (..., n(n-1)/2) of every pair of agents (in :func:`pairs` order), p (..., n, d),
+    with each coordinate scaled by ``metric`` (d,) where given (the separation's metric:
+    :attr:`rhf_opt.mission.Mission.separation_metric`)."""
     i, j = pairs(p.shape[-2])
-    return distance(p[..., i, :] - p[..., j, :], smooth=smooth)
+    diff = p[..., i, :] - p[..., j, :]
+    return distance(diff if metric is None else diff * metric, smooth=smooth)
 
 
 def step_lengths(p, smooth: bool = False):

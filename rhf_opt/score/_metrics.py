@@ -46,7 +46,7 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     lengths = steps[:upto].sum(axis=0)
     speeds = lengths / max(mission_time, 1e-9)
     gaps = np.asarray(signed_distance(mission.environment, pos)) - mission.vehicle.radius
-    pair = pair_distances(pos)
+    pair = pair_distances(pos, metric=mission.separation_metric)
     reached = waypoints_reached(centre, mission.waypoints, mission.waypoint_tolerance)
     dets = [det_omega_ff(f) for f in segment_formations(mission, plan)]
     switches = np.asarray(plan.switch_times)

@@ -43,7 +43,7 @@ def _separation(mission: Mission, t, pos) -> list[dict]:
     worst, when = np.full(len(iu[0]), np.inf), np.zeros(len(iu[0]), dtype=int)
     for s in range(0, len(t), CHUNK):
         p = pos[s : s + CHUNK]
-        gap = pair_distances(p) - 2 * r
+        gap = pair_distances(p, metric=mission.separation_metric) - 2 * r
         k = gap.argmin(axis=0)
         better = gap[k, np.arange(gap.shape[1])] < worst
         worst = np.where(better, gap[k, np.arange(gap.shape[1])], worst)

@@ -148,7 +148,9 @@ def clearance_shortfall(ctx, p, environment=None):
 
 def separation_shortfall(ctx, p):
     """Squared separation shortfall summed over pairs, per sample: p (..., n, d) -> (...)."""
-    return jnp.sum(jax.nn.relu(2 * ctx.radius + ctx.margin - pair_distances(p, smooth=True)) ** 2, axis=-1)
+    return jnp.sum(
+        jax.nn.relu(2 * ctx.radius + ctx.margin - pair_distances(p, smooth=True, metric=ctx.metric)) ** 2, axis=-1
+    )
 
 
 def limits_excess(agent, v_ref, v, a):

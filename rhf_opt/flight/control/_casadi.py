@@ -44,6 +44,7 @@ class QuadrotorMPC:
         cylinders: np.ndarray | None = None,
         radius: float = 0.12,
         margin: float = 0.1,
+        metric=None,
         tilt_max: float = 0.6,
         q_pos: float = 100.0,
         q_vel: float = 10.0,
@@ -56,6 +57,8 @@ class QuadrotorMPC:
         self.cylinders = np.zeros((0, 5)) if cylinders is None else np.asarray(cylinders)
         self.radius = radius
         N = horizon
+        # separation in the mission's metric (the vertical over the downwash; 1 in 2D)
+        scale = ca.DM(np.asarray(metric, dtype=float) if metric is not None and d == 3 else np.ones(3))
         X, U = ca.SX.sym("X", 6, N + 1), ca.SX.sym("U", 3, N)
         S = ca.SX.sym("S", N)  # per step, the slack of the separation rows (as the OSQP MPC's)
         x0, ref = ca.SX.sym("x0", 6), ca.SX.sym("ref", 6, N + 1)
@@ -80,7 +83,7 @@ class QuadrotorMPC:
             lbg.append(-ca.inf)
             ubg.append(max_speed**2)
             for j in range(n - 1):
-                g.append(ca.sumsqr(pk - others[3 * j : 3 * j + 3, k + 1]) + S[k])
+                g.append(ca.sumsqr(scale * (pk - others[3 * j : 3 * j + 3, k + 1])) + S[k])
                 lbg.append(separation**2)
                 ubg.append(ca.inf)
             for j in range(K_OBSTACLES):

@@ -34,6 +34,7 @@ def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controlle
             v.max_accel,
             separation=2 * v.radius + v.safety_margin,
             floor=floor_altitude(mission),
+            metric=mission.separation_metric,
         )
     if name in ("casadi", "casadi_rti"):
         from ._casadi import QuadrotorMPC  # CasADi's import is slow: only when asked for
@@ -50,5 +51,6 @@ def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controlle
             cylinders=mission.environment.cylinders,
             radius=v.radius,
             margin=v.safety_margin,
+            metric=mission.separation_metric,
         )
     raise MissionError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")

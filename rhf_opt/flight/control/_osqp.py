@@ -46,9 +46,12 @@ class LinearMPC:
         separation_steps: int = 5,
         slack_cost: tuple[float, float] = (1e3, 1e4),
         floor: float | None = None,
+        metric=None,
     ):
         self.n, self.d, self.dt, self.N = n, d, dt, horizon
         self.separation = separation
+        # separation is measured with the vertical scaled by 1 / downwash (the mission's metric)
+        self.metric = np.ones(d) if metric is None else np.asarray(metric, dtype=float)
         # in 3D, every predicted altitude stays above ``floor`` (softly, as the separation)
         self.floor = floor if d == 3 and floor is not None and np.isfinite(floor) else None
         nx, nu = 2 * d * n, d * n
@@ -177,17 +180,18 @@ class LinearMPC:
             else:  # the measured positions, carried along the planned motion
                 pred = p[None] + (p_ref - p_ref[:1])
             ks = slice(1, self.n_sep + 1)
-            diff = pred[ks, self._pi] - pred[ks, self._pj]  # (n_sep, pairs, d)
+            diff = (pred[ks, self._pi] - pred[ks, self._pj]) * self.metric  # (n_sep, pairs, d), scaled
             dist = np.linalg.norm(diff, axis=-1, keepdims=True)
             # a pair farther apart now than the separation plus what both can fly within the
             # separation steps (at the box's corner speed) cannot break it there: its rows are
             # left unbounded, and while no pair is near, A is not updated (no refactorization)
-            near = np.linalg.norm(p[self._pi] - p[self._pj], axis=-1) < self.separation + self.reach
+            near = np.linalg.norm((p[self._pi] - p[self._pj]) * self.metric, axis=-1) < self.separation + self.reach
             rows = slice(self.n_eq + self.n_box, self.n_eq + self.n_box + self.n_sep * len(self.pairs))
             self.l[rows] = np.tile(np.where(near, self.separation, -np.inf), self.n_sep)
             update.update(l=self.l)
             if near.any():
-                normal = diff / np.maximum(dist, 1e-9)
+                # n . W (p_i - p_j) >= d_min with n the unit normal in the scaled metric
+                normal = diff / np.maximum(dist, 1e-9) * self.metric
                 coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
                 update.update(Ax=coef, Ax_idx=self._sep_idx)
         self.solver.update(**update)
