@@ -24,33 +24,21 @@ def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controlle
     v, g, dt = mission.vehicle, mission.gains, mission.dt
     if name == "pd":
         return PDTracker(g.kp_leader, g.kv_leader, v.max_accel)
+    # both MPCs keep the margin the planner and the hard check keep, in the separation's metric
+    common = dict(separation=2 * v.radius + v.safety_margin, metric=mission.separation_metric)
+    limits = (mission.n, mission.d, dt, horizon, v.max_speed, v.max_accel)
     if name == "osqp":
-        return LinearMPC(
-            mission.n,
-            mission.d,
-            dt,
-            horizon,
-            v.max_speed,
-            v.max_accel,
-            separation=2 * v.radius + v.safety_margin,
-            floor=floor_altitude(mission),
-            metric=mission.separation_metric,
-        )
+        return LinearMPC(*limits, floor=floor_altitude(mission), **common)
     if name in ("casadi", "casadi_rti"):
         from ._casadi import QuadrotorMPC  # CasADi's import is slow: only when asked for
 
+        mode = "converged" if name == "casadi" else "rti"
         return QuadrotorMPC(
-            mission.n,
-            mission.d,
-            dt,
-            horizon,
-            v.max_speed,
-            v.max_accel,
-            mode="converged" if name == "casadi" else "rti",
-            separation=2 * v.radius + v.safety_margin,
+            *limits,
+            mode=mode,
             cylinders=mission.environment.cylinders,
             radius=v.radius,
             margin=v.safety_margin,
-            metric=mission.separation_metric,
+            **common,
         )
     raise MissionError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")

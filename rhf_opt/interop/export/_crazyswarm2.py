@@ -208,6 +208,14 @@ def heading_yaw(velocities: np.ndarray, min_speed: float = 0.05) -> np.ndarray:
     return np.unwrap(raw[idx])
 
 
+def check_flight_options(altitude: float, yaw: str = "zero") -> None:
+    """Refuse an export's altitude (m, of a 2D mission) or yaw mode that makes no sense."""
+    if not (isinstance(altitude, (int, float)) and np.isfinite(altitude) and altitude > 0):
+        raise MissionError(f"altitude = {altitude!r}: must be a positive height in metres")
+    if yaw not in YAW_MODES:
+        raise MissionError(f"yaw = {yaw!r}: expected one of {', '.join(YAW_MODES)}")
+
+
 def _yaml_fragment(mission_name: str, starts: list[list[float]]) -> str:
     lines = [
         f"# Crazyswarm2 robots for the rhf-opt plan of mission {mission_name!r}.",
@@ -265,10 +273,7 @@ def export_crazyswarm2(
         )
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise MissionError(f"tolerance = {tolerance!r}: must be a positive number of metres")
-    if not (np.isfinite(altitude) and altitude > 0):
-        raise MissionError(f"altitude = {altitude!r}: must be a positive height in metres")
-    if yaw not in YAW_MODES:
-        raise MissionError(f"yaw = {yaw!r}: expected one of {', '.join(YAW_MODES)}")
+    check_flight_options(altitude, yaw)
     t0 = time.perf_counter()
     run = read_run(run_dir)
     mission, data = run.mission, run.trajectories

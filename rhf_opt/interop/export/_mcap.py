@@ -27,6 +27,7 @@ from ...errors import MissionError
 from ...plan import segment_formations
 from .._output import Output, atomic_write_bytes, write_json
 from .._run_folder import flight_samples, read_run
+from ._crazyswarm2 import check_flight_options
 
 _TIME = "int32 sec\nuint32 nanosec"
 _HEADER = "builtin_interfaces/Time stamp\nstring frame_id"
@@ -169,8 +170,7 @@ def export_mcap(run_dir, out, *, rate: float = 10.0, altitude: float = 1.0, forc
 
     if not (isinstance(rate, (int, float)) and np.isfinite(rate) and 10 <= rate <= 100):
         raise MissionError(f"rate = {rate!r}: must be from 10 to 100 messages per second")
-    if not (np.isfinite(altitude) and altitude > 0):
-        raise MissionError(f"altitude = {altitude!r}: must be a positive height in metres")
+    check_flight_options(altitude)
     t0 = time.perf_counter()
     run = read_run(run_dir)
     mission, data = run.mission, run.trajectories

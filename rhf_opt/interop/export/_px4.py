@@ -26,7 +26,7 @@ from ... import interrupts
 from ...errors import MissionError
 from .._output import Output, atomic_write_text, write_json
 from .._run_folder import flight_samples, read_run
-from ._crazyswarm2 import YAW_MODES, heading_yaw
+from ._crazyswarm2 import check_flight_options, heading_yaw
 
 PX4_HEADER = "t,x,y,z,vx,vy,vz,ax,ay,az,yaw"
 RATE_MIN, RATE_MAX = 20.0, 250.0  # PX4 wants > 2 Hz; above 250 Hz MAVLink links saturate
@@ -100,10 +100,7 @@ def export_px4(
     """
     if not (isinstance(rate, (int, float)) and np.isfinite(rate) and RATE_MIN <= rate <= RATE_MAX):
         raise MissionError(f"rate = {rate!r}: must be from {RATE_MIN:g} to {RATE_MAX:g} setpoints per second")
-    if not (np.isfinite(altitude) and altitude > 0):
-        raise MissionError(f"altitude = {altitude!r}: must be a positive height in metres")
-    if yaw not in YAW_MODES:
-        raise MissionError(f"yaw = {yaw!r}: expected one of {', '.join(YAW_MODES)}")
+    check_flight_options(altitude, yaw)
     t0 = time.perf_counter()
     run = read_run(run_dir)
     mission, data = run.mission, run.trajectories
