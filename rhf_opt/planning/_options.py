@@ -15,7 +15,9 @@ class Options:
     The discrete search (:func:`rhf_opt.planning.beam_search`):
 
     * ``beam``: schedules kept per stage; ``search_schedules``: the best of them that the
-      population search starts from (besides both baselines' fitted plans).
+      population search starts from (besides both baselines' fitted plans); ``beam_fits``: the
+      best of them also fitted by gradient from their own start while the search runs (local
+      optima the search's generations may not reach; each is a candidate).
 
     The population search (:func:`rhf_opt.planning.population_search`), CMA-ES on the hard-switch
     objective, every schedule's population scored in one batch:
@@ -49,6 +51,7 @@ class Options:
     search_population: int = 16
     search_generations: int = 30
     refine: int = 2
+    beam_fits: int = 2
     switch_smoothing: float = 0.2
     al_phases: int = 3
     initial_penalty: float = 100.0
@@ -68,7 +71,7 @@ class Options:
             if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
                 kind = "an integer" if integer else "a number"
                 raise MissionError(f"options.{f.name} = {value!r} must be {kind}")
-            floor = 0 if f.name in ("polish_iterations", "stall_tol", "violation_tol", "refine") else None
+            floor = 0 if f.name in ("polish_iterations", "stall_tol", "violation_tol", "refine", "beam_fits") else None
             if not math.isfinite(value) or not (value >= floor if floor is not None else value > 0):
                 bound = "non-negative" if floor is not None else "positive"
                 raise MissionError(f"options.{f.name} = {value!r} must be {bound}")

@@ -14,8 +14,9 @@ comparison is fair:
   with the other two methods' schedules; then a population search (CMA-ES, every schedule's
   population in one batch of hard-switch rollouts, successive halving across the schedules) over
   the route timing, shape keyframes, switch times anywhere along the route and blend times of
-  the best beam schedules and both baselines' fitted plans; then gradient fits refining its best
-  points. The plan returned is the best feasible one by the hard-switch objective, so it is never
+  the best beam schedules and both baselines' fitted plans, while the best two beam schedules
+  are also fitted by gradient from their own starts; then gradient fits refining the search's
+  best points. The plan returned is the best feasible one by the hard-switch objective, so it is never
   worse than either baseline.
 
 Every discrete candidate is a viable leader set and a symmetry of the shape whose relabelling
@@ -243,7 +244,8 @@ class _Run:
 
 
 def _best_by(label: str) -> str:
-    """The phase that produced a candidate: a baseline's fit, the search, or a refinement of it."""
+    """The phase that produced a candidate: a baseline's fit, a beam schedule's fit ("fitted"),
+    the search, or a refinement of one of its plans."""
     return label if label in ("fixed", "heuristic") else label.split(" ", 1)[0]
 
 
@@ -289,7 +291,14 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                 fitted = run.plans["fixed"]
                 starts = {f"beam {i + 1}": retimed(b, fitted) for i, b in enumerate(beams)}
                 starts.update({k: run.plans[k] for k in baselines if run.plans[k].n_segments == beams[0].n_segments})
-                best = run.search(starts, scorer)
+                # the best schedules' own gradient fits run beside the search (on the pool's threads)
+                local = run.start_fits(
+                    pool, {f"fitted beam {i + 1}": b for i, b in enumerate(beams[: options.beam_fits])}
+                )
+                try:
+                    best = run.search(starts, scorer)
+                finally:
+                    run.collect(local)
                 run.fit_all(pool, {f"refined {label[7:]}": run.plans[label] for label in best[: options.refine]})
     except KeyboardInterrupt:
         stopped = "continuous" if run.plans else "search"

@@ -107,7 +107,7 @@ def test_optimized_reports_its_search_and_never_loses_to_it(mission):
     met = res["optimized"].metrics
     assert met["search"]["generations"] == SMALL.search_generations
     assert met["search"]["evaluations"] > 0
-    assert met["search"]["best_by"] in ("fixed", "heuristic", "search", "refined")
+    assert met["search"]["best_by"] in ("fixed", "heuristic", "fitted", "search", "refined")
     starts = {c["start"] for c in met["candidates"]}
     assert {"fixed", "heuristic"} <= starts and any(s.startswith("search ") for s in starts)
     best = min((not c["feasible"], c["objective"]) for c in met["candidates"])
