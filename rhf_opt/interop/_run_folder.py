@@ -181,10 +181,10 @@ def _integers(path, table, column: str, n: int) -> np.ndarray:
 def read_plan(path, mission=None) -> Plan:
     """A plan written by ``plan.json``; segments without a blend time take ``mission.transition``."""
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise MissionError(f"{path}: cannot read the plan ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
+    except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
         raise MissionError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(data, dict):
         raise MissionError(f"{path}: not a plan (expected a JSON object as written to plan.json)")

@@ -57,6 +57,7 @@ def test_a_cut_row_names_its_line(run_folder, tmp_path):
     "plan, message",
     [
         ("", "not valid JSON"),
+        (b'{"mission": "\xbe"}', "not valid JSON"),  # bytes that are not UTF-8
         ("{}", "malformed plan data"),
         (None, r"plan.waypoint_times: contains a non-finite value"),
     ],
@@ -67,7 +68,7 @@ def test_a_damaged_plan_is_named(run_folder, tmp_path, plan, message):
         data = json.loads((out / "plan.json").read_text())
         data["waypoint_times"][1] = float("nan")
         plan = json.dumps(data)
-    (out / "plan.json").write_text(plan)
+    (out / "plan.json").write_bytes(plan if isinstance(plan, bytes) else plan.encode())
     with pytest.raises(MissionError, match=message):
         read_run(out)
 
