@@ -36,6 +36,17 @@ def zhao():
     return ZHAO_R.copy(), list(ZHAO_EDGES)
 
 
+#: a 2D square on a route with two turns, balance terms only: the planning tests' mission
+TURNING = {
+    "name": "turning",
+    "formation": {"shape": "square", "size": 1.2, "leaders": 3},
+    "time": {"dt": 0.05, "horizon": 30.0},
+    "route": {"waypoints": [[0.0, 0.0], [8.0, 0.0], [8.0, 8.0], [0.0, 8.0]], "speed": 1.2},
+    "maneuver": {"transition": 1.5, "optimize_shape": False},
+    "reorganization": {"max": 2},
+    "objective": {"path_length_spread": 1.0, "path_length_std": 1.0},
+}
+
 SMALL_MISSION = {
     "name": "small",
     "description": "a short 2D pentagon mission for fast tests",

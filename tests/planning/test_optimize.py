@@ -4,7 +4,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, TURNING
 
 from rhf_opt import Formation, in_affine_image
 from rhf_opt.errors import MissionError
@@ -28,16 +28,6 @@ METRIC_KEYS = {
     "reached_all_waypoints",
     "objective",
     "wall_time_s",
-}
-
-TURNING = {
-    "name": "turning",
-    "formation": {"shape": "square", "size": 1.2, "leaders": 3},
-    "time": {"dt": 0.05, "horizon": 30.0},
-    "route": {"waypoints": [[0.0, 0.0], [8.0, 0.0], [8.0, 8.0], [0.0, 8.0]], "speed": 1.2},
-    "maneuver": {"transition": 1.5, "optimize_shape": False},
-    "reorganization": {"max": 2},
-    "objective": {"path_length_spread": 1.0, "path_length_std": 1.0},
 }
 
 

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TURNING
 
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.plan import as_arrays
@@ -24,15 +25,6 @@ from rhf_opt.planning._variables import initial_variables
 from rhf_opt.score import PlanScorer, stack, violations
 from rhf_opt.simulation import rollout
 
-TURNING = {
-    "name": "turning",
-    "formation": {"shape": "square", "size": 1.2, "leaders": 3},
-    "time": {"dt": 0.05, "horizon": 30.0},
-    "route": {"waypoints": [[0.0, 0.0], [8.0, 0.0], [8.0, 8.0], [0.0, 8.0]], "speed": 1.2},
-    "maneuver": {"transition": 1.5, "optimize_shape": False},
-    "reorganization": {"max": 2},
-    "objective": {"path_length_spread": 1.0, "path_length_std": 1.0},
-}
 SMALL = Options(search_generations=6, search_population=6)
 
 
