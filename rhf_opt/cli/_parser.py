@@ -68,6 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mission", help="a mission TOML file")
     p.add_argument("--plan", default=None, help="a plan.json to check against the mission")
     p.set_defaults(func=_planning.cmd_check)
+    p = sub.add_parser("scan", help="sample a mission's obstacles into a PLY point cloud, as a lidar would")
+    p.add_argument("mission", help="a mission TOML file with analytic obstacles")
+    p.add_argument("--out", required=True, help="the point cloud to write (*.ply)")
+    p.add_argument("--spacing", type=_positive, default=0.05, help="distance between surface points (m)")
+    p.add_argument("--noise", type=_amount, default=0.0, help="standard deviation of each point's noise (m)")
+    p.add_argument("--seed", type=_count(0), default=0, help="seed of the noise")
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    p.set_defaults(func=_planning.cmd_scan)
 
     def common(p):
         p.add_argument("mission", help="a mission TOML file (see problems/)")

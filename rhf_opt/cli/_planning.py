@@ -1,4 +1,4 @@
-"""The commands that plan and fly a mission: info, check, optimize, compare, simulate, montecarlo."""
+"""The commands that plan and fly a mission: info, check, scan, optimize, compare, simulate, montecarlo."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, interrupts
+from ..errors import MissionError
 from ..flight import RESPONSES, default_plan, montecarlo, simulate
 from ..geometry import SHAPES, named_shape, viable_leader_sets, viable_role_permutations
 from ..interop import (
@@ -21,6 +22,7 @@ from ..interop import (
     Output,
     atomic_write_text,
     clean_metrics,
+    map_files,
     plot_run,
     read_plan,
     read_trajectories,
@@ -28,7 +30,7 @@ from ..interop import (
     write_json,
     write_run,
 )
-from ..mission import Disturbance, load_mission
+from ..mission import Disturbance, crossing_legs, load_mission, scan_points, write_cloud
 from ..planning import METHODS, evaluate, optimize, solve
 from ..score import compare_table, report_violations
 
@@ -65,6 +67,13 @@ def cmd_info(args) -> int:
     return 0
 
 
+def _warn_crossings(mission) -> list[str]:
+    found = crossing_legs(mission)
+    for w in found:
+        print(f"rhf-opt: warning: {w}", file=sys.stderr)
+    return found
+
+
 def cmd_check(args) -> int:
     mission = load_mission(args.mission)
     info = {
@@ -75,18 +84,23 @@ def cmd_check(args) -> int:
         "leaders": mission.n_leaders,
         "waypoints": len(mission.waypoints),
         "steps": mission.steps,
-        "obstacles": int(
-            sum(
-                len(x)
-                for x in (
-                    mission.environment.spheres,
-                    mission.environment.cylinders,
-                    mission.environment.boxes,
-                    mission.environment.hoops,
-                )
-            )
-        ),
+        "obstacles": mission.environment.n_obstacles,
     }
+    if mission.maps:
+        env = mission.environment
+        info["maps"] = [
+            {"name": m.name, "kind": m.kind, "points": len(m.points), "extent": m.extent.round(3).tolist()}
+            for m in mission.maps
+        ]
+        info["grid"] = {
+            "shape": list(env.grid.shape),
+            "resolution_m": float(env.grid_step),
+            "origin": np.round(env.grid_origin, 3).tolist(),
+            "mb": round(env.grid.nbytes / 2**20, 2),
+        }
+    warnings = _warn_crossings(mission)
+    if warnings:
+        info["warnings"] = warnings
     if args.plan:
         plan = read_plan(args.plan, mission)
         info["plan"] = {
@@ -98,17 +112,32 @@ def cmd_check(args) -> int:
     return 0
 
 
+def cmd_scan(args) -> int:
+    mission = load_mission(args.mission)
+    out = Path(args.out)
+    if out.suffix.lower() != ".ply":
+        raise MissionError(f"--out {out}: the scan is written as a PLY point cloud; name it *.ply")
+    if out.exists() and not args.force:
+        raise MissionError(f"--out {out} exists; pass --force to overwrite it")
+    points = scan_points(mission, args.spacing, args.noise, args.seed)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_cloud(out, points)
+    print(json.dumps({"mission": mission.name, "file": str(out), "points": len(points), "bytes": out.stat().st_size}))
+    return 0
+
+
 def interrupted_exit() -> int:
     """The exit code of a command stopped by the signal received (130 for SIGINT, 143 for SIGTERM)."""
     return interrupts.EXIT_CODES.get(interrupts.received(), 130)
 
 
-def run_folder(args, command: str) -> Output:
-    """The hold on a run-writing command's ``--out``: every file of a run folder is checked (and
-    with ``--force`` the ones this run will not write, the figures of ``--no-figures`` and a stale
-    animation, are removed)."""
-    writes = RUN_FILES if not args.no_figures else tuple(f for f in RUN_FILES if f not in FIGURES)
-    return Output(args.out, (*RUN_FILES, ANIMATION), args.force, writes=writes, command=command)
+def run_folder(args, command: str, mission) -> Output:
+    """The hold on a run-writing command's ``--out``: every file of a run folder (the mission's
+    map files included) is checked (and with ``--force`` the ones this run will not write, the
+    figures of ``--no-figures`` and a stale animation, are removed)."""
+    files = (*RUN_FILES, *map_files(mission))
+    writes = files if not args.no_figures else tuple(f for f in files if f not in FIGURES)
+    return Output(args.out, (*files, ANIMATION), args.force, writes=writes, command=command)
 
 
 def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True) -> None:
@@ -128,7 +157,8 @@ def _summary(met: dict) -> str:
 
 def cmd_optimize(args) -> int:
     mission = load_mission(args.mission)
-    with run_folder(args, "rhf-opt optimize") as out:
+    _warn_crossings(mission)
+    with run_folder(args, "rhf-opt optimize", mission) as out:
         res = optimize(
             mission,
             args.method,
@@ -153,6 +183,7 @@ def cmd_optimize(args) -> int:
 
 def cmd_compare(args) -> int:
     mission = load_mission(args.mission)
+    _warn_crossings(mission)
     root = Path(args.out)
     with contextlib.ExitStack() as stack:
         # every folder is checked, and held, before the first optimization
@@ -160,7 +191,7 @@ def cmd_compare(args) -> int:
         subs = {}
         for m in METHODS:
             sub = argparse.Namespace(**{**vars(args), "out": root / m})
-            subs[m] = stack.enter_context(run_folder(sub, "rhf-opt compare"))
+            subs[m] = stack.enter_context(run_folder(sub, "rhf-opt compare", mission))
         solved = solve(
             mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet, budget=args.budget
         )
@@ -186,7 +217,7 @@ def cmd_simulate(args) -> int:
     mission = load_mission(args.mission)
     plan = read_plan(args.plan, mission)
     dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
-    with run_folder(args, "rhf-opt simulate") as out:
+    with run_folder(args, "rhf-opt simulate", mission) as out:
         traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
         _write_outputs(out, mission, plan, traj, met, not args.no_figures)
     keys = (

@@ -26,7 +26,7 @@ import numpy as np
 
 from .. import interrupts
 from ..errors import MissionError
-from ..mission import gusts, initial_offsets
+from ..mission import exact_distances, gusts, initial_offsets
 from ..score import distance, pair_distances
 from ._output import Output, atomic_write_text, write_json
 from ._run_folder import flight_samples, read_run
@@ -194,6 +194,11 @@ def _validate(run, out, sim, drone, worlds, wind, initial_error, altitude, seed,
         pair_distances(flown_p, metric=np.array([1.0, 1.0, 1.0 / mission.vehicle.downwash]))
         - 2 * mission.vehicle.radius
     )
+    # clearance of the flown path to every obstacle, maps measured to their points (a 2D mission's
+    # flight in its plane)
+    ok = flown_p[finite]
+    gaps = exact_distances(mission, ok[..., : mission.d]).min(axis=-1) - mission.vehicle.radius if ok.size else np.inf
+    clearance = float(np.min(gaps)) if np.isfinite(np.min(gaps)) else None
     result = {
         "simulator": sim,
         "simulator_version": str(res["version"]),
@@ -207,6 +212,8 @@ def _validate(run, out, sim, drone, worlds, wind, initial_error, altitude, seed,
         "vertical_bias_m": float(np.nanmean(flown_p[..., 2] - pos[None, ..., 2])),
         "formation_error_max_m": float(np.nanmax(_affine_residual(pos, flown_p))),
         "min_separation_m": float(np.nanmin(sep)) if n > 1 else None,
+        "min_clearance_m": clearance,
+        "safety_margin_m": mission.vehicle.safety_margin,
         "crashed": bool(crashed_worlds.any()),
         "crashed_worlds": int(crashed_worlds.sum()),
         "wall_time_s": time.perf_counter() - t0,

@@ -49,6 +49,11 @@ def _obstacles(ax, mission):
         side = np.array([-normal[1], normal[0]])
         for sgn in (-1, 1):
             ax.add_patch(plt.Circle(h[:2] + sgn * h[d + 1] * side, h[d + 2], color="tab:red"))
+    for m in mission.maps:  # at most 20000 points each, evenly subsampled (seeded: the same figure)
+        pts = m.points
+        if len(pts) > 20_000:
+            pts = pts[np.random.default_rng(0).choice(len(pts), 20_000, replace=False)]
+        ax.scatter(pts[:, 0], pts[:, 1], s=1, color="0.35", alpha=0.5, linewidths=0, label=None, rasterized=True)
     w = mission.waypoints
     ax.plot(w[:, 0], w[:, 1], "k*", ms=10, label="waypoints")
 

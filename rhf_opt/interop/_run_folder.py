@@ -51,6 +51,16 @@ def write_run(out: Path, mission, plan: Plan, trajectory, metrics: dict, extra: 
     src = Path(mission.source)
     if src.is_file() and src.resolve() != (out / "mission.toml").resolve():
         atomic_write_bytes(out / "mission.toml", src.read_bytes())
+        for name in map_files(mission):  # beside the copy, where its mission.toml looks for them
+            if (src.parent / name).resolve() != (out / name).resolve():
+                (out / name).parent.mkdir(parents=True, exist_ok=True)
+                atomic_write_bytes(out / name, (src.parent / name).read_bytes())
+
+
+def map_files(mission) -> tuple[str, ...]:
+    """The map files a run folder copies with its mission.toml: those given relative to the
+    mission file (an absolute path is found from anywhere)."""
+    return tuple(m.file for m in mission.maps if not Path(m.file).is_absolute())
 
 
 def write_trajectories(path, traj) -> None:

@@ -8,6 +8,7 @@ and the value.
 from ._disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND, Disturbance, gusts, initial_offsets
 from ._environment import Environment, obstacle_distances, random_forest, signed_distance
 from ._load import load_mission, mission_from_dict
+from ._map import ObstacleMap, exact_distances
 from ._mission import (
     DEFAULT_WEIGHTS,
     FAILURE_KINDS,
@@ -20,6 +21,8 @@ from ._mission import (
     cruise_durations,
 )
 from ._random import random_mission, to_toml
+from ._route_checks import crossing_legs
+from ._scan import scan_points, write_cloud
 from ._scene import AgentParams, Config, Scene, config, scene
 from ._shape_checks import blend_issue, keyframe_issue
 from ._tables import TableReader
@@ -39,13 +42,16 @@ __all__ = [
     "Gains",
     "Keyframe",
     "Mission",
+    "ObstacleMap",
     "Scene",
     "TableReader",
     "blend_issue",
     "Vehicle",
     "config",
     "cruise_durations",
+    "crossing_legs",
     "gusts",
+    "exact_distances",
     "initial_offsets",
     "keyframe_issue",
     "load_mission",
@@ -53,7 +59,9 @@ __all__ = [
     "obstacle_distances",
     "random_forest",
     "random_mission",
+    "scan_points",
     "scene",
     "signed_distance",
     "to_toml",
+    "write_cloud",
 ]

@@ -10,6 +10,10 @@ Every obstacle kind is a fixed-size array, so an Environment is a pytree that ``
   passes through the ring; in 2D a hoop is two posts, discs of the tube radius (a mission's
   ``gate`` is a wall with an opening, built from boxes).
 * bounds: floor and ceiling on the last coordinate in 3D (``-inf``/``inf`` when absent).
+* grid (G_1, ..., G_d), grid_origin (d,), grid_step (): the distance grid of the mission's maps
+  (:mod:`rhf_opt.mission._grid`), read trilinearly; no nodes when the mission has no map.
+  :func:`signed_distance` includes it; :func:`obstacle_distances` lists the analytic obstacles
+  only (the hard check measures a map exactly, to its points).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import MissionError
+from ._grid import empty_grid, grid_distance
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,6 +35,9 @@ class Environment:
     boxes: np.ndarray
     hoops: np.ndarray
     bounds: np.ndarray  # (2,): floor, ceiling
+    grid: np.ndarray  # (G_1, ..., G_d) or no nodes
+    grid_origin: np.ndarray  # (d,)
+    grid_step: np.ndarray  # ()
 
     @classmethod
     def empty(cls, d: int) -> Environment:
@@ -39,6 +47,7 @@ class Environment:
             np.zeros((0, 2 * d + 1)),
             np.zeros((0, d + 3)),
             np.array([-np.inf, np.inf]),
+            *empty_grid(d),
         )
 
     @property
@@ -47,7 +56,9 @@ class Environment:
 
 
 jax.tree_util.register_dataclass(
-    Environment, data_fields=["spheres", "cylinders", "boxes", "hoops", "bounds"], meta_fields=[]
+    Environment,
+    data_fields=["spheres", "cylinders", "boxes", "hoops", "bounds", "grid", "grid_origin", "grid_step"],
+    meta_fields=[],
 )
 
 
@@ -126,6 +137,8 @@ def signed_distance(env: Environment, p):
     )
     if p.shape[-1] == 3:
         dist = jnp.minimum(dist, jnp.minimum(p[..., 2] - env.bounds[0], env.bounds[1] - p[..., 2]))
+    if env.grid.size:  # static: a mission without maps compiles without the lookup
+        dist = jnp.minimum(dist, grid_distance(env.grid, env.grid_origin, env.grid_step, p))
     return dist
 
 

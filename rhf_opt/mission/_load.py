@@ -14,7 +14,7 @@ from scipy.spatial.distance import pdist
 
 from ..errors import FormationError, MissionError
 from ..geometry import affine_rank, named_shape, rotation
-from ._environment import signed_distance
+from ._environment import obstacle_distances
 from ._mission import (
     DEFAULT_WEIGHTS,
     FAILURE_KINDS,
@@ -334,18 +334,29 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     reorganization = _reorganization(rd, nominal, n_l, horizon)
     weights = _weights(rd)
     failure = _failure(rd, n, horizon)
-    env, names, gates = read_obstacles(rd, d, waypoints)
     keyframes, shape_free = maneuver["keyframes"], maneuver["optimize_shape"]
-    smallest = (
-        maneuver["scale"][0]
-        if shape_free
-        else min((float(np.linalg.svd(k.matrix, compute_uv=False).min()) for k in keyframes), default=1.0)
-    )
+    singular = [np.linalg.svd(k.matrix, compute_uv=False) for k in keyframes]
+    smallest = maneuver["scale"][0] if shape_free else min((float(s.min()) for s in singular), default=1.0)
+    largest = maneuver["scale"][1] if shape_free else max((float(s.max()) for s in singular), default=1.0)
+    # how far from the route a drone can be: the widest slot at the largest scale, a body, the margin
+    reach = float(np.linalg.norm(nominal, axis=1).max()) * largest + vehicle.radius + vehicle.safety_margin
+    # the maps' distance grid covers the route's box grown by the reach and 1 m (the spline's
+    # overshoot at turns), and saturates 1 m beyond the reach of the clearance term
+    env, names, gates, maps = read_obstacles(rd, d, waypoints, pad=reach + 1.0, cap=1.0 + reach)
     key = "formation.size" if rd.data["formation"].get("shape") is not None else "formation.nominal"
     if maneuver["maneuver"] == "heading":
         check_turns(rd, key, nominal, smallest, vehicle.max_speed, horizon, waypoints)
     check_height(rd, key, nominal, smallest, vehicle.radius, vehicle.safety_margin, env.bounds)
-    inside = np.asarray(signed_distance(env, waypoints)) < vehicle.radius
+    for m in maps:  # exactly, to the map's points
+        near = m.distance(waypoints)
+        if np.any(near < vehicle.radius):
+            k = int(np.argmax(near < vehicle.radius))
+            raise rd.fail(
+                "route.waypoints",
+                f"waypoint {k} at {waypoints[k].tolist()} is {max(near[k], 0.0):.3f} m from {m.name}, "
+                f"inside occupied space (a body needs {vehicle.radius} m)",
+            )
+    inside = np.asarray(obstacle_distances(env, waypoints)).min(axis=-1) < vehicle.radius
     if np.any(inside):
         k = int(np.argmax(inside))
         raise rd.fail(
@@ -371,6 +382,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         obstacle_names=names,
         gates=gates,
         source=source,
+        maps=maps,
         **maneuver,
         **reorganization,
     )

@@ -115,9 +115,11 @@ class Mission:
     optimize_shape: bool = True  # may the optimizer change the shape keyframes?
     failure: Failure | None = None  # the mission's scripted failure
     scale: tuple[float, float] = (0.5, 1.5)  # bounds on the singular values of optimized keyframes
-    obstacle_names: tuple[str, ...] = ()  # one per obstacle, in Environment order (spheres, cylinders, boxes, hoops)
+    # one per obstacle, in Environment order (spheres, cylinders, boxes, hoops), then one per map
+    obstacle_names: tuple[str, ...] = ()
     gates: tuple[tuple[float, ...], ...] = ()  # centres of the gates and hoops (shape keyframes may sit there)
     source: str = "<dict>"
+    maps: tuple = ()  # ObstacleMap per ``type = "map"`` obstacle (their grid is in environment)
 
     @property
     def n(self) -> int:

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 
 from ..errors import MissionError
 from ._environment import Environment, random_forest
+from ._grid import check_size, distance_grid
+from ._map import ObstacleMap, obstacle_map, place, read_points
 from ._mission import MAX_COORDINATE
 from ._tables import TableReader
 
@@ -44,6 +47,8 @@ class _Collected:
         self.rows = {kind: [] for kind in ("spheres", "cylinders", "boxes", "hoops")}
         self.names = {kind: [] for kind in self.rows}
         self.gates: list[tuple[float, ...]] = []
+        self.maps: list[ObstacleMap] = []
+        self.map_keys: list[str] = []  # each map's resolution key, for errors
 
     def add(self, kind: str, rows: list, label: str) -> None:
         self.rows[kind].extend(rows)
@@ -92,9 +97,44 @@ def _hoop(o: TableReader, d: int, out: _Collected, label: str) -> None:
     out.gates.append(tuple(float(x) for x in c))
 
 
+def _map(o: TableReader, d: int, out: _Collected, label: str) -> None:
+    file = o.get("file")
+    if not isinstance(file, str) or not file:
+        raise o.fail("file", "expected the map file's path (relative to the mission file)")
+    base = Path(o.source).parent if Path(o.source).is_file() else Path.cwd()
+    if not Path(file).is_absolute() and ".." in Path(file).parts:
+        raise o.fail(
+            "file",
+            f"= {file!r}: keep map files beside or below the mission file (run folders copy them with it), "
+            "or give an absolute path",
+        )
+    resolution = o.number("resolution", 0.1, positive=True)
+    if not 0.005 <= resolution <= 10:
+        raise o.fail("resolution", f"= {resolution} m is not a voxel size (expected 0.005 to 10)")
+    inflate = o.number("inflate", 0.0, nonneg=True)
+    offset = o.array("offset", f"{d} numbers", default=[0.0] * d, ndim=1)
+    if offset.shape != (d,):
+        raise o.fail("offset", f"expected {d} numbers")
+    z_range = o.array("z_range", "[z_min, z_max]", ndim=1)
+    if z_range is not None and (z_range.shape != (2,) or z_range[1] <= z_range[0]):
+        raise o.fail("z_range", "expected [z_min, z_max] with z_max > z_min")
+    covers = o.array("extent", f"[[{d} numbers], [{d} numbers]]")
+    if covers is not None and (covers.shape != (2, d) or np.any(covers[1] <= covers[0])):
+        raise o.fail("extent", f"expected [[lowest corner], [highest corner]] of {d} numbers each, highest > lowest")
+    where = f"{o.source}: {o.key('file')}"
+    points, kind, slack = read_points(base / file, where, resolution)
+    points = place(points, d, offset, o.angle("yaw_deg", 0.0), z_range, where)
+    if np.abs(points).max() > MAX_COORDINATE:
+        raise o.fail("file", f"= {file!r}: a point reaches beyond {MAX_COORDINATE:g} m (wrong units?)")
+    out.map_keys.append(f"{o.source}: {o.key('resolution')}")
+    name = f"{label[:-1]} {Path(file).name})"
+    out.maps.append(obstacle_map(name, file, kind, points, slack, resolution, inflate, covers))
+
+
 #: ``[[obstacles]] type = ...``: the reader of each kind.
-KINDS = {"sphere": _sphere, "cylinder": _cylinder, "box": _box, "gate": _gate, "hoop": _hoop}
+KINDS = {"sphere": _sphere, "cylinder": _cylinder, "box": _box, "gate": _gate, "hoop": _hoop, "map": _map}
 _KEYS = {"type", "center", "radius", "z_min", "z_max", "size", "yaw_deg", "thickness", "width", "wall", "height"}
+_KEYS |= {"file", "resolution", "inflate", "offset", "z_range", "extent"}
 
 
 def _forest(fo: TableReader, waypoints: np.ndarray, out: _Collected) -> None:
@@ -147,11 +187,36 @@ def _bounds(rd: TableReader) -> np.ndarray:
     return np.array([floor, ceiling])
 
 
+def _coverage(rd: TableReader, maps: list[ObstacleMap], waypoints: np.ndarray, pad: float) -> None:
+    """Every waypoint lies within the maps' extent grown by the formation's reach (``pad``): a
+    route beyond what was scanned would be planned against nothing."""
+    lo = np.min([m.extent[0] for m in maps], axis=0) - pad
+    hi = np.max([m.extent[1] for m in maps], axis=0) + pad
+    outside = np.any((waypoints < lo) | (waypoints > hi), axis=1)
+    if outside.any():
+        k = int(np.argmax(outside))
+        raise rd.fail(
+            "route.waypoints",
+            f"waypoint {k} at {waypoints[k].tolist()} lies outside the maps' extent {np.round(lo + pad, 3).tolist()} "
+            f"to {np.round(hi - pad, 3).tolist()} (grown by the formation's reach, {pad:.2f} m): "
+            "the scan does not cover the route (give the region it covers as extent, if it does)",
+        )
+
+
+def _grid(keys: list[str], maps: list[ObstacleMap], waypoints: np.ndarray, pad: float, cap: float):
+    """The maps' distance grid over the route's box grown by ``pad``."""
+    lo, hi = waypoints.min(axis=0) - pad, waypoints.max(axis=0) + pad
+    finest = min(range(len(maps)), key=lambda i: maps[i].resolution)
+    check_size(lo, hi, maps[finest].resolution, keys[finest])
+    return distance_grid(maps, lo, hi, cap)
+
+
 def read_obstacles(
-    rd: TableReader, d: int, waypoints: np.ndarray
-) -> tuple[Environment, tuple[str, ...], tuple[tuple[float, ...], ...]]:
-    """The environment, one name per obstacle in Environment order (for violation reports), and
-    the centres of the gates and hoops."""
+    rd: TableReader, d: int, waypoints: np.ndarray, pad: float, cap: float
+) -> tuple[Environment, tuple[str, ...], tuple[tuple[float, ...], ...], tuple[ObstacleMap, ...]]:
+    """The environment, one name per obstacle in Environment order then one per map (for violation
+    reports), the centres of the gates and hoops, and the maps. The maps' distance grid spans the
+    route's box grown by ``pad`` (m, the formation's reach) and saturates at ``cap`` (m)."""
     out = _Collected()
     for i, o in enumerate(rd.tables("obstacles", "[[obstacles]]")):
         kind = o.get("type")
@@ -164,5 +229,9 @@ def read_obstacles(
     widths = {"spheres": d + 1, "cylinders": 5, "boxes": 2 * d + 1, "hoops": d + 3}
     arrays = {k: np.asarray(out.rows[k], dtype=np.float64).reshape(-1, w) for k, w in widths.items()}
     env = dataclasses.replace(Environment.empty(d), **arrays, bounds=_bounds(rd))
-    names = tuple(name for kind in widths for name in out.names[kind])
-    return env, names, tuple(out.gates)
+    if out.maps:
+        _coverage(rd, out.maps, waypoints, pad)
+        grid, origin, step = _grid(out.map_keys, out.maps, waypoints, pad, cap)
+        env = dataclasses.replace(env, grid=grid, grid_origin=origin, grid_step=np.asarray(step))
+    names = tuple(name for kind in widths for name in out.names[kind]) + tuple(m.name for m in out.maps)
+    return env, names, tuple(out.gates), tuple(out.maps)

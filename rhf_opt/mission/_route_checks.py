@@ -63,3 +63,53 @@ def check_height(rd: TableReader, key: str, nominal, smallest_scale: float, radi
             f"the formation needs {height:.3g} m between floor and ceiling (its slots, bodies and safety "
             f"margins at its smallest), more than the {room:.3g} m of bounds.floor to bounds.ceiling",
         )
+
+
+def straddle_width(nominal: np.ndarray, scale: float) -> float:
+    """The widest obstacle (m, its half-width) the formation can let pass between its slots: the
+    largest empty circle among the slots' horizontal positions (a Delaunay circumcircle whose centre
+    lies inside their hull), at ``scale``."""
+    from scipy.spatial import Delaunay, QhullError
+
+    xy = np.unique(np.round(nominal[:, :2], 9), axis=0)
+    try:
+        tri = Delaunay(xy)
+    except (QhullError, ValueError):  # fewer than three slots apart, or all in a line
+        return 0.0
+    best = 0.0
+    for simplex in tri.simplices:
+        a, b, c = xy[simplex]
+        m = np.array([b - a, c - a])
+        det = 2 * (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0])
+        if abs(det) < 1e-12:
+            continue
+        rhs = np.array([m[0] @ m[0], m[1] @ m[1]])
+        centre = a + np.array([m[1, 1] * rhs[0] - m[0, 1] * rhs[1], m[0, 0] * rhs[1] - m[1, 0] * rhs[0]]) / det
+        if tri.find_simplex(centre) >= 0:
+            best = max(best, float(np.linalg.norm(centre - a)))
+    return best * scale
+
+
+def crossing_legs(mission) -> list[str]:
+    """Warnings, one per route leg whose centre line runs through an analytic obstacle deeper than
+    the formation can straddle (:func:`straddle_width` at its largest scale, less a body and the
+    margin): the formation must leave the leg to pass it, and an optimizer starting on the leg
+    begins inside the obstacle."""
+    from ._environment import obstacle_distances
+
+    env, v = mission.environment, mission.vehicle
+    if env.n_obstacles == 0:
+        return []
+    scale = mission.scale[1] if mission.optimize_shape else 1.0
+    room = straddle_width(mission.nominal, scale) - v.radius - v.safety_margin
+    out = []
+    for k, (a, b) in enumerate(zip(mission.waypoints[:-1], mission.waypoints[1:])):
+        line = np.linspace(a, b, max(2, int(np.linalg.norm(b - a) / 0.02) + 1))
+        depth = -np.asarray(obstacle_distances(env, line))[:, : env.n_obstacles].min(axis=0)
+        for o in np.flatnonzero(depth > max(room, 0.0)):
+            out.append(
+                f"route leg {k} (waypoint {k} to {k + 1}) runs {depth[o]:.2f} m deep through "
+                f"{mission.obstacle_names[o]}, more than the formation can straddle ({max(room, 0.0):.2f} m): "
+                "move the leg around it"
+            )
+    return out

@@ -58,7 +58,7 @@ def fit_problem(
 ) -> FitProblem:
     """The fit of ``plan`` on ``mission`` (multipliers 0, penalties at ``options.initial_penalty``)."""
     env = mission.environment
-    obstacles = env.n_obstacles > 0 or mission.d == 3  # 3D: the floor and ceiling
+    obstacles = env.n_obstacles > 0 or env.grid.size > 0 or mission.d == 3  # 3D: the floor and ceiling
     constrained = tuple(c for c in AL_CONSTRAINTS if c != "late" and (c != "clearance" or obstacles))
     anchors = None if mission.keyframes else tuple(keyframe_anchors(mission).tolist())
     f = lambda x: jnp.asarray(x, jnp.result_type(float))  # noqa: E731

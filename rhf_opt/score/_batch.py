@@ -57,7 +57,11 @@ def _summary_sums(ctx: Context, s) -> dict:
     """One sample's contributions to the summary numbers of :func:`evaluate_batch` (one item)."""
     env = s.const["environment"]
     # no obstacles (known from the shapes): skip a reduction XLA would constant-fold at length
-    empty = all(x.shape[0] == 0 for x in (env.spheres, env.cylinders, env.boxes, env.hoops)) and ctx.cfg.d == 2
+    empty = (
+        all(x.shape[0] == 0 for x in (env.spheres, env.cylinders, env.boxes, env.hoops))
+        and env.grid.size == 0
+        and ctx.cfg.d == 2
+    )
     last = s.j == ctx.cfg.steps
     return {
         "path_m": jnp.where(last, 0.0, distance(s.dp)),

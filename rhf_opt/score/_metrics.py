@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mission import Mission, signed_distance
+from ..mission import Mission, exact_distances
 from ..plan import Plan, segment_formations
 from ..simulation import Trajectory
 from ._measures import det_omega_ff, distance, pair_distances, step_lengths, waypoints_reached
@@ -45,7 +45,7 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     upto = max(1, int(round(mission_time / mission.dt)))
     lengths = steps[:upto].sum(axis=0)
     speeds = lengths / max(mission_time, 1e-9)
-    gaps = np.asarray(signed_distance(mission.environment, pos)) - mission.vehicle.radius
+    gaps = exact_distances(mission, pos).min(axis=-1) - mission.vehicle.radius
     pair = pair_distances(pos, metric=mission.separation_metric)
     reached = waypoints_reached(centre, mission.waypoints, mission.waypoint_tolerance)
     dets = [det_omega_ff(f) for f in segment_formations(mission, plan)]

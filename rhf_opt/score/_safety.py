@@ -4,7 +4,8 @@ A plan (or a flight) is feasible when, at every sample of its trajectory,
 
 * separation: every two bodies keep ``vehicle.safety_margin`` between them (centres at least
   2 radius + margin apart);
-* clearance: every body keeps the margin from every obstacle; floor/ceiling: from the bounds;
+* clearance: every body keeps the margin from every obstacle (a map: from its points, not its
+  distance grid); floor/ceiling: from the bounds;
 * speed and acceleration: within the vehicle's limits (1% tolerance for the time grid);
 * waypoint: the formation centre passes within ``route.tolerance`` of each waypoint, in order;
 * horizon: the plan reaches the last waypoint within ``time.horizon``.
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mission import Mission, obstacle_distances
+from ..mission import Mission, exact_distances
 from ._measures import distance, pair_distances, pairs, waypoints_reached
 
 #: Relative tolerance on the speed and acceleration limits (finite differences on the grid).
@@ -56,7 +57,7 @@ def _separation(mission: Mission, t, pos) -> list[dict]:
 
 def _clearance(mission: Mission, t, pos) -> list[dict]:
     r, margin = mission.vehicle.radius, mission.vehicle.safety_margin
-    gap = np.asarray(obstacle_distances(mission.environment, pos)) - r  # (T, n, O + 2)
+    gap = exact_distances(mission, pos) - r  # (T, n, O + M + 2)
     names = list(mission.obstacle_names) + ["floor", "ceiling"]
     out = []
     for i, o in zip(*np.nonzero(gap.min(axis=0) < margin - 1e-9)):

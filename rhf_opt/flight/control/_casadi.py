@@ -4,7 +4,8 @@ Model (per drone, yaw held at zero): state ``x = [p (3), v (3)]``, input ``u = [
 (mass-normalized collective thrust, roll, pitch), acceleration
 ``a = [T cos(phi) sin(theta), -T sin(phi), T cos(phi) cos(theta) - g]``; thrust and tilt are
 bounded, speed by ``|v|^2 <= v_max^2``. Constraints: clearance to the nearest ``K_OBSTACLES``
-vertical cylinders and separation from the other drones' predicted positions (parameters).
+vertical cylinders, the tangent half-plane of every other obstacle (maps included) at the previous
+prediction (``clearance``), and separation from the other drones' predicted positions (parameters).
 The NLP is built once (multiple shooting, SX) and solved each step warm-started from the shifted
 previous solution, either converged (``ipopt``, or ``fatrop`` where available) or as a
 real-time iteration (``rti``: one SQP step of ``sqpmethod`` with the ``qrqp`` QP solver: the cost
@@ -45,6 +46,7 @@ class QuadrotorMPC:
         radius: float = 0.12,
         margin: float = 0.1,
         metric=None,
+        clearance=None,
         tilt_max: float = 0.6,
         q_pos: float = 100.0,
         q_vel: float = 10.0,
@@ -56,6 +58,7 @@ class QuadrotorMPC:
         self.name = "casadi" if mode == "converged" else "casadi_rti"
         self.cylinders = np.zeros((0, 5)) if cylinders is None else np.asarray(cylinders)
         self.radius = radius
+        self.clearance = clearance  # (distance - required gap, gradient) at points (m, d), or None
         N = horizon
         # separation in the mission's metric (the vertical over the downwash; 1 in 2D)
         scale = ca.DM(np.asarray(metric, dtype=float) if metric is not None and d == 3 else np.ones(3))
@@ -64,6 +67,7 @@ class QuadrotorMPC:
         x0, ref = ca.SX.sym("x0", 6), ca.SX.sym("ref", 6, N + 1)
         others = ca.SX.sym("others", 3 * max(n - 1, 1), N + 1)
         obst = ca.SX.sym("obst", 3, K_OBSTACLES)
+        plane = ca.SX.sym("plane", 4, N)  # per step: normal (3), offset of g . p >= c
         t_max = min(2.0 * G, np.hypot(G, max_accel) * 1.2)
         hover = ca.DM([G, 0.0, 0.0])
         cost, g, lbg, ubg = 0, [X[:, 0] - x0], [0.0] * 6, [0.0] * 6
@@ -90,8 +94,12 @@ class QuadrotorMPC:
                 g.append(ca.sumsqr(pk[:2] - obst[:2, j]) - (obst[2, j] + radius + margin) ** 2)
                 lbg.append(0.0)
                 ubg.append(ca.inf)
+            if clearance is not None:
+                g.append(ca.dot(plane[:3, k], pk) + S[k] - plane[3, k])
+                lbg.append(0.0)
+                ubg.append(ca.inf)
         w = ca.vertcat(ca.vec(X), ca.vec(U), S)
-        params = ca.vertcat(x0, ca.vec(ref), ca.vec(others), ca.vec(obst))
+        params = ca.vertcat(x0, ca.vec(ref), ca.vec(others), ca.vec(obst), ca.vec(plane))
         nlp = {"x": w, "f": cost, "g": ca.vertcat(*g), "p": params}
         if mode == "rti":
             # the separation rows' curvature makes the exact Lagrangian Hessian indefinite away
@@ -171,13 +179,14 @@ class QuadrotorMPC:
                 preds.append(self.guess[i][: 6 * (N + 1)].reshape(N + 1, 6)[:, :3])
             else:
                 preds.append(p3[i] + (pr3[:, i] - pr3[:1, i]))
+        planes = self._planes(np.stack(preds))  # (n, N, 4)
         for i in range(n):
             x0 = np.concatenate([p3[i], v3[i]])
             ref = np.concatenate([pr3[:, i], vr3[:, i]], -1)
             oth = np.concatenate([preds[j] for j in range(n) if j != i], -1) if n > 1 else np.zeros((N + 1, 3))
             obst = self._nearest(p3[i])  # (3, K)
             # casadi's vec() is column-major: per time step (per obstacle) the entries in a row
-            par = np.concatenate([x0, ref.reshape(-1), oth.reshape(-1), obst.T.reshape(-1)])
+            par = np.concatenate([x0, ref.reshape(-1), oth.reshape(-1), obst.T.reshape(-1), planes[i].reshape(-1)])
             guess = self._initial_guess(i, x0, ref)
             kw = dict(x0=guess, p=par, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
             if self.lam[i] is not None:
@@ -225,6 +234,20 @@ class QuadrotorMPC:
             self.guess[i], self.lam[i] = None, None
             return u
         return np.array([G, 0.0, 0.0])
+
+    def _planes(self, preds):
+        """The half-planes g . p >= g . p_bar - gap(p_bar) at the drones' predicted positions
+        p_bar (n, N+1, 3) of steps 1..N, as (n, N, 4); rows that cannot bind (0 >= -1) without
+        obstacles. One call of the distance field for all drones."""
+        out = np.tile([0.0, 0.0, 0.0, -1.0], (self.n, self.N, 1))
+        if self.clearance is None:
+            return out
+        at = preds[:, 1:, : self.d]
+        gap, grad = self.clearance(at.reshape(-1, self.d))
+        grad = grad.reshape(at.shape)
+        out[..., : self.d] = grad
+        out[..., 3] = np.einsum("nkd,nkd->nk", grad, at) - gap.reshape(at.shape[:2])
+        return out
 
     def _nearest(self, p):
         far = np.tile([[1e6], [1e6], [0.0]], (1, K_OBSTACLES))

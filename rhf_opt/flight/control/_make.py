@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
+import jax
+import numpy as np
+
 from ...errors import MissionError
-from ...mission import Mission
+from ...mission import Mission, signed_distance
 from ._osqp import LinearMPC
 from ._pd import PDTracker
 from ._protocol import Controller
@@ -18,6 +23,25 @@ def floor_altitude(mission: Mission) -> float:
     return float(mission.environment.bounds[0]) + mission.vehicle.radius + mission.vehicle.safety_margin
 
 
+def clearance_field(mission: Mission):
+    """The MPCs' view of the obstacles (analytic and maps; the floor has its own rows): a function
+    of points (m, d) returning their distance less the body radius and margin (m,) and its
+    gradient (m, d); None when the mission has no obstacle."""
+    env, v = mission.environment, mission.vehicle
+    if env.n_obstacles == 0 and env.grid.size == 0:
+        return None
+    free = dataclasses.replace(env, bounds=np.array([-np.inf, np.inf]))
+    need = v.radius + v.safety_margin
+    # one point's distance and gradient, over the points: a compiled call per control step
+    field = jax.jit(jax.vmap(jax.value_and_grad(lambda q: signed_distance(free, q))))
+
+    def clearance(points):
+        dist, grad = field(np.asarray(points, dtype=np.float64))
+        return np.asarray(dist) - need, np.asarray(grad)
+
+    return clearance
+
+
 def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controller:
     """The controller ``name`` (one of :data:`CONTROLLERS`) for ``mission``'s drones, with an MPC
     horizon of ``horizon`` steps."""
@@ -25,7 +49,9 @@ def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controlle
     if name == "pd":
         return PDTracker(g.kp_leader, g.kv_leader, v.max_accel)
     # both MPCs keep the margin the planner and the hard check keep, in the separation's metric
-    common = dict(separation=2 * v.radius + v.safety_margin, metric=mission.separation_metric)
+    common = dict(
+        separation=2 * v.radius + v.safety_margin, metric=mission.separation_metric, clearance=clearance_field(mission)
+    )
     limits = (mission.n, mission.d, dt, horizon, v.max_speed, v.max_accel)
     if name == "osqp":
         return LinearMPC(*limits, floor=floor_altitude(mission), **common)

@@ -47,6 +47,7 @@ class LinearMPC:
         slack_cost: tuple[float, float] = (1e3, 1e4),
         floor: float | None = None,
         metric=None,
+        clearance=None,
     ):
         self.n, self.d, self.dt, self.N = n, d, dt, horizon
         self.separation = separation
@@ -69,7 +70,12 @@ class LinearMPC:
         # how far two drones can close in on each other over those steps (per-axis speed boxes)
         self.reach = 2 * np.sqrt(d) * (max_speed * dt + 0.5 * max_accel * dt**2) * self.n_sep
         n_floor = horizon * n if self.floor is not None else 0
-        n_slack = self.n_sep * len(self.pairs) + n_floor
+        # obstacles: (distance - required gap, its gradient) at points (m, d), or None
+        self.clearance = clearance
+        n_obs = self.n_sep * n if clearance is not None else 0
+        # how far one drone can move towards an obstacle over the separation steps
+        self.reach_one = self.reach / 2
+        n_slack = self.n_sep * len(self.pairs) + n_floor + n_obs
         self.n_z = (horizon + 1) * nx + horizon * nu + n_slack
         p_mat = sp.block_diag(
             [sp.kron(sp.eye(horizon + 1), qx), r_acc * sp.eye(horizon * nu), slack_cost[1] * sp.eye(n_slack)],
@@ -127,6 +133,23 @@ class LinearMPC:
             rows.append(a_floor)
             lows.append(np.full(n_floor, self.floor))
             highs.append(np.full(n_floor, np.inf))
+        if n_obs:
+            # g . p_ik + s >= gap - dist(p_bar) + g . p_bar: drone i at step k = 1..n_sep kept on
+            # the free side of the obstacle's tangent plane at its predicted position p_bar
+            obs_r = [(k - 1) * n + i for k in range(1, self.n_sep + 1) for i in range(n) for _ in range(d)]
+            obs_c = [k * nx + i * 2 * d + c for k in range(1, self.n_sep + 1) for i in range(n) for c in range(d)]
+            a_obs = sp.hstack(
+                [
+                    sp.csc_matrix(
+                        (np.ones(len(obs_r)), (obs_r, obs_c)), shape=(n_obs, (horizon + 1) * nx + horizon * nu)
+                    ),
+                    sp.eye(n_obs, n_slack, k=n_slack - n_obs),
+                ]
+            )
+            self._obs_row0 = sum(r.shape[0] for r in rows)
+            rows.append(a_obs)
+            lows.append(np.full(n_obs, -np.inf))
+            highs.append(np.full(n_obs, np.inf))
         if n_slack:
             rows.append(sp.hstack([sp.csc_matrix((n_slack, (horizon + 1) * nx + horizon * nu)), sp.eye(n_slack)]))
             lows.append(np.zeros(n_slack))  # s >= 0
@@ -136,6 +159,8 @@ class LinearMPC:
         self.n_eq, self.n_box = a_eq.shape[0], a_box.shape[0]
         if self.pairs:
             self._sep_idx = self._locate(a_mat, self.n_eq + self.n_box, entries_r, entries_c)
+        if n_obs:
+            self._obs_idx = self._locate(a_mat, self._obs_row0, obs_r, obs_c)
         self.solver = osqp.OSQP()
         self.solver.setup(
             p_mat,
@@ -162,6 +187,21 @@ class LinearMPC:
             idx.append(start + int(hit[0]))
         return np.asarray(idx)
 
+    def _obstacle_rows(self, p, pred) -> dict:
+        """The obstacle rows' update: bounds (unbounded where a drone cannot reach an obstacle's
+        margin within the separation steps) and, when any is near, their coefficients."""
+        n, k = self.n, self.n_sep
+        now, _ = self.clearance(p)
+        near = np.tile(now < self.reach_one, k)
+        rows = slice(self._obs_row0, self._obs_row0 + k * n)
+        if not near.any():
+            self.l[rows] = -np.inf
+            return {}
+        at = pred[1 : k + 1].reshape(-1, self.d)
+        gap, grad = self.clearance(at)
+        self.l[rows] = np.where(near, np.einsum("md,md->m", grad, at) - gap, -np.inf)
+        return dict(Ax=grad.reshape(-1), Ax_idx=self._obs_idx)
+
     def _states(self, p, v):
         return np.concatenate([p, v], axis=-1).reshape(-1)
 
@@ -174,11 +214,12 @@ class LinearMPC:
         self.l[:nx] = -x0
         self.u[:nx] = -x0
         update = dict(q=q, l=self.l, u=self.u)
+        if self.prev is not None:
+            pred = self.prev[: (N + 1) * nx].reshape(N + 1, n, 2 * d)[:, :, :d]
+        else:  # the measured positions, carried along the planned motion
+            pred = p[None] + (p_ref - p_ref[:1])
+        coefficients = []
         if self.pairs:
-            if self.prev is not None:
-                pred = self.prev[: (N + 1) * nx].reshape(N + 1, n, 2 * d)[:, :, :d]
-            else:  # the measured positions, carried along the planned motion
-                pred = p[None] + (p_ref - p_ref[:1])
             ks = slice(1, self.n_sep + 1)
             diff = (pred[ks, self._pi] - pred[ks, self._pj]) * self.metric  # (n_sep, pairs, d), scaled
             dist = np.linalg.norm(diff, axis=-1, keepdims=True)
@@ -193,7 +234,16 @@ class LinearMPC:
                 # n . W (p_i - p_j) >= d_min with n the unit normal in the scaled metric
                 normal = diff / np.maximum(dist, 1e-9) * self.metric
                 coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
-                update.update(Ax=coef, Ax_idx=self._sep_idx)
+                coefficients.append((coef, self._sep_idx))
+        if self.clearance is not None:
+            obs = self._obstacle_rows(p, pred)
+            if obs:
+                coefficients.append((obs["Ax"], obs["Ax_idx"]))
+            update.update(l=self.l)
+        if coefficients:
+            update.update(
+                Ax=np.concatenate([c for c, _ in coefficients]), Ax_idx=np.concatenate([i for _, i in coefficients])
+            )
         self.solver.update(**update)
         res = self.solver.solve(raise_error=False)
         solved = res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)

@@ -9,7 +9,9 @@ a 2D mission at ``altitude``):
 * ``/formation/markers`` (``visualization_msgs/msg/MarkerArray``) at ``rate`` Hz: the drones
   as spheres (red leaders, blue followers), the current topology's edges (leader-follower
   links, tail to head) as a line list, the obstacles (spheres, cylinders, boxes, hoops as tori
-  drawn by line strips).
+  drawn by line strips);
+* ``/map/markers`` (``visualization_msgs/msg/MarkerArray``), once at the start, where the
+  mission has maps: each map's points as a POINTS marker.
 
 Log times start at ``start_ns`` (default 0: the plan's t = 0) so that replays line up.
 """
@@ -53,7 +55,7 @@ _DEPS = {
     "std_msgs/ColorRGBA": "float32 r\nfloat32 g\nfloat32 b\nfloat32 a",
     "visualization_msgs/Marker": _MARKER,
 }
-SPHERE, CUBE, CYLINDER, LINE_STRIP, LINE_LIST = 2, 1, 3, 4, 5
+SPHERE, CUBE, CYLINDER, LINE_STRIP, LINE_LIST, POINTS = 2, 1, 3, 4, 5, 8
 LEADER, FOLLOWER = (0.9, 0.2, 0.15, 1.0), (0.15, 0.4, 0.9, 1.0)
 EDGE, OBSTACLE = (0.3, 0.3, 0.3, 0.8), (0.4, 0.6, 0.3, 0.6)
 
@@ -126,6 +128,23 @@ def _lift(x: np.ndarray, d: int, z: float) -> np.ndarray:
     return np.concatenate([x, [z]]) if d == 2 else x
 
 
+#: The most points of a map drawn (evenly subsampled, seeded): a marker message stays small.
+MAP_POINTS = 50_000
+
+
+def map_markers(maps, d: int, altitude: float, ns: int) -> list[dict]:
+    """Each map as a POINTS marker of up to :data:`MAP_POINTS` of its points (a 2D map at
+    ``altitude``)."""
+    out = []
+    for mid, m in enumerate(maps):
+        pts = m.points
+        if len(pts) > MAP_POINTS:
+            pts = pts[np.random.default_rng(0).choice(len(pts), MAP_POINTS, replace=False)]
+        pts = np.column_stack([pts, np.full(len(pts), altitude)]) if d == 2 else pts
+        out.append(_marker("maps", mid, POINTS, ns, scale=(0.03, 0.03, 0), color=OBSTACLE, points=pts))
+    return out
+
+
 def obstacle_markers(env, d: int, altitude: float, ns: int) -> list[dict]:
     """The obstacles as markers (a 2D mission's drawn 2 m tall around ``altitude``)."""
     out, mid = [], 0
@@ -187,6 +206,9 @@ def export_mcap(run_dir, out, *, rate: float = 10.0, altitude: float = 1.0, forc
         writer = Writer(buf)
         pose_schema, path_schema, marker_schema = (writer.register_msgdef(k, v) for k, v in SCHEMAS.items())
         obstacles = obstacle_markers(mission.environment, mission.d, altitude, 0)
+        if mission.maps:  # once: a marker without a lifetime stays until replaced
+            maps = {"markers": map_markers(mission.maps, mission.d, altitude, 0)}
+            writer.write_message("/map/markers", marker_schema, maps, 0)
         for i in range(n):
             poses = [_pose(pos[k, i], "world", int(t[k] * 1e9)) for k in ticks]
             writer.write_message(f"/cf{i}/path", path_schema, {"header": poses[0]["header"], "poses": poses}, 0)
@@ -214,7 +236,7 @@ def export_mcap(run_dir, out, *, rate: float = 10.0, altitude: float = 1.0, forc
             "file": name,
             "frame": "world (x east, y north, z up)",
             "rate_hz": 1.0 / (step * mission.dt),
-            "topics": counts | {"/formation/markers": len(ticks)},
+            "topics": counts | {"/formation/markers": len(ticks)} | ({"/map/markers": 1} if mission.maps else {}),
             "altitude_m": altitude if mission.d == 2 else None,
             "bytes": buf.tell(),
             "wall_time_s": time.perf_counter() - t0,
