@@ -42,7 +42,7 @@ MISSION = {
     "name": "forest3d",
     "formation": {"shape": "bipyramid", "size": 1.0, "leaders": 4},
     "vehicle": {"max_speed": 1.9, "max_accel": 3.0},
-    "time": {"dt": 0.02, "horizon": 30.0},
+    "time": {"dt": 0.02, "horizon": 40.0},
     "route": {"waypoints": [[0.0, 0.0, 1.5], [15.0, 1.5, 2.0], [30.0, 0.0, 1.5]], "speed": 1.5},
     "bounds": {"floor": 0.0, "ceiling": 4.0},
     "forest": {"seed": 3, "count": 40, "region": [[2.0, -6.0], [28.0, 6.0]], "radius": [0.15, 0.3], "corridor": 0.8},
@@ -61,7 +61,7 @@ def median_s(fn, *args, repeats=7) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--points", type=int, default=1_000_000, help="about this many points in the cloud")
+    parser.add_argument("--points", type=int, default=1_050_000, help="about this many points in the cloud")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         cyl_file = Path(tmp) / "forest3d.toml"

@@ -78,6 +78,14 @@ def cmd_validate(args) -> int:
     if res["crashed"]:
         print(f"rhf-opt: {res['crashed_worlds']} of {res['worlds']} simulated worlds crashed", file=sys.stderr)
         return 3
+    if res["collisions"]:
+        print(f"rhf-opt: {res['collisions']} collisions in the flight (bodies touching each other or an obstacle)",
+              file=sys.stderr)  # fmt: skip
+        return 3
+    for key, what in (("min_clearance_m", "obstacles"), ("min_separation_m", "drones")):
+        if res[key] is not None and res[key] < res["safety_margin_m"]:
+            print(f"rhf-opt: warning: the flight came within {res[key]:.3f} m of {what}, inside the "
+                  f"{res['safety_margin_m']} m safety margin", file=sys.stderr)  # fmt: skip
     return 0
 
 

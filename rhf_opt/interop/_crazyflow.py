@@ -197,8 +197,11 @@ def _validate(run, out, sim, drone, worlds, wind, initial_error, altitude, seed,
     # clearance of the flown path to every obstacle, maps measured to their points (a 2D mission's
     # flight in its plane)
     ok = flown_p[finite]
-    gaps = exact_distances(mission, ok[..., : mission.d]).min(axis=-1) - mission.vehicle.radius if ok.size else np.inf
-    clearance = float(np.min(gaps)) if np.isfinite(np.min(gaps)) else None
+    gaps = exact_distances(mission, ok[..., : mission.d]).min(axis=-1) - mission.vehicle.radius  # (W', T, n)
+    clearance = float(gaps.min()) if gaps.size and np.isfinite(gaps.min()) else None
+    # bodies that touched: each pair, and each drone against an obstacle, counted once over the worlds
+    touched = int(np.sum(np.nan_to_num(sep, nan=np.inf).min(axis=(0, 1)) < 0)) if n > 1 else 0
+    touched += int(np.sum(gaps.min(axis=(0, 1)) < 0)) if gaps.size else 0
     result = {
         "simulator": sim,
         "simulator_version": str(res["version"]),
@@ -214,6 +217,7 @@ def _validate(run, out, sim, drone, worlds, wind, initial_error, altitude, seed,
         "min_separation_m": float(np.nanmin(sep)) if n > 1 else None,
         "min_clearance_m": clearance,
         "safety_margin_m": mission.vehicle.safety_margin,
+        "collisions": touched,
         "crashed": bool(crashed_worlds.any()),
         "crashed_worlds": int(crashed_worlds.sum()),
         "wall_time_s": time.perf_counter() - t0,

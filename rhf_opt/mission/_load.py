@@ -341,8 +341,10 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     # how far from the route a drone can be: the widest slot at the largest scale, a body, the margin
     reach = float(np.linalg.norm(nominal, axis=1).max()) * largest + vehicle.radius + vehicle.safety_margin
     # the maps' distance grid covers the route's box grown by the reach and 1 m (the spline's
-    # overshoot at turns), and saturates 1 m beyond the reach of the clearance term
-    env, names, gates, maps = read_obstacles(rd, d, waypoints, pad=reach + 1.0, cap=1.0 + reach)
+    # overshoot at turns), and saturates 1 m beyond a body and its margin (the clearance term and
+    # the MPCs' rows read only distances below those)
+    cap = 1.0 + vehicle.radius + vehicle.safety_margin
+    env, names, gates, maps = read_obstacles(rd, d, waypoints, pad=reach + 1.0, cap=cap)
     key = "formation.size" if rd.data["formation"].get("shape") is not None else "formation.nominal"
     if maneuver["maneuver"] == "heading":
         check_turns(rd, key, nominal, smallest, vehicle.max_speed, horizon, waypoints)

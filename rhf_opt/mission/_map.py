@@ -180,7 +180,11 @@ def place(points: np.ndarray, d: int, offset, yaw_deg: float, z_range, label: st
 
 def obstacle_map(name, file, kind, points, slack, resolution, inflate, covers=None) -> ObstacleMap:
     """An :class:`ObstacleMap` with its KD-tree built."""
-    return ObstacleMap(name, file, kind, points, slack, resolution, inflate, covers, cKDTree(points))
+    # sliding-midpoint splits: a scan's points cluster on surfaces, where median splits make
+    # nearest-neighbour queries several times slower (measured: 0.9 s against 6.1 s for 1e5
+    # queries into 1e6 trunk-surface points)
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    return ObstacleMap(name, file, kind, points, slack, resolution, inflate, covers, tree)
 
 
 def exact_distances(mission, p) -> np.ndarray:

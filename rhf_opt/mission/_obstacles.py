@@ -101,7 +101,8 @@ def _map(o: TableReader, d: int, out: _Collected, label: str) -> None:
     file = o.get("file")
     if not isinstance(file, str) or not file:
         raise o.fail("file", "expected the map file's path (relative to the mission file)")
-    base = Path(o.source).parent if Path(o.source).is_file() else Path.cwd()
+    # relative to the mission file (a dict without a source: to the working directory)
+    base = Path.cwd() if o.source == "<dict>" else Path(o.source).parent
     if not Path(file).is_absolute() and ".." in Path(file).parts:
         raise o.fail(
             "file",

@@ -55,6 +55,30 @@ def test_flown_csv_agrees_with_validate_json(run_folder, tmp_path):
     # a real flight: close to the plan, never exactly on it, nobody on the ground
     assert 1e-4 < res["tracking_error_mean_m"] < 0.10
     assert res["formation_error_max_m"] < 0.05 and res["min_separation_m"] > 0 and not res["crashed"]
+    assert res["min_clearance_m"] is None and res["collisions"] == 0  # nothing to clear, nobody touched
+
+
+@needs_crazyflow
+def test_validate_reports_the_flights_clearance_to_a_map_measured_to_its_points(tmp_path):
+    from conftest import ROOT
+
+    from rhf_opt.interop import write_run
+    from rhf_opt.mission import exact_distances, load_mission
+    from rhf_opt.plan import initial_plan
+    from rhf_opt.planning import evaluate
+
+    mission = load_mission(ROOT / "problems" / "forest_scan.toml")
+    plan = initial_plan(mission)
+    traj, _, met = evaluate(mission, plan)
+    (tmp_path / "run").mkdir()
+    write_run(tmp_path / "run", mission, plan, traj, met)
+    res = validate(tmp_path / "run", tmp_path / "v")
+    flown = read_flown(tmp_path / "v" / "flown.csv")[..., :2]
+    expected = exact_distances(mission, flown).min() - mission.vehicle.radius
+    assert res["min_clearance_m"] == pytest.approx(expected, abs=1e-5)  # flown.csv rounds to 1e-6 m
+    # the flight follows the plan within its tracking error; the unoptimized plan cuts a trunk
+    assert abs(res["min_clearance_m"] - met["min_clearance_m"]) <= res["tracking_error_max_m"] + 1e-6
+    assert res["min_clearance_m"] < 0 and res["collisions"] >= 1 and not res["crashed"]
 
 
 @needs_crazyflow
