@@ -4,8 +4,9 @@ Model (per drone, yaw held at zero): state ``x = [p (3), v (3)]``, input ``u = [
 (mass-normalized collective thrust, roll, pitch), acceleration
 ``a = [T cos(phi) sin(theta), -T sin(phi), T cos(phi) cos(theta) - g]``; thrust and tilt are
 bounded, speed by ``|v|^2 <= v_max^2``. Constraints: clearance to the nearest ``K_OBSTACLES``
-vertical cylinders, the tangent half-plane of every other obstacle (maps included) at the previous
-prediction (``clearance``), and separation from the other drones' predicted positions (parameters).
+vertical cylinders (rows only for as many as the mission has), the tangent half-plane of every other obstacle (maps included) at the previous
+prediction (``clearance``), and separation from the other drones' predicted positions on the first
+``separation_steps`` steps (parameters).
 The NLP is built once (multiple shooting, SX) and solved each step warm-started from the shifted
 previous solution, either converged (``ipopt``, or ``fatrop`` where available) or as a
 real-time iteration (``rti``: one SQP step of ``sqpmethod`` with the ``qrqp`` QP solver: the cost
@@ -47,6 +48,7 @@ class QuadrotorMPC:
         margin: float = 0.1,
         metric=None,
         clearance=None,
+        separation_steps: int = 5,
         tilt_max: float = 0.6,
         q_pos: float = 100.0,
         q_vel: float = 10.0,
@@ -66,7 +68,11 @@ class QuadrotorMPC:
         S = ca.SX.sym("S", N)  # per step, the slack of the separation rows (as the OSQP MPC's)
         x0, ref = ca.SX.sym("x0", 6), ca.SX.sym("ref", 6, N + 1)
         others = ca.SX.sym("others", 3 * max(n - 1, 1), N + 1)
-        obst = ca.SX.sym("obst", 3, K_OBSTACLES)
+        # rows only for what exists: up to K_OBSTACLES nearest cylinders, separation on the first
+        # separation_steps steps (as the OSQP MPC's: they matter for the next moves)
+        self.k_cyl = min(K_OBSTACLES, len(self.cylinders))
+        n_sep = min(N, separation_steps)
+        obst = ca.SX.sym("obst", 3, self.k_cyl)
         plane = ca.SX.sym("plane", 4, N)  # per step: normal (3), offset of g . p >= c
         t_max = min(2.0 * G, np.hypot(G, max_accel) * 1.2)
         hover = ca.DM([G, 0.0, 0.0])
@@ -86,11 +92,11 @@ class QuadrotorMPC:
             g.append(ca.sumsqr(X[3:, k + 1]))
             lbg.append(-ca.inf)
             ubg.append(max_speed**2)
-            for j in range(n - 1):
+            for j in range(n - 1 if k < n_sep else 0):
                 g.append(ca.sumsqr(scale * (pk - others[3 * j : 3 * j + 3, k + 1])) + S[k])
                 lbg.append(separation**2)
                 ubg.append(ca.inf)
-            for j in range(K_OBSTACLES):
+            for j in range(self.k_cyl):
                 g.append(ca.sumsqr(pk[:2] - obst[:2, j]) - (obst[2, j] + radius + margin) ** 2)
                 lbg.append(0.0)
                 ubg.append(ca.inf)
@@ -250,11 +256,7 @@ class QuadrotorMPC:
         return out
 
     def _nearest(self, p):
-        far = np.tile([[1e6], [1e6], [0.0]], (1, K_OBSTACLES))
+        """The ``k_cyl`` nearest cylinders' (x, y, radius) as (3, k_cyl)."""
         cyl = self.cylinders
-        if len(cyl) == 0:
-            return far
         dist = np.hypot(cyl[:, 0] - p[0], cyl[:, 1] - p[1]) - cyl[:, 2]
-        idx = np.argsort(dist)[:K_OBSTACLES]
-        far[:, : len(idx)] = cyl[idx, :3].T
-        return far
+        return cyl[np.argsort(dist)[: self.k_cyl], :3].T

@@ -10,7 +10,9 @@ when separation is on, the coefficients and bounds of the half-planes
 measured positions carried by the planned motion when there is none (on the first
 ``separation_steps`` steps of the horizon). The rows of a pair now farther apart than the
 separation plus twice the distance a drone can fly in those steps are left unbounded (they
-cannot bind), and A is updated (and refactored) only on steps where some pair is near. The
+cannot bind), and A is updated (and refactored) only on steps where some near pair's direction
+has turned by more than a few degrees since its row's normal was set (any unit normal gives a safe
+row, so an older one only makes the row slightly stricter). The
 slacks ``s >= 0`` carry a large linear and quadratic cost: the QP is feasible from any start
 (drones that begin closer than ``d_min`` separate as fast as their limits allow instead of
 leaving the solver infeasible). In 3D every predicted altitude stays above the floor the same
@@ -26,6 +28,10 @@ import itertools
 import numpy as np
 import osqp
 import scipy.sparse as sp
+
+#: The separation rows' normals are renewed (A refactored) when a near pair's direction has
+#: turned by more than about 2.6 degrees (the cosine) since they were set.
+REFRESH_COS = 0.999
 
 
 class LinearMPC:
@@ -176,6 +182,7 @@ class LinearMPC:
             polishing=False,
         )
         self.prev = None
+        self._normal = None  # the separation rows' unit normals in A
 
     @staticmethod
     def _locate(a_mat, row0, rows, cols):
@@ -230,9 +237,14 @@ class LinearMPC:
             rows = slice(self.n_eq + self.n_box, self.n_eq + self.n_box + self.n_sep * len(self.pairs))
             self.l[rows] = np.tile(np.where(near, self.separation, -np.inf), self.n_sep)
             update.update(l=self.l)
-            if near.any():
-                # n . W (p_i - p_j) >= d_min with n the unit normal in the scaled metric
-                normal = diff / np.maximum(dist, 1e-9) * self.metric
+            unit = diff / np.maximum(dist, 1e-9)  # (n_sep, pairs, d) in the scaled metric
+            # any unit normal n gives a safe row n . W (p_i - p_j) >= d_min (|x| >= n . x): the
+            # rows keep their normals, and A is refactored, only when a near pair's direction has
+            # turned by more than REFRESH_COS since (a row is then at most 1/REFRESH_COS stricter)
+            stale = self._normal is None or np.any(np.sum(unit * self._normal, -1)[:, near] < REFRESH_COS)
+            if near.any() and stale:
+                self._normal = unit
+                normal = unit * self.metric
                 coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
                 coefficients.append((coef, self._sep_idx))
         if self.clearance is not None:
