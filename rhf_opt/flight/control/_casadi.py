@@ -4,15 +4,14 @@ Model (per drone, yaw held at zero): state ``x = [p (3), v (3)]``, input ``u = [
 (mass-normalized collective thrust, roll, pitch), acceleration
 ``a = [T cos(phi) sin(theta), -T sin(phi), T cos(phi) cos(theta) - g]``; thrust and tilt are
 bounded, speed by ``|v|^2 <= v_max^2``. Constraints: clearance to the nearest ``K_OBSTACLES``
-vertical cylinders (rows only for as many as the mission has), the tangent half-plane of every other obstacle (maps included) at the previous
-prediction (``clearance``), and separation from the other drones' predicted positions on the first
-``separation_steps`` steps (parameters).
+vertical cylinders (rows only for as many as the mission has), the tangent half-plane of every
+other obstacle (maps included) at the previous prediction (``clearance``), and separation from
+the other drones' predicted positions on the first ``separation_steps`` steps (parameters).
 The NLP is built once (multiple shooting, SX) and solved each step warm-started from the shifted
 previous solution, either converged (``ipopt``, or ``fatrop`` where available) or as a
-real-time iteration (``rti``: one SQP step of ``sqpmethod`` with the ``qrqp`` QP solver: the cost
-is quadratic, so its exact Hessian is the Gauss-Newton one up to the constraint curvature, which
-is regularized where it makes the Hessian indefinite). The separation rows carry a slack per
-step, and a drone without a previous solution starts from a dynamically consistent guess.
+real-time iteration (``rti``: :class:`GaussNewtonRTI`, one Gauss-Newton SQP step whose convex QP
+``qrqp`` solves). The separation rows carry a slack per step, and a drone without a previous
+solution starts from a dynamically consistent guess.
 2D missions fly at a fixed altitude: only the horizontal accelerations are returned.
 """
 
@@ -29,6 +28,45 @@ RTI_QP_ITERATIONS = 50
 #: Cost of the separation rows' slack (linear, quadratic; as the OSQP MPC's): two drones that
 #: start closer than the separation leave a feasible problem that pushes them apart.
 SLACK_LINEAR, SLACK_QUADRATIC = 1e3, 1e4
+
+
+class GaussNewtonRTI:
+    """One Gauss-Newton SQP step of an NLP with a quadratic cost (a real-time iteration): the
+    cost's Hessian (constant) and the constraints linearized at the guess form one convex QP,
+    solved by ``qrqp`` warm-started from the previous multipliers; the step is taken in full.
+    The constraints' curvature is left out (Gauss-Newton), so the QP is convex from any guess.
+    Called like an ``nlpsol`` (``x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0``); ``stats()`` says
+    whether the QP was solved. The QP's data comes from one compiled call, bounds included, so
+    no array crosses between NumPy and CasADi but the guess, the parameters and the step."""
+
+    def __init__(self, nlp: dict, qp_iterations: int):
+        w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+        hess, jac = ca.hessian(f, w)[0], ca.jacobian(g, w)
+        self.hessian = ca.Function("rti_h", [w, p], [hess])(ca.DM.zeros(w.shape), ca.DM.zeros(p.shape))
+        lbx, ubx, lbg, ubg = (ca.SX.sym(k, n) for k, n in (("lbx", w.shape[0]), ("ubx", w.shape[0]),
+                                                             ("lbg", g.shape[0]), ("ubg", g.shape[0])))  # fmt: skip
+        self.data = ca.Function(
+            "rti_data", [w, p, lbx, ubx, lbg, ubg], [ca.gradient(f, w), jac, lbg - g, ubg - g, lbx - w, ubx - w]
+        )
+        opts = {"max_iter": qp_iterations, "print_iter": False, "print_header": False, "error_on_fail": False}
+        self.qp = ca.conic("rti_qp", "qrqp", {"h": hess.sparsity(), "a": jac.sparsity()}, opts)
+        self._bounds: tuple = ()
+        self._success = False
+
+    def __call__(self, x0, p, lbx, ubx, lbg, ubg, lam_x0=None, lam_g0=None) -> dict:
+        if not self._bounds or any(a is not b for a, b in zip(self._bounds[0], (lbx, ubx, lbg, ubg))):
+            self._bounds = ((lbx, ubx, lbg, ubg), [ca.DM(b) for b in (lbx, ubx, lbg, ubg)])  # converted once
+        grad, jac, lba, uba, dlo, dhi = self.data(x0, p, *self._bounds[1])
+        warm = {} if lam_x0 is None else {"lam_x0": lam_x0, "lam_a0": lam_g0}
+        sol = self.qp(h=self.hessian, g=grad, a=jac, lba=lba, uba=uba, lbx=dlo, ubx=dhi, **warm)
+        # a QP stopped at its iteration cap gives its last iterate: taken (a real-time iteration
+        # bounds its work per step, and the next step goes on from there)
+        st = self.qp.stats()
+        self._success = bool(st["success"]) or st.get("unified_return_status") == "SOLVER_RET_LIMITED"
+        return {"x": x0 + sol["x"].full().ravel(), "lam_x": sol["lam_x"], "lam_g": sol["lam_a"]}
+
+    def stats(self) -> dict:
+        return {"success": self._success}
 
 
 class QuadrotorMPC:
@@ -108,25 +146,7 @@ class QuadrotorMPC:
         params = ca.vertcat(x0, ca.vec(ref), ca.vec(others), ca.vec(obst), ca.vec(plane))
         nlp = {"x": w, "f": cost, "g": ca.vertcat(*g), "p": params}
         if mode == "rti":
-            # the separation rows' curvature makes the exact Lagrangian Hessian indefinite away
-            # from the plan (a bad start): regularized, each iteration's QP stays convex
-            opts = {
-                "qpsol": "qrqp",
-                "max_iter": 1,
-                "convexify_strategy": "regularize",
-                "print_time": False,
-                "print_header": False,
-                "print_iteration": False,
-                "print_status": False,
-                "error_on_fail": False,
-                "qpsol_options": {
-                    "max_iter": RTI_QP_ITERATIONS,
-                    "print_iter": False,
-                    "print_header": False,
-                    "error_on_fail": False,
-                },
-            }
-            self.solver = ca.nlpsol("rti", "sqpmethod", nlp, opts)
+            self.solver = GaussNewtonRTI(nlp, RTI_QP_ITERATIONS)
         elif solver == "fatrop":
             self.solver = ca.nlpsol(
                 "mpc",
@@ -198,14 +218,11 @@ class QuadrotorMPC:
             if self.lam[i] is not None:
                 kw.update(lam_x0=self.lam[i][0], lam_g0=self.lam[i][1])
             sol = self.solver(**kw)
-            status = self.solver.stats()["return_status"]
-            ok = self.solver.stats()["success"] or (
-                self.mode == "rti" and status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
-            )
-            wsol = np.asarray(sol["x"]).ravel()
+            ok = self.solver.stats()["success"]
+            wsol = sol["x"] if isinstance(sol["x"], np.ndarray) else sol["x"].full().ravel()
             if ok and np.all(np.isfinite(wsol)):
                 self.guess[i] = wsol
-                self.lam[i] = (np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
+                self.lam[i] = (sol["lam_x"], sol["lam_g"])  # kept as CasADi's: passed back as they are
                 u = wsol[self.off : self.off + 3]
             else:
                 ok_all = False
