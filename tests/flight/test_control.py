@@ -251,3 +251,22 @@ def test_osqp_leaves_far_pairs_unbounded_and_keeps_near_ones():
     assert np.all(bounds[:, near] == 0.4) and np.all(np.isneginf(bounds[:, np.logical_not(near)]))
     u = mpc.prev[: (mpc.N + 1) * mpc.nx].reshape(mpc.N + 1, 3, 4)[1 : mpc.n_sep + 1, :, :2]
     assert np.all(np.linalg.norm(u[:, 0] - u[:, 1], axis=-1) >= 0.4 - 1e-3)  # the near pair is kept apart
+
+
+def test_a_swarms_mpc_holds_rows_for_near_pairs_only_and_adds_pairs_as_they_come_near():
+    # 30 drones (435 pairs) on a line 2 m apart: rows only for neighbours within watching distance
+    n, dt = 30, 0.05
+    mpc = LinearMPC(n, 2, dt, 10, 1.9, 3.0, separation=0.4, separation_steps=3)
+    p = np.stack([2.0 * np.arange(n), np.zeros(n)], -1)
+    ref = np.repeat(p[None], 11, axis=0)
+    zeros = np.zeros_like(ref)
+    _, ok = mpc(p, np.zeros_like(p), ref, zeros, zeros)
+    closing = 2 * (1.9 * dt + 0.5 * 3.0 * dt**2)
+    assert ok and mpc.pairs == [] and 0.4 + 3 * closing < 2.0  # nobody within watching distance
+    # drone 1 moves next to drone 0: that pair gets its rows, and the solve keeps them apart
+    p[1] = [0.3, 0.0]
+    ref[:, 1] = [0.3, 0.0]
+    _, ok = mpc(p, np.zeros_like(p), ref, zeros, zeros)
+    assert ok and mpc.pairs == [(0, 1)]
+    x = mpc.prev[: (mpc.N + 1) * mpc.nx].reshape(mpc.N + 1, n, 4)[1 : mpc.n_sep + 1, :, :2]
+    assert np.linalg.norm(x[-1, 0] - x[-1, 1]) > 0.3 + 1e-3  # pushed apart towards 0.4

@@ -28,10 +28,18 @@ import itertools
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 #: The separation rows' normals are renewed (A refactored) when a near pair's direction has
 #: turned by more than about 2.6 degrees (the cosine) since they were set.
 REFRESH_COS = 0.999
+#: Up to this many pairs every pair has its rows; a larger swarm's QP holds the rows of the pairs
+#: that have come within the separation plus WATCH_STEPS steps of the fastest closing (both
+#: drones at full speed and acceleration towards each other), checked by a KD-tree query each
+#: step, and is set up again when a new pair comes that near: a pair gets its rows at least
+#: WATCH_STEPS steps before it could meet. (Pairs only join: the set grows to the swarm's
+#: neighbourhoods, and each set-up is rare.)
+ALL_PAIRS_MAX, WATCH_STEPS = 300, 3
 
 
 class LinearMPC:
@@ -63,21 +71,31 @@ class LinearMPC:
         self.floor = floor if d == 3 and floor is not None and np.isfinite(floor) else None
         nx, nu = 2 * d * n, d * n
         self.nx, self.nu = nx, nu
+        self.clearance = clearance
+        self._weights, self._slack_cost, self._limits = (q_pos, q_vel, r_acc), slack_cost, (max_speed, max_accel)
+        self.n_sep = min(horizon, separation_steps)
+        # how far two drones can close in on each other over those steps (per-axis speed boxes)
+        self.reach = 2 * np.sqrt(d) * (max_speed * dt + 0.5 * max_accel * dt**2) * self.n_sep
+        # a swarm's rows cover the pairs near meeting, grown as pairs come near (ALL_PAIRS_MAX)
+        every = list(itertools.combinations(range(n), 2)) if separation else []
+        self._watching = len(every) > ALL_PAIRS_MAX
+        self._build([] if self._watching else every)
+
+    def _build(self, pairs) -> None:
+        """Set the QP up with separation rows for ``pairs`` (and solve it warm from the previous
+        solution's states and inputs, if any)."""
+        n, d, dt, horizon, nx, nu = self.n, self.d, self.dt, self.N, self.nx, self.nu
+        (q_pos, q_vel, r_acc), slack_cost, (max_speed, max_accel) = self._weights, self._slack_cost, self._limits
+        clearance = self.clearance
         # per-drone double integrator, exact for piecewise-constant acceleration
         a1 = np.block([[np.eye(d), dt * np.eye(d)], [np.zeros((d, d)), np.eye(d)]])
         b1 = np.vstack([0.5 * dt**2 * np.eye(d), dt * np.eye(d)])
         ad, bd = sp.kron(sp.eye(n), a1), sp.kron(sp.eye(n), b1)
         qx = sp.kron(sp.eye(n), sp.diags([q_pos] * d + [q_vel] * d))
         self.qx = qx
-        self.pairs = list(itertools.combinations(range(n), 2)) if separation else []
-        # separation half-planes on the first steps only: they matter for the next moves, and each
-        # horizon step adds a row per pair
-        self.n_sep = min(horizon, separation_steps)
-        # how far two drones can close in on each other over those steps (per-axis speed boxes)
-        self.reach = 2 * np.sqrt(d) * (max_speed * dt + 0.5 * max_accel * dt**2) * self.n_sep
+        self.pairs = sorted(pairs)
         n_floor = horizon * n if self.floor is not None else 0
         # obstacles: (distance - required gap, its gradient) at points (m, d), or None
-        self.clearance = clearance
         n_obs = self.n_sep * n if clearance is not None else 0
         # how far one drone can move towards an obstacle over the separation steps
         self.reach_one = self.reach / 2
@@ -181,7 +199,12 @@ class LinearMPC:
             max_iter=4000,
             polishing=False,
         )
+        previous = getattr(self, "prev", None)
         self.prev = None
+        if previous is not None:  # the same states and inputs, new slacks at 0
+            core = (horizon + 1) * nx + horizon * nu
+            self.prev = np.concatenate([previous[:core], np.zeros(self.n_z - core)])
+            self.solver.warm_start(x=self.prev)
         self._normal = None  # the separation rows' unit normals in A
 
     @staticmethod
@@ -209,11 +232,21 @@ class LinearMPC:
         self.l[rows] = np.where(near, np.einsum("md,md->m", grad, at) - gap, -np.inf)
         return dict(Ax=grad.reshape(-1), Ax_idx=self._obs_idx)
 
+    def _watch(self, p) -> None:
+        """Add the rows of every pair that has come within watching distance (see ALL_PAIRS_MAX)."""
+        closing = 2 * (self._limits[0] * self.dt + 0.5 * self._limits[1] * self.dt**2)
+        near = cKDTree(p * self.metric).query_pairs(self.separation + WATCH_STEPS * closing, output_type="ndarray")
+        new = set(map(tuple, near.tolist())) - set(self.pairs)
+        if new:
+            self._build([*self.pairs, *new])
+
     def _states(self, p, v):
         return np.concatenate([p, v], axis=-1).reshape(-1)
 
     def __call__(self, p, v, p_ref, v_ref, a_ref):
         """p, v (n, d); references (N+1, n, d). Returns (accelerations (n, d), solved)."""
+        if self._watching:
+            self._watch(p)
         n, d, N, nx = self.n, self.d, self.N, self.nx
         x0 = self._states(p, v)
         xr = np.concatenate([p_ref, v_ref], axis=-1).reshape(N + 1, nx)
