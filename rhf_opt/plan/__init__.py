@@ -4,7 +4,7 @@ route timing, shape keyframes), its checks against a mission, starting plans, th
 rollout's grid (docs/design.md sections 3-4).
 """
 
-from ._check import blend_keeps_shape, check_plan, relabelling, segment_formations
+from ._check import blend_keeps_shape, check_plan, relabelling, rigid_turn, segment_formations
 from ._initial import GATE_REACH, cruise_times, front_leaders, initial_plan, keyframe_anchors
 from ._keyframes import keyframe_matrices, keyframe_params, n_angles
 from ._maneuver import heading, relabel_transforms, route, shape_part
@@ -42,6 +42,7 @@ __all__ = [
     "references",
     "relabel_transforms",
     "relabelling",
+    "rigid_turn",
     "role_maps",
     "route",
     "segment_at",

@@ -10,6 +10,13 @@ from ..mission import Mission, blend_issue, keyframe_issue
 from ._plan import Plan, as_numpy
 
 
+def rigid_turn(t: np.ndarray) -> bool:
+    """Whether the symmetry's linear part ``t`` (d, d) is a rotation about the vertical (which a
+    relabelling blend turns rigidly)."""
+    vertical = t.shape[0] == 2 or (np.allclose(t[2], [0, 0, 1], atol=1e-9) and np.allclose(t[:2, 2], 0, atol=1e-9))
+    return bool(vertical and np.allclose(t[:2, :2].T @ t[:2, :2], np.eye(2), atol=1e-9) and np.linalg.det(t) > 0)
+
+
 def blend_keeps_shape(nominal: np.ndarray, perm) -> bool:
     """Whether the relabelling blend of this symmetry T stays a non-degenerate shape: rotations
     about the vertical turn rigidly (see :func:`rhf_opt.plan.relabel_transforms`); any other T is
@@ -17,8 +24,7 @@ def blend_keeps_shape(nominal: np.ndarray, perm) -> bool:
     axis, would collapse the shape and the agents' paths would cross)."""
     t, _, _ = fit_affine(nominal[list(perm)], nominal)
     d = t.shape[0]
-    vertical = d == 2 or (np.allclose(t[2], [0, 0, 1], atol=1e-9) and np.allclose(t[:2, 2], 0, atol=1e-9))
-    if vertical and np.allclose(t[:2, :2].T @ t[:2, :2], np.eye(2), atol=1e-9) and np.linalg.det(t) > 0:
+    if rigid_turn(t):
         return True
     dets = [np.linalg.det((1 - s) * t + s * np.eye(d)) for s in np.linspace(0, 1, 21)]
     return bool(min(dets) > 0.1 * min(1.0, np.linalg.det(t)))

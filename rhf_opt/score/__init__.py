@@ -7,6 +7,7 @@ sharded call (docs/design.md section 5).
 from ._batch import PlanScorer, batch_scores, evaluate_batch, stack
 from ._context import GATE_DEPTH, MARGIN_BUFFER, Context, context, penalty_environment
 from ._measures import (
+    closest_approach,
     det_omega_ff,
     distance,
     leaders_ahead,
@@ -63,6 +64,7 @@ __all__ = [
     "near_waypoints",
     "objective",
     "objective_terms",
+    "closest_approach",
     "pair_distances",
     "pairs",
     "path_lengths",

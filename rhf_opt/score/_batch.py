@@ -65,7 +65,7 @@ def _summary_sums(ctx: Context, s) -> dict:
     last = s.j == ctx.cfg.steps
     return {
         "path_m": jnp.where(last, 0.0, distance(s.dp)),
-        "min_pair": jnp.min(pair_distances(s.p, metric=ctx.metric)),
+        "min_pair": jnp.min(pair_distances(s.p, metric=ctx.metric, among=ctx.pairs)),
         "min_clearance": jnp.full((), jnp.inf, s.p.dtype) if empty else jnp.min(signed_distance(env, s.p)),
         "max_formation_error": jnp.max(s.err),
         "max_speed": jnp.max(distance(s.v)),

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..mission import Config, Mission, Scene, config, scene
+from ._neighbours import separation_pairs
 
 #: The penalties aim this far (m) beyond the vehicle's safety_margin, so that the optimum of the
 #: sampled, smoothed terms lands inside the hard constraint (:func:`rhf_opt.score.violations`),
@@ -34,10 +35,11 @@ class Context:
     horizon: jax.Array  # s
     margin: jax.Array  # m: the gap the clearance and separation terms ask for
     metric: jax.Array  # (d,): the separation's coordinate scales (the vertical over the downwash)
+    pairs: tuple[jax.Array, jax.Array]  # (P,), (P,): the agent pairs the separation watches
 
 
 jax.tree_util.register_dataclass(
-    Context, data_fields=["scene", "radius", "comm_range", "horizon", "margin", "metric"], meta_fields=["cfg"]
+    Context, data_fields=["scene", "radius", "comm_range", "horizon", "margin", "metric", "pairs"], meta_fields=["cfg"]
 )
 
 
@@ -59,6 +61,7 @@ def context(mission: Mission, dtype=None) -> Context:
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     sc = dataclasses.replace(scene(mission, dtype), environment=jax.tree_util.tree_map(f, penalty_environment(mission)))
     margin = mission.vehicle.safety_margin + MARGIN_BUFFER
+    among = tuple(jnp.asarray(x, jnp.int32) for x in separation_pairs(mission, margin))
     return Context(
         config(mission),
         sc,
@@ -67,4 +70,5 @@ def context(mission: Mission, dtype=None) -> Context:
         f(mission.horizon),
         f(margin),
         f(mission.separation_metric),
+        among,
     )

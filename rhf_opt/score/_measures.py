@@ -33,13 +33,34 @@ def pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(n, 1)
 
 
-def pair_distances(p, smooth: bool = False, metric=None):
-    """Distances (..., n(n-1)/2) of every pair of agents (in :func:`pairs` order), p (..., n, d),
-    with each coordinate scaled by ``metric`` (d,) where given (the separation's metric:
+def pair_distances(p, smooth: bool = False, metric=None, among=None):
+    """Distances (..., n(n-1)/2) of every pair of agents (in :func:`pairs` order), or of the
+    pairs ``among`` = (i, j) index arrays, p (..., n, d), with each coordinate scaled by
+    ``metric`` (d,) where given (the separation's metric:
     :attr:`rhf_opt.mission.Mission.separation_metric`)."""
-    i, j = pairs(p.shape[-2])
+    i, j = pairs(p.shape[-2]) if among is None else among
     diff = p[..., i, :] - p[..., j, :]
     return distance(diff if metric is None else diff * metric, smooth=smooth)
+
+
+#: Pair distances computed at once by :func:`closest_approach` (bounds its memory at 500 drones).
+PAIR_BLOCK = 4_000_000
+
+
+def closest_approach(p: np.ndarray, metric=None) -> tuple[np.ndarray, np.ndarray]:
+    """Each pair's smallest distance over the samples of p (T, n, d) and the sample it happens at:
+    two (n(n-1)/2,) arrays in :func:`pairs` order (NumPy, chunked over time)."""
+    p = np.asarray(p)
+    count = p.shape[1] * (p.shape[1] - 1) // 2
+    worst, when = np.full(count, np.inf), np.zeros(count, dtype=int)
+    chunk = max(1, PAIR_BLOCK // max(count, 1))
+    for s in range(0, len(p), chunk):
+        gap = pair_distances(p[s : s + chunk], metric=metric)
+        k = gap.argmin(axis=0)
+        low = gap[k, np.arange(count)]
+        better = low < worst
+        worst, when = np.where(better, low, worst), np.where(better, s + k, when)
+    return worst, when
 
 
 def step_lengths(p, smooth: bool = False):

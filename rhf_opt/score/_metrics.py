@@ -7,7 +7,7 @@ import numpy as np
 from ..mission import Mission, exact_distances
 from ..plan import Plan, segment_formations
 from ..simulation import Trajectory
-from ._measures import det_omega_ff, distance, pair_distances, step_lengths, waypoints_reached
+from ._measures import closest_approach, det_omega_ff, distance, step_lengths, waypoints_reached
 from ._safety import violations
 
 #: Violations listed in metrics.json (the most severe; ``n_violations`` counts them all).
@@ -46,7 +46,7 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
     lengths = steps[:upto].sum(axis=0)
     speeds = lengths / max(mission_time, 1e-9)
     gaps = exact_distances(mission, pos).min(axis=-1) - mission.vehicle.radius
-    pair = pair_distances(pos, metric=mission.separation_metric)
+    pair, _ = closest_approach(pos, mission.separation_metric)  # each pair's closest, over time
     reached = waypoints_reached(centre, mission.waypoints, mission.waypoint_tolerance)
     dets = [det_omega_ff(f) for f in segment_formations(mission, plan)]
     switches = np.asarray(plan.switch_times)
@@ -66,7 +66,7 @@ def metrics(mission: Mission, plan: Plan, trajectory: Trajectory, objective: flo
         "mission_time_s": mission_time,
         "min_clearance_m": float(gaps.min()) if np.isfinite(gaps.min()) else None,  # None: nothing to clear
         "min_separation_m": float(pair.min() - 2 * mission.vehicle.radius),
-        "collisions": int(np.sum((pair < 2 * mission.vehicle.radius).any(axis=0)) + np.sum((gaps < 0).any(axis=0))),
+        "collisions": int(np.sum(pair < 2 * mission.vehicle.radius) + np.sum((gaps < 0).any(axis=0))),
         "n_reorganizations": len(real),
         "switch_times_s": switches[real].round(4).tolist(),
         "det_omega_ff": dets,

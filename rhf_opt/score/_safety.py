@@ -19,12 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..mission import Mission, exact_distances
-from ._measures import distance, pair_distances, pairs, waypoints_reached
+from ._measures import closest_approach, distance, pairs, waypoints_reached
 
 #: Relative tolerance on the speed and acceleration limits (finite differences on the grid).
 LIMIT_TOLERANCE = 0.01
-#: Time samples per chunk of the O(T n^2) separation check (bounds its memory at 50 drones).
-CHUNK = 512
 
 
 def _entry(constraint, time_s, agents, value, limit, **extra) -> dict:
@@ -39,16 +37,10 @@ def _entry(constraint, time_s, agents, value, limit, **extra) -> dict:
 
 
 def _separation(mission: Mission, t, pos) -> list[dict]:
-    n, r, margin = mission.n, mission.vehicle.radius, mission.vehicle.safety_margin
-    iu = pairs(n)
-    worst, when = np.full(len(iu[0]), np.inf), np.zeros(len(iu[0]), dtype=int)
-    for s in range(0, len(t), CHUNK):
-        p = pos[s : s + CHUNK]
-        gap = pair_distances(p, metric=mission.separation_metric) - 2 * r
-        k = gap.argmin(axis=0)
-        better = gap[k, np.arange(gap.shape[1])] < worst
-        worst = np.where(better, gap[k, np.arange(gap.shape[1])], worst)
-        when = np.where(better, s + k, when)
+    r, margin = mission.vehicle.radius, mission.vehicle.safety_margin
+    iu = pairs(mission.n)
+    worst, when = closest_approach(pos, mission.separation_metric)
+    worst = worst - 2 * r
     return [
         _entry("separation", t[when[q]], (iu[0][q], iu[1][q]), worst[q], margin)
         for q in np.flatnonzero(worst < margin - 1e-9)

@@ -14,7 +14,8 @@ clearance                 squared shortfall of obstacle clearance below the marg
                           safety_margin + MARGIN_BUFFER), summed over agents, its mean plus its
                           L4 mean over time (m^2); gates count GATE_DEPTH deeper
 separation                squared shortfall of pairwise distance below 2 radius + the margin,
-                          summed over pairs, its mean plus its L4 mean over time (m^2)
+                          summed over the watched pairs (every pair up to 60 agents; see
+                          ``_neighbours``), its mean plus its L4 mean over time (m^2)
 front                     followers' minus leaders' mean position along the heading, over the
                           shape's scale (negative when the leaders are at the front)
 communication             mean squared excess of follower-leader distances over comm_range (m^2)
@@ -147,10 +148,9 @@ def clearance_shortfall(ctx, p, environment=None):
 
 
 def separation_shortfall(ctx, p):
-    """Squared separation shortfall summed over pairs, per sample: p (..., n, d) -> (...)."""
-    return jnp.sum(
-        jax.nn.relu(2 * ctx.radius + ctx.margin - pair_distances(p, smooth=True, metric=ctx.metric)) ** 2, axis=-1
-    )
+    """Squared separation shortfall summed over the watched pairs, per sample: p (..., n, d) -> (...)."""
+    gap = pair_distances(p, smooth=True, metric=ctx.metric, among=ctx.pairs)
+    return jnp.sum(jax.nn.relu(2 * ctx.radius + ctx.margin - gap) ** 2, axis=-1)
 
 
 def limits_excess(agent, v_ref, v, a):
