@@ -30,3 +30,33 @@ def test_the_benchmark_stops_on_bad_arguments_with_a_message_not_a_traceback(mon
             bench.main()
         assert stopped.value.code == 2, args
         assert re.search("bench_rollout.py: error: " + message, capsys.readouterr().err), args
+
+
+def _script(name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_scaling_benchmarks_missions_load_at_every_size():
+    from rhf_opt.mission import mission_from_dict
+
+    bench = _script("bench_scaling")
+    for n in (10, 25, 50, 100, 200, 500):
+        assert mission_from_dict(bench.lattice_mission(n)).n == n
+
+
+@pytest.mark.slow
+def test_the_maps_benchmark_reports_its_keys(monkeypatch, capsys):
+    import json
+
+    bench = _script("bench_maps")
+    monkeypatch.setattr(sys, "argv", ["bench_maps.py", "--points", "20000"])
+    bench.main()
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert 15_000 < out["points"] < 30_000 and len(out["grid_shape"]) == 3
+    for key in ("grid_mb", "build_s", "rollout_fwd_ratio_vs_analytic", "hard_check_s"):
+        assert out[key] > 0, key
