@@ -47,6 +47,20 @@ TURNING = {
     "objective": {"path_length_spread": 1.0, "path_length_std": 1.0},
 }
 
+#: a tetrahedron's base and, 0.45 m above slot 0, a fifth drone: a vertically stacked pair
+STACKED = {
+    "name": "stacked",
+    "formation": {
+        "nominal": [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [0.0, 1.5, 0.0], [0.75, 0.75, 1.2], [0.0, 0.0, 0.45]],
+        "leaders": 4,
+    },
+    "vehicle": {"radius": 0.05, "safety_margin": 0.1},
+    "time": {"dt": 0.05, "horizon": 20.0},
+    "route": {"waypoints": [[0.0, 0.0, 2.0], [10.0, 0.0, 2.0]], "speed": 1.0},
+    "maneuver": {"optimize_shape": False},
+}
+
+
 SMALL_MISSION = {
     "name": "small",
     "description": "a short 2D pentagon mission for fast tests",

@@ -110,3 +110,30 @@ def test_bad_input_and_missing_simulator(run_folder, tmp_path):
     os.chmod(fake, 0o755)
     with pytest.raises(SimulatorError, match=r"crazyflow is not installed.*pip install -e '\.\[sim\]'"):
         validate(run_folder, tmp_path / "nosim", python=str(fake))
+
+
+@needs_crazyflow
+def test_validate_measures_separation_in_the_downwash_metric(tmp_path):
+    # the downwash test's stacked pair (0.45 m apart vertically): flown in crazyflow at downwash
+    # 1.0 it keeps the margin; the same mission at 2.5 is refused as the planner refuses it
+    from conftest import STACKED
+
+    from rhf_opt.interop import write_run
+    from rhf_opt.mission import load_mission, to_toml
+    from rhf_opt.plan import initial_plan
+    from rhf_opt.planning import evaluate
+
+    (tmp_path / "stacked.toml").write_text(to_toml(STACKED))
+    mission = load_mission(tmp_path / "stacked.toml")
+    plan = initial_plan(mission)
+    traj, _, met = evaluate(mission, plan)
+    (tmp_path / "run").mkdir()
+    write_run(tmp_path / "run", mission, plan, traj, met)
+    res = validate(tmp_path / "run", tmp_path / "v", initial_error=0.0)
+    flown = read_flown(tmp_path / "v" / "flown.csv")
+    stacked = np.linalg.norm(flown[:, 0] - flown[:, 4], axis=-1).min() - 2 * mission.vehicle.radius
+    assert res["min_separation_m"] <= stacked + 1e-5 and res["min_separation_m"] > mission.vehicle.safety_margin
+    heavy = {**STACKED, "vehicle": {**STACKED["vehicle"], "downwash": 2.5}}
+    (tmp_path / "run" / "mission.toml").write_text(to_toml(heavy))
+    with pytest.raises(MissionError, match="downwash.*stacks drones too closely"):
+        validate(tmp_path / "run", tmp_path / "v2")

@@ -5,6 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import STACKED
 
 from rhf_opt.errors import MissionError
 from rhf_opt.flight import simulate
@@ -13,19 +14,6 @@ from rhf_opt.mission import mission_from_dict
 from rhf_opt.plan import initial_plan
 from rhf_opt.score import evaluate_batch, metrics, violations
 from rhf_opt.simulation import rollout
-
-# a tetrahedron's base and, 0.45 m above slot 0, a fifth drone: a vertically stacked pair
-STACKED = {
-    "name": "stacked",
-    "formation": {
-        "nominal": [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [0.0, 1.5, 0.0], [0.75, 0.75, 1.2], [0.0, 0.0, 0.45]],
-        "leaders": 4,
-    },
-    "vehicle": {"radius": 0.05, "safety_margin": 0.1},
-    "time": {"dt": 0.05, "horizon": 20.0},
-    "route": {"waypoints": [[0.0, 0.0, 2.0], [10.0, 0.0, 2.0]], "speed": 1.0},
-    "maneuver": {"optimize_shape": False},
-}
 
 
 def _with_downwash(mission, ratio):
