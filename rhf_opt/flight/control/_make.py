@@ -23,6 +23,11 @@ def floor_altitude(mission: Mission) -> float:
     return float(mission.environment.bounds[0]) + mission.vehicle.radius + mission.vehicle.safety_margin
 
 
+#: One point's distance to the environment and its gradient, over points (m, d): compiled once
+#: per environment shape, not per controller (the closed loop builds one per run and fallback).
+_field = jax.jit(jax.vmap(jax.value_and_grad(lambda env, q: signed_distance(env, q), argnums=1), in_axes=(None, 0)))
+
+
 def clearance_field(mission: Mission):
     """The MPCs' view of the obstacles (analytic and maps; the floor has its own rows): a function
     of points (m, d) returning their distance less the body radius and margin (m,) and its
@@ -32,11 +37,9 @@ def clearance_field(mission: Mission):
         return None
     free = dataclasses.replace(env, bounds=np.array([-np.inf, np.inf]))
     need = v.radius + v.safety_margin
-    # one point's distance and gradient, over the points: a compiled call per control step
-    field = jax.jit(jax.vmap(jax.value_and_grad(lambda q: signed_distance(free, q))))
 
     def clearance(points):
-        dist, grad = field(np.asarray(points, dtype=np.float64))
+        dist, grad = _field(free, np.asarray(points, dtype=np.float64))
         return np.asarray(dist) - need, np.asarray(grad)
 
     return clearance
