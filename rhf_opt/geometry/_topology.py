@@ -77,16 +77,23 @@ def best_leader_set(nominal, n_leaders: int, score) -> tuple[int, ...]:
 TIE = 1e-9
 
 
-def greedy_leaders(r: np.ndarray, k: int, score: np.ndarray) -> tuple[int, ...]:
-    """:func:`best_leader_set` on validated input (r (n, d), d+1 <= k <= n, finite score (n,))."""
+def _affine_gain(r: np.ndarray, leaders) -> float:
+    """The gain (2-norm) of the map from the leaders' positions to the others' by affine
+    coordinates (minimum-norm where there are more than d+1 leaders): how much a leader's error
+    moves a follower."""
+    lead = list(leaders)
+    rest = np.setdiff1d(np.arange(len(r)), lead)
+    if not len(rest):
+        return 0.0
+    a = np.vstack([r[lead].T, np.ones(len(lead))])
+    b = np.vstack([r[rest].T, np.ones(len(rest))])
+    return float(np.linalg.norm(np.linalg.pinv(a) @ b, 2))
+
+
+def _greedy(r: np.ndarray, k: int, order: list[int], tol: float) -> tuple[int, ...] | None:
     n, d = r.shape
-    # near-ties (floating noise in a symmetric shape) go to the lower index, not to the noise
-    order = [int(i) for i in np.argsort(-(score - TIE * np.arange(n)), kind="stable")]
     chosen = [order[0]]
     basis = np.zeros((0, d))  # orthonormal basis of span{r_j - r_first}
-    # a direction less than 1e-3 of the shape's extent is no direction: such a leader set would
-    # localize followers with an enormous gain (see formation.MAX_FOLLOWER_GAIN)
-    tol = 1e-3 * max(float(np.ptp(r, axis=0).max()), 1e-300)
     for i in order[1:]:
         v = r[i] - r[chosen[0]]
         v = v - basis.T @ (basis @ v)
@@ -97,10 +104,38 @@ def greedy_leaders(r: np.ndarray, k: int, score: np.ndarray) -> tuple[int, ...]:
             if len(basis) == d:
                 break
     if len(basis) < d:
-        raise FormationError(f"nominal: the {n} slots do not affinely span R^{d}; no viable leader set")
+        return None
     taken = set(chosen)
     rest = [i for i in order if i not in taken]
     return tuple(sorted(chosen + rest[: k - len(chosen)]))
+
+
+#: The greedy leader set asks each new leader for a new direction of at least this fraction of
+#: the shape's extent; while the set would localize followers with a gain above
+#: formation.MAX_FOLLOWER_GAIN, the next larger fraction is tried (a shape whose front is thin,
+#: such as a ring's arc over a few layers, needs leaders further back).
+DIRECTION_FRACTIONS = (1e-3, 1e-2, 0.05, 0.1, 0.2, 0.3)
+
+
+def greedy_leaders(r: np.ndarray, k: int, score: np.ndarray) -> tuple[int, ...]:
+    """:func:`best_leader_set` on validated input (r (n, d), d+1 <= k <= n, finite score (n,))."""
+    from ._formation import MAX_FOLLOWER_GAIN
+
+    n, d = r.shape
+    # near-ties (floating noise in a symmetric shape) go to the lower index, not to the noise
+    order = [int(i) for i in np.argsort(-(score - TIE * np.arange(n)), kind="stable")]
+    extent = max(float(np.ptp(r, axis=0).max()), 1e-300)
+    first = None
+    for fraction in DIRECTION_FRACTIONS:
+        found = _greedy(r, k, order, fraction * extent)
+        if found is None:
+            break
+        first = first or found
+        if _affine_gain(r, found) <= MAX_FOLLOWER_GAIN:
+            return found
+    if first is None:
+        raise FormationError(f"nominal: the {n} slots do not affinely span R^{d}; no viable leader set")
+    return first
 
 
 def front_leader_sets(r: np.ndarray, k: int, score: np.ndarray, count: int, exclude=()) -> list[tuple[int, ...]]:

@@ -127,3 +127,21 @@ def test_symmetries_of_large_formations_are_fast():
     assert len(viable_role_permutations(regular_polygon(100, 1.0))) == 200
     assert viable_role_permutations(np.random.default_rng(2).normal(size=(100, 3))) == [tuple(range(100))]
     assert time.perf_counter() - t < 5.0  # generous (measured ~0.2 s); guards against enumeration
+
+
+def test_front_leaders_of_a_thin_front_still_localize_the_followers_with_a_bounded_gain():
+    # rings of 60 slots, 10 m across, in layers 1 m apart: the four front-most slots that add a
+    # new direction span R^3 only barely; the greedy set moves back until the gain is bounded
+    from rhf_opt.geometry import MAX_FOLLOWER_GAIN, Formation
+    from rhf_opt.geometry._topology import greedy_leaders
+
+    a = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+    r = np.concatenate(
+        [
+            np.stack([10 * np.cos(a + k * np.pi / 60), 10 * np.sin(a + k * np.pi / 60), np.full(60, 1.0 * k)], -1)
+            for k in range(5)
+        ]
+    )
+    lead = greedy_leaders(r, 4, r[:, 0])
+    f = Formation.create(r, list(lead))  # raises above MAX_FOLLOWER_GAIN
+    assert np.linalg.norm(f.follower_map, 2) <= MAX_FOLLOWER_GAIN
