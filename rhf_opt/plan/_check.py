@@ -125,8 +125,13 @@ def _check_times(mission: Mission, p: Plan, limits: bool) -> None:
     st, kt = p.switch_times, p.shape_times
     if len(st) and not (0 < st[0] and st[-1] < horizon):
         raise MissionError(f"plan.switch_times = {brief(st)}: must lie within (0, {horizon}) s, the horizon")
-    if not (0 <= kt[0] and kt[-1] <= horizon):
-        raise MissionError(f"plan.keyframes' times = {brief(kt)}: must lie within [0, {horizon}] s, the horizon")
+    # a plan that arrives late (a horizon violation, reported by the hard check) may hold its last
+    # keyframe at its arrival: keyframes lie within the horizon or the route's time
+    end = max(horizon, float(p.waypoint_times[-1]))
+    if not (0 <= kt[0] and kt[-1] <= end):
+        raise MissionError(
+            f"plan.keyframes' times = {brief(kt)}: must lie within [0, {end:g}] s, the horizon or the arrival"
+        )
     if not limits:
         return
     gaps = np.diff(p.switch_times)

@@ -81,3 +81,20 @@ def test_a_switch_during_the_previous_blend_is_refused(small_mission):
 def test_a_plan_is_a_plan():
     with pytest.raises(TypeError, match="plan: expected a Plan"):
         check_plan(mission_from_dict(SMALL_MISSION), {"segments": []})
+
+
+def test_a_plan_arriving_late_is_a_horizon_violation_not_a_refusal():
+    # its last keyframe sits at its arrival, past the horizon: checked, scored, reported infeasible
+    from rhf_opt.planning import evaluate
+
+    m = mission_from_dict(SMALL_MISSION)
+    p = initial_plan(m)
+    stretch = (m.horizon + 0.5) / float(np.asarray(p.waypoint_times)[-1])
+    late = dataclasses.replace(
+        p, waypoint_times=np.asarray(p.waypoint_times) * stretch, shape_times=np.asarray(p.shape_times) * stretch
+    )
+    check_plan(m, late)
+    _, _, met = evaluate(m, late)
+    assert not met["feasible"] and "horizon" in {v["constraint"] for v in met["violations"]}
+    with pytest.raises(MissionError, match="keyframes' times .* must lie within"):
+        check_plan(m, dataclasses.replace(late, shape_times=np.asarray(late.shape_times) + 1.0))
