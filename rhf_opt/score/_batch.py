@@ -285,18 +285,37 @@ def _device_plan(lay, plans, batched: bool, dtype) -> Plan:
     )
 
 
+#: The memory one scoring call may give its plans' per-sample arrays (the references and the
+#: loop's input slab, steps x n x (4 d + 2 n_l + 1) numbers a plan, about twice that with XLA's
+#: temporaries). A batch needing more is scored in equal chunks that fit: the work is the same
+#: (a chunk of 40 plans of 200 drones scores as fast per plan as 160 at once, measured) and the
+#: peak memory stays bounded as the swarm grows.
+SCORE_MEMORY_BYTES = 1 << 30
+
+
+def chunk_size(mission: Mission, size: int, dtype) -> int:
+    """How many plans of ``mission`` one scoring call of a batch of ``size`` holds: ``size``, or
+    equal chunks within :data:`SCORE_MEMORY_BYTES` (at least one plan per device)."""
+    per_plan = 2 * mission.steps * mission.n * (4 * mission.d + 2 * mission.n_leaders + 1) * np.dtype(dtype).itemsize
+    fits = max(len(jax.devices()), SCORE_MEMORY_BYTES // per_plan)
+    return -(-size // -(-size // fits))  # ceil(size / chunks) for the fewest chunks that fit
+
+
 class PlanScorer:
     """Hard-switch scores of batches of plans, ``size`` at a time: one compiled call for any
     number of plans (the last chunk padded), shared by every caller of the same mission shape and
-    size (the beam search and the population search). It validates nothing: its plans come from
-    :func:`rhf_opt.plan.check_plan` or from the optimizer's own parametrization.
+    size (the beam search and the population search). ``size`` shrinks to :func:`chunk_size`
+    where a call of ``size`` plans would pass :data:`SCORE_MEMORY_BYTES`. It validates nothing:
+    its plans come from :func:`rhf_opt.plan.check_plan` or from the optimizer's own
+    parametrization.
 
     ``scorer(plans)`` takes a :class:`Plan` whose every leaf has a leading axis (m, ...) and
     returns the (m,) NumPy arrays of :func:`evaluate_batch`."""
 
     def __init__(self, mission: Mission, size: int, dtype=None):
-        self.size, self.dtype = size, dtype or jnp.result_type(float)
-        self.lay = layout(size)
+        self.dtype = dtype or jnp.result_type(float)
+        self.size = chunk_size(mission, size, self.dtype)
+        self.lay = layout(self.size)
         self.ctx = self.lay.replicated(context(mission, self.dtype))
         self.weights = self.lay.replicated(objective(mission, self.dtype))
         self.env = self.lay.replicated(penalty_environment(mission), self.dtype)

@@ -164,3 +164,19 @@ def test_missions_that_differ_in_gains_limits_radii_and_weights_share_one_compil
     problems = [optimizer.fit_problem(m, initial_plan(m), optimizer.Options()) for m in missions]
     treedefs = [jax.tree_util.tree_structure(p) for p in problems]
     assert treedefs[0] == treedefs[1]  # the fit's static key: one compiled value-and-gradient for both
+
+
+def test_a_batch_over_the_memory_bound_is_scored_in_equal_chunks_with_the_same_scores(small_mission, monkeypatch):
+    from rhf_opt.score import _batch
+
+    m = small_mission
+    rotations = [q for q in viable_role_permutations(m.nominal) if blend_keeps_shape(m.nominal, q)]
+    plans = stack([as_arrays(initial_plan(m, perms=[rotations[k % len(rotations)]] * 3)) for k in range(7)])
+    whole = _batch.PlanScorer(m, 7)
+    per_plan = 2 * m.steps * m.n * (4 * m.d + 2 * m.n_leaders + 1) * 8
+    monkeypatch.setattr(_batch, "SCORE_MEMORY_BYTES", 3 * per_plan)  # room for 3 plans a call
+    chunked = _batch.PlanScorer(m, 7)
+    assert whole.size == 7 and chunked.size == 3  # 7 plans in 3 calls of 3 (the last padded)
+    a, b = whole(plans), chunked(plans)
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-12, err_msg=k)
