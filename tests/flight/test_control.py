@@ -238,17 +238,23 @@ def test_osqp_keeps_predicted_altitudes_above_the_floor():
         assert ok and bool(np.all(z >= 0.3 - 1e-3)) == above
 
 
-def test_osqp_leaves_far_pairs_unbounded_and_keeps_near_ones():
+@pytest.mark.parametrize("split", [False, True])
+def test_osqp_leaves_far_pairs_unbounded_and_keeps_near_ones(split):
     mpc = LinearMPC(3, 2, 0.05, 10, 1.9, 3.0, separation=0.4, separation_steps=3)
-    rows = slice(mpc.n_eq + mpc.n_box, mpc.n_eq + mpc.n_box + mpc.n_sep * len(mpc.pairs))
+    if split:  # a swarm's rows: one per drone of each pair
+        mpc._split = True
+        mpc._build(mpc.pairs)
+    sides = 2 if split else 1
+    rows = slice(mpc.n_eq + mpc.n_box, mpc.n_eq + mpc.n_box + sides * mpc.n_sep * len(mpc.pairs))
     # drones 0 and 1 within reach of each other (0.4 m + what both can fly in 3 steps), 2 far away
     p = np.array([[0.0, 0.0], [0.5, 0.0], [10.0, 0.0]])
     ref = np.repeat(p[None], 11, axis=0)
     _, ok = mpc(p, np.zeros_like(p), ref, np.zeros_like(ref), np.zeros_like(ref))
     assert ok
-    bounds = mpc.l[rows].reshape(mpc.n_sep, len(mpc.pairs))
+    # a pair's row asks for 0.4 m; split, its two rows (at the predicted midpoint) add up to it
+    bounds = mpc.l[rows].reshape(mpc.n_sep, len(mpc.pairs), sides)
     near = [pair == (0, 1) for pair in mpc.pairs]
-    assert np.all(bounds[:, near] == 0.4) and np.all(np.isneginf(bounds[:, np.logical_not(near)]))
+    assert np.allclose(bounds[:, near].sum(-1), 0.4) and np.all(np.isneginf(bounds[:, np.logical_not(near)]))
     u = mpc.prev[: (mpc.N + 1) * mpc.nx].reshape(mpc.N + 1, 3, 4)[1 : mpc.n_sep + 1, :, :2]
     assert np.all(np.linalg.norm(u[:, 0] - u[:, 1], axis=-1) >= 0.4 - 1e-3)  # the near pair is kept apart
 

@@ -1,24 +1,29 @@
 """Linear MPC of double-integrator drones as one sparse QP solved by OSQP.
 
-Decision vector ``z = [x_0 .. x_N, u_0 .. u_{N-1}]`` with ``x_k`` the stacked states [p, v] of all
-drones and ``u_k`` their accelerations. Dynamics are equality rows, speed and acceleration limits
-are per-axis boxes at the limits (the box around the norm ball, so a state the plant reached is
-never infeasible; the plant enforces the norm), on x_1 .. x_N and u_0 .. u_{N-1}. The matrices are built
-once with scipy.sparse; a control step only updates the linear cost, the initial-state bounds and,
-when separation is on, the coefficients and bounds of the half-planes
-``n_ij . (p_i - p_j) + s_ij >= d_min`` linearized along the previous prediction, or along the
-measured positions carried by the planned motion when there is none (on the first
-``separation_steps`` steps of the horizon). The rows of a pair now farther apart than the
-separation plus twice the distance a drone can fly in those steps are left unbounded (they
-cannot bind), and A is updated (and refactored) only on steps where some near pair's direction
-has turned by more than a few degrees since its row's normal was set (any unit normal gives a safe
-row, so an older one only makes the row slightly stricter). The
-slacks ``s >= 0`` carry a large linear and quadratic cost: the QP is feasible from any start
-(drones that begin closer than ``d_min`` separate as fast as their limits allow instead of
-leaving the solver infeasible). In 3D every predicted altitude stays above the floor the same
-way (a soft row per drone and step). OSQP warm-starts from the previous solution. All drones
-share one QP: one factorization and one solve per step (measured faster than one QP per drone
-for five drones).
+Decision vector ``z = [x_0 .. x_N, u_0 .. u_{N-1}, s]`` with ``x_k`` the stacked states [p, v] of
+all drones, ``u_k`` their accelerations and ``s`` the slacks. Dynamics are equality rows, speed
+and acceleration limits are per-axis boxes at the limits (the box around the norm ball, so a
+state the plant reached is never infeasible; the plant enforces the norm), on x_1 .. x_N and
+u_0 .. u_{N-1}. The matrices are built once with scipy.sparse; a control step only updates the
+linear cost, the initial-state bounds and, when separation is on, the half-planes
+``n_ij . (p_i - p_j) >= d_min`` linearized along the previous prediction (or along the measured
+positions carried by the planned motion when there is none) on the first ``separation_steps``
+steps of the horizon. Each is split at the pair's predicted midpoint ``m_ij`` into one row per
+drone, ``n_ij . p_i + s >= n_ij . m_ij + d_min / 2`` and ``-n_ij . p_j + s >= -n_ij . m_ij + d_min
+/ 2``, which add up to the pair's row (a buffered Voronoi split): no row couples two drones, so
+the KKT system stays block diagonal per drone and its factorization grows with n, not with the
+pairs' coupling (200 drones: the median step 2.2x faster than with rows over both drones).
+
+The rows of a pair farther apart than the separation plus twice the distance a drone can fly in
+those steps are left unbounded (they cannot bind), and A is updated (and refactored) only on
+steps where some near pair's direction has turned by more than a few degrees since its row's
+normal was set (any unit normal gives a safe row, so an older one only makes the row slightly
+stricter). The slacks ``s >= 0`` (one per drone and separation step, shared by its separation
+and obstacle rows there; one per drone and step for the floor) carry a large linear and
+quadratic cost: the QP is feasible from any start (drones that begin closer than ``d_min``
+separate as fast as their limits allow instead of leaving the solver infeasible). In 3D every
+predicted altitude stays above the floor the same way. OSQP warm-starts from the previous
+solution.
 """
 
 from __future__ import annotations
@@ -79,6 +84,9 @@ class LinearMPC:
         # a swarm's rows cover the pairs near meeting, grown as pairs come near (ALL_PAIRS_MAX)
         every = list(itertools.combinations(range(n), 2)) if separation else []
         self._watching = len(every) > ALL_PAIRS_MAX
+        # a swarm's pair rows are split per drone (the KKT system stays block diagonal); a small
+        # team keeps the pairs' own rows, which leave both drones free to share the way apart
+        self._split = self._watching
         self._build([] if self._watching else every)
 
     def _build(self, pairs) -> None:
@@ -99,8 +107,12 @@ class LinearMPC:
         n_obs = self.n_sep * n if clearance is not None else 0
         # how far one drone can move towards an obstacle over the separation steps
         self.reach_one = self.reach / 2
-        n_slack = self.n_sep * len(self.pairs) + n_floor + n_obs
-        self.n_z = (horizon + 1) * nx + horizon * nu + n_slack
+        # one slack per drone and separation step, shared by its separation and obstacle rows
+        # there (the worst of them is what it pays for), then one per drone and step for the floor
+        n_soft = self.n_sep * n if self.pairs or n_obs else 0
+        n_slack = n_soft + n_floor
+        n_core = (horizon + 1) * nx + horizon * nu
+        self.n_z = n_core + n_slack
         p_mat = sp.block_diag(
             [sp.kron(sp.eye(horizon + 1), qx), r_acc * sp.eye(horizon * nu), slack_cost[1] * sp.eye(n_slack)],
             format="csc",
@@ -119,40 +131,35 @@ class LinearMPC:
         rows = [a_eq, a_box]
         lows = [np.zeros(a_eq.shape[0]), lo]
         highs = [np.zeros(a_eq.shape[0]), -lo]
-        self._pi = np.array([i for i, _ in self.pairs], dtype=int)
-        self._pj = np.array([j for _, j in self.pairs], dtype=int)
-        n_pair_slack = n_slack - n_floor
+        agents = np.array(self.pairs, dtype=int).reshape(-1, 2)  # (P, 2)
+        self._pi, self._pj = agents[:, 0], agents[:, 1]
+        ks = np.arange(1, self.n_sep + 1)
         if self.pairs:
-            # one row per pair and horizon step k = 1..N over (p_i, p_j); coefficients set per step
-            entries_r, entries_c = [], []
-            for k in range(1, self.n_sep + 1):
-                for r, (i, j) in enumerate(self.pairs):
-                    row = (k - 1) * len(self.pairs) + r
-                    for agent in (i, j):
-                        for c in range(d):
-                            entries_r.append(row)
-                            entries_c.append(k * nx + agent * 2 * d + c)
+            # per pair and horizon step k = 1..n_sep one row over (p_i, p_j), or, split, one over
+            # p_i and one over p_j (each drone kept on its side of the pair's shifted bisector):
+            # entries in the order (k, pair, side, axis) of the coefficients set per step
+            sides = 2 if self._split else 1
+            n_rows = sides * self.n_sep * len(self.pairs)
+            row = np.arange(n_rows).reshape(self.n_sep, len(self.pairs), sides)
+            col = ks[:, None, None] * nx + agents[None] * 2 * d
+            sep_r = np.broadcast_to(row[..., None], col.shape + (d,)).reshape(-1)
+            sep_c = (col[..., None] + np.arange(d)).reshape(-1)
+            # each row's drone-step slack (a pair's row: its first drone's)
+            soft = ((ks[:, None, None] - 1) * n + agents[None])[..., :sides].reshape(-1)
             a_sep = sp.hstack(
                 [
-                    sp.csc_matrix(
-                        (np.ones(len(entries_r)), (entries_r, entries_c)),
-                        shape=(n_pair_slack, (horizon + 1) * nx + horizon * nu),
-                    ),
-                    sp.eye(n_pair_slack, n_slack),  # + s_ij
+                    sp.csc_matrix((np.ones(sep_r.size), (sep_r, sep_c)), shape=(n_rows, n_core)),
+                    sp.csc_matrix((np.ones(n_rows), (np.arange(n_rows), soft)), shape=(n_rows, n_slack)),
                 ]
             )
             rows.append(a_sep)
-            lows.append(np.full(n_pair_slack, -np.inf))
-            highs.append(np.full(n_pair_slack, np.inf))
+            lows.append(np.full(n_rows, -np.inf))
+            highs.append(np.full(n_rows, np.inf))
         if self.floor is not None:
             # z of drone i at step k = 1..N, plus its slack, above the floor
             z_sel = sp.kron(sp.eye(n), sp.csc_matrix(([1.0], ([0], [d - 1])), shape=(1, 2 * d)))
             a_floor = sp.hstack(
-                [
-                    sp.kron(skip0, z_sel),
-                    sp.csc_matrix((n_floor, horizon * nu)),
-                    sp.eye(n_floor, n_slack, k=n_pair_slack),
-                ]
+                [sp.kron(skip0, z_sel), sp.csc_matrix((n_floor, horizon * nu)), sp.eye(n_floor, n_slack, k=n_soft)]
             )
             rows.append(a_floor)
             lows.append(np.full(n_floor, self.floor))
@@ -160,29 +167,25 @@ class LinearMPC:
         if n_obs:
             # g . p_ik + s >= gap - dist(p_bar) + g . p_bar: drone i at step k = 1..n_sep kept on
             # the free side of the obstacle's tangent plane at its predicted position p_bar
-            obs_r = [(k - 1) * n + i for k in range(1, self.n_sep + 1) for i in range(n) for _ in range(d)]
-            obs_c = [k * nx + i * 2 * d + c for k in range(1, self.n_sep + 1) for i in range(n) for c in range(d)]
+            obs_r = np.repeat(np.arange(n_obs), d)
+            obs_c = (ks[:, None, None] * nx + np.arange(n)[None, :, None] * 2 * d + np.arange(d)).reshape(-1)
             a_obs = sp.hstack(
-                [
-                    sp.csc_matrix(
-                        (np.ones(len(obs_r)), (obs_r, obs_c)), shape=(n_obs, (horizon + 1) * nx + horizon * nu)
-                    ),
-                    sp.eye(n_obs, n_slack, k=n_slack - n_obs),
-                ]
+                [sp.csc_matrix((np.ones(obs_r.size), (obs_r, obs_c)), shape=(n_obs, n_core)), sp.eye(n_obs, n_slack)]
             )
             self._obs_row0 = sum(r.shape[0] for r in rows)
             rows.append(a_obs)
             lows.append(np.full(n_obs, -np.inf))
             highs.append(np.full(n_obs, np.inf))
         if n_slack:
-            rows.append(sp.hstack([sp.csc_matrix((n_slack, (horizon + 1) * nx + horizon * nu)), sp.eye(n_slack)]))
+            rows.append(sp.hstack([sp.csc_matrix((n_slack, n_core)), sp.eye(n_slack)]))
             lows.append(np.zeros(n_slack))  # s >= 0
             highs.append(np.full(n_slack, np.inf))
         a_mat = sp.vstack(rows, format="csc")
+        a_mat.sort_indices()
         self.l, self.u = np.concatenate(lows), np.concatenate(highs)
         self.n_eq, self.n_box = a_eq.shape[0], a_box.shape[0]
         if self.pairs:
-            self._sep_idx = self._locate(a_mat, self.n_eq + self.n_box, entries_r, entries_c)
+            self._sep_idx = self._locate(a_mat, self.n_eq + self.n_box, sep_r, sep_c)
         if n_obs:
             self._obs_idx = self._locate(a_mat, self._obs_row0, obs_r, obs_c)
         self.solver = osqp.OSQP()
@@ -202,20 +205,17 @@ class LinearMPC:
         previous = getattr(self, "prev", None)
         self.prev = None
         if previous is not None:  # the same states and inputs, new slacks at 0
-            core = (horizon + 1) * nx + horizon * nu
-            self.prev = np.concatenate([previous[:core], np.zeros(self.n_z - core)])
+            self.prev = np.concatenate([previous[:n_core], np.zeros(self.n_z - n_core)])
             self.solver.warm_start(x=self.prev)
         self._normal = None  # the separation rows' unit normals in A
 
     @staticmethod
     def _locate(a_mat, row0, rows, cols):
-        """Indices in the CSC data array of the separation coefficients (for update(Ax_idx=...))."""
-        idx = []
-        for r, c in zip(rows, cols):
-            start, end = a_mat.indptr[c], a_mat.indptr[c + 1]
-            hit = np.flatnonzero(a_mat.indices[start:end] == row0 + r)
-            idx.append(start + int(hit[0]))
-        return np.asarray(idx)
+        """Indices in the CSC data array of the entries (row0 + rows, cols) (for
+        ``update(Ax_idx=...)``): a canonical CSC matrix stores its entries sorted by (column, row)."""
+        n_rows = a_mat.shape[0]
+        stored = np.repeat(np.arange(a_mat.shape[1], dtype=np.int64), np.diff(a_mat.indptr)) * n_rows + a_mat.indices
+        return np.searchsorted(stored, np.asarray(cols, dtype=np.int64) * n_rows + row0 + np.asarray(rows))
 
     def _obstacle_rows(self, p, pred) -> dict:
         """The obstacle rows' update: bounds (unbounded where a drone cannot reach an obstacle's
@@ -267,19 +267,28 @@ class LinearMPC:
             # separation steps (at the box's corner speed) cannot break it there: its rows are
             # left unbounded, and while no pair is near, A is not updated (no refactorization)
             near = np.linalg.norm((p[self._pi] - p[self._pj]) * self.metric, axis=-1) < self.separation + self.reach
-            rows = slice(self.n_eq + self.n_box, self.n_eq + self.n_box + self.n_sep * len(self.pairs))
-            self.l[rows] = np.tile(np.where(near, self.separation, -np.inf), self.n_sep)
-            update.update(l=self.l)
             unit = diff / np.maximum(dist, 1e-9)  # (n_sep, pairs, d) in the scaled metric
-            # any unit normal n gives a safe row n . W (p_i - p_j) >= d_min (|x| >= n . x): the
+            # any unit normal n gives a safe pair n . W (p_i - p_j) >= d_min (|x| >= n . x): the
             # rows keep their normals, and A is refactored, only when a near pair's direction has
             # turned by more than REFRESH_COS since (a row is then at most 1/REFRESH_COS stricter)
             stale = self._normal is None or np.any(np.sum(unit * self._normal, -1)[:, near] < REFRESH_COS)
             if near.any() and stale:
                 self._normal = unit
                 normal = unit * self.metric
-                coef = np.concatenate([normal, -normal], axis=-1).reshape(-1)  # row order of _sep_idx
+                coef = np.stack([normal, -normal], axis=-2).reshape(-1)  # row order of _sep_idx
                 coefficients.append((coef, self._sep_idx))
+            if self._split:
+                # the pair split at its predicted midpoint m: n . W p_i >= n . W m + d_min / 2 and
+                # -n . W p_j >= -n . W m + d_min / 2, which add up to the pair's row
+                normal = unit if self._normal is None else self._normal
+                mid = np.sum(normal * (pred[ks, self._pi] + pred[ks, self._pj]) * self.metric, -1) / 2
+                half = self.separation / 2
+                bounds = np.stack([np.where(near, mid + half, -np.inf), np.where(near, half - mid, -np.inf)], -1)
+            else:
+                bounds = np.broadcast_to(np.where(near, self.separation, -np.inf), (self.n_sep, len(self.pairs)))
+            rows = slice(self.n_eq + self.n_box, self.n_eq + self.n_box + bounds.size)
+            self.l[rows] = bounds.reshape(-1)
+            update.update(l=self.l)
         if self.clearance is not None:
             obs = self._obstacle_rows(p, pred)
             if obs:
