@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
+
 from ._safety import describe
 
 #: Violations printed per result (all of them are in metrics.json).
 PRINTED_VIOLATIONS = 5
 
+
+#: Up to this many drones the table has a column per drone; a larger swarm's shows the smallest,
+#: median and largest value (the per-drone values stay in each method's metrics.json).
+TABLE_DRONES = 12
 
 TABLE_ROWS = [
     ("Path length (m)", "path_length_m"),
@@ -21,11 +27,17 @@ def compare_table(results: dict) -> str:
     n = len(next(iter(results.values()))["path_length_m"])
     lines = []
     for title, key in TABLE_ROWS:
-        lines.append(f"| {title} | " + " | ".join(f"Drone {i}" for i in range(n)) + " | spread |")
-        lines.append("|---" * (n + 2) + "|")
+        heads = [f"Drone {i}" for i in range(n)] if n <= TABLE_DRONES else ["min (drone)", "median", "max (drone)"]
+        lines.append(f"| {title} | " + " | ".join(heads) + " | spread |")
+        lines.append("|---" * (len(heads) + 2) + "|")
         for method, met in results.items():
-            vals = met[key]
-            lines.append(f"| {method} | " + " | ".join(f"{v:.2f}" for v in vals) + f" | {max(vals) - min(vals):.2f} |")
+            vals = np.asarray(met[key], dtype=float)
+            if n <= TABLE_DRONES:
+                cells = [f"{v:.2f}" for v in vals]
+            else:
+                lo, hi = int(np.argmin(vals)), int(np.argmax(vals))
+                cells = [f"{vals[lo]:.2f} ({lo})", f"{np.median(vals):.2f}", f"{vals[hi]:.2f} ({hi})"]
+            lines.append(f"| {method} | " + " | ".join(cells) + f" | {vals.max() - vals.min():.2f} |")
         lines.append("")
     lines.append(
         "| method | objective | feasible | mission time (s) | collisions | min clearance (m) | min separation (m) "
