@@ -171,7 +171,14 @@ class QuadrotorMPC:
                         "print_level": 0,
                         "sb": "yes",
                         "max_iter": 100,
+                        # a warm start near the solution: a small first barrier parameter and
+                        # small pushes off the bounds, or ipopt first walks away from it (paper_sim3d:
+                        # 4.4 -> 2.9-3.8 ms per drone per step, forest 6.7 -> 4.2, the same tracking)
                         "warm_start_init_point": "yes",
+                        "mu_init": 1e-4,
+                        "warm_start_bound_push": 1e-6,
+                        "warm_start_mult_bound_push": 1e-6,
+                        "warm_start_slack_bound_push": 1e-6,
                         "tol": 1e-6,
                     },
                 },
