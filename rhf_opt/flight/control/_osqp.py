@@ -8,11 +8,12 @@ u_0 .. u_{N-1}. The matrices are built once with scipy.sparse; a control step on
 linear cost, the initial-state bounds and, when separation is on, the half-planes
 ``n_ij . (p_i - p_j) >= d_min`` linearized along the previous prediction (or along the measured
 positions carried by the planned motion when there is none) on the first ``separation_steps``
-steps of the horizon. Each is split at the pair's predicted midpoint ``m_ij`` into one row per
-drone, ``n_ij . p_i + s >= n_ij . m_ij + d_min / 2`` and ``-n_ij . p_j + s >= -n_ij . m_ij + d_min
-/ 2``, which add up to the pair's row (a buffered Voronoi split): no row couples two drones, so
-the KKT system stays block diagonal per drone and its factorization grows with n, not with the
-pairs' coupling (200 drones: the median step 2.2x faster than with rows over both drones).
+steps of the horizon. In a swarm (over ALL_PAIRS_MAX pairs) each is split at the pair's
+predicted midpoint ``m_ij`` into one row per drone, ``n_ij . p_i + s >= n_ij . m_ij + d_min / 2``
+and ``-n_ij . p_j + s >= -n_ij . m_ij + d_min / 2``, which add up to the pair's row (a buffered
+Voronoi split): no row couples two drones, so the KKT system stays block diagonal per drone and
+its factorization grows with n, not with the pairs' coupling (200 drones: the median step 2.2x
+faster than with rows over both drones).
 
 The rows of a pair farther apart than the separation plus twice the distance a drone can fly in
 those steps are left unbounded (they cannot bind), and A is updated (and refactored) only on
