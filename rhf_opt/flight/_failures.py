@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._persistent_jit import persistent_jit
 from ..errors import FormationError
 from ..geometry import affine_rank, front_leader_sets
 from ..mission import Failure, Mission
@@ -119,7 +120,7 @@ def evaluator(mission: Mission):
     return functools.partial(_evaluate, context(mission), objective(mission), _thresholds(mission))
 
 
-@jax.jit
+@persistent_jit
 def _evaluate(ctx, weights, thresholds, plans, errors, gusts, alive, listening, t_fail, t_detect):
     cfg, names = ctx.cfg, weights.names
     const = {"environment": ctx.scene.environment, "alive": alive[:, -1], "t_fail": t_fail}

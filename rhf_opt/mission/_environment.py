@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._persistent_jit import persistent_jit
 from ..errors import MissionError
 from ._grid import empty_grid, grid_distance
 
@@ -116,7 +117,7 @@ def _hoops(p, h):
 _KINDS = ((_spheres, "spheres"), (_cylinders, "cylinders"), (_boxes, "boxes"), (_hoops, "hoops"))
 
 
-@jax.jit  # one compiled call for the NumPy callers (metrics, constraint checks), not op by op
+@persistent_jit  # one compiled call for the NumPy callers (metrics, constraint checks), not op by op
 def obstacle_distances(env: Environment, p):
     """Signed distances (..., n_obstacles + 2) from points p (..., d) to each obstacle, in the order
     spheres, cylinders, boxes, hoops, then the floor and the ceiling (``inf`` in 2D)."""

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._persistent_jit import persistent_jit
 from .._xla import computed_once
 from ..geometry import barycentric_weights
 from ..mission import Config, Mission, Scene, config, scene
@@ -134,7 +135,7 @@ def references(cfg: Config, sc: Scene, plan: Plan, smoothing=None) -> References
     return References(t, p_ref, v_ref, derivative(v_ref, cfg.dt), seg, u, shape, wn, masks, select_t, weights)
 
 
-_references = jax.jit(references, static_argnames="cfg")
+_references = persistent_jit(references, static_argnames="cfg")
 
 
 def plan_references(mission: Mission, plan: Plan) -> References:
@@ -146,7 +147,7 @@ def plan_references(mission: Mission, plan: Plan) -> References:
     return References(*(np.asarray(x) for x in out))
 
 
-@functools.partial(jax.jit, static_argnames="cfg")
+@functools.partial(persistent_jit, static_argnames="cfg")
 def _start(cfg: Config, sc: Scene, plan: Plan):
     return reference_positions(cfg._replace(steps=0), sc, plan)[1][0]
 

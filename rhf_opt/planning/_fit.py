@@ -20,6 +20,7 @@ import optax
 import scipy.optimize
 from jax.flatten_util import ravel_pytree
 
+from .._persistent_jit import persistent_jit
 from ..mission import Mission
 from ..plan import Plan, as_numpy
 from ..simulation import run_rollout
@@ -36,12 +37,12 @@ def _lagrangian(theta, problem: FitProblem):
     return j + jnp.sum(problem.multipliers * g + 0.5 * problem.penalties * g * g), (j, g)
 
 
-_plan_of = jax.jit(plan_of)
-_value_and_grad = jax.jit(jax.value_and_grad(_lagrangian, has_aux=True))
+_plan_of = persistent_jit(plan_of)
+_value_and_grad = persistent_jit(jax.value_and_grad(_lagrangian, has_aux=True))
 _ADAM = optax.scale_by_adam()
 
 
-@jax.jit
+@persistent_jit
 def _adam_step(theta, state, grad, learning_rate):
     updates, state = _ADAM.update(grad, state, theta)
     return jax.tree_util.tree_map(lambda t, u: t - learning_rate * u, theta, updates), state

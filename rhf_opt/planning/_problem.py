@@ -10,6 +10,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from .._persistent_jit import persistent_jit
 from ..mission import Mission
 from ..plan import Plan, as_arrays, keyframe_anchors
 from ..score import Context, Objective, context, objective, terms_of
@@ -100,7 +101,7 @@ def trajectory_measures(plan, traj, problem: FitProblem):
     return measures(problem, plan, terms_of(problem.ctx, scored_terms(problem), plan, traj))
 
 
-@jax.jit
+@persistent_jit
 def hard_score(problem: FitProblem, plan: Plan):
     """Hard-switch rollout, J and g of a plan: the one compiled scorer of a mission shape (fits'
     checkpoints and every result)."""

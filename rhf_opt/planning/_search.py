@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._persistent_jit import persistent_jit
 from ..mission import Mission
 from ..plan import Plan, as_arrays, as_numpy
 from ..score import LIMIT_TOLERANCE, MARGIN_BUFFER, PlanScorer, stack
@@ -112,7 +113,7 @@ def hard_violation(mission: Mission, arrival: np.ndarray, scores: dict) -> np.nd
     )
 
 
-@functools.partial(jax.jit, static_argnames="flat")
+@functools.partial(persistent_jit, static_argnames="flat")
 def _members(flat: Flat, problem: FitProblem, bases: Plan, owners, x) -> Plan:
     """The plans (B, ...) of the members ``x`` (B, D), member b a point of schedule ``bases[owners[b]]``."""
 

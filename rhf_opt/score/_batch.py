@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._arguments import as_mission
+from .._persistent_jit import persistent_jit
 from ..errors import MissionError
 from ..mission import Environment, Mission, signed_distance
 from ..plan import Plan, check_plan, initial_plan, with_noop_switches
@@ -144,7 +145,7 @@ def batch_scores(
     return jax.vmap(one, in_axes=(0 if plan_batched else None, 0))(plan, sums)
 
 
-@functools.partial(jax.jit, static_argnames=("axes", "soft", "mesh"))
+@functools.partial(persistent_jit, static_argnames=("axes", "soft", "mesh"))
 def _batched(axes, soft, mesh, ctx, objective, plan, initial_error, disturbance, environment, smoothing):
     # the context's numbers, the weights' values and the scene's gains and limits are traced: a
     # mission that differs in them only does not recompile

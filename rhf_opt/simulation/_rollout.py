@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._arguments import as_mission, as_plan
+from .._persistent_jit import persistent_jit
 from ..errors import MissionError
 from ..mission import Config, Mission, Scene, config, scene
 from ..plan import Plan, References, as_arrays, references
@@ -98,7 +99,7 @@ def run_rollout_batch(
     return jax.vmap(lambda pr, pl, o: trajectory(cfg, pr, pl, o), in_axes=(item, item, 0))(refs, plan, out)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "soft"))
+@functools.partial(persistent_jit, static_argnames=("cfg", "soft"))
 def _run_jit(cfg, sc, plan, smoothing, initial_error, disturbance, soft):
     return run_rollout(cfg, sc, plan, smoothing if soft else None, initial_error, disturbance)
 
