@@ -25,7 +25,7 @@ from ..mission import Mission
 from ..plan import Plan, as_numpy
 from ..simulation import run_rollout
 from ._options import Options
-from ._problem import FitProblem, fit_problem, hard_score, trajectory_measures
+from ._problem import FitProblem, fit_problem, hard_rank, trajectory_measures
 from ._variables import initial_variables, plan_of
 
 
@@ -77,11 +77,7 @@ def fit_continuous(
     theta = initial_variables(plan, problem, mission.scale, np.random.default_rng(seed), free_shape)
 
     def key(th):
-        _, j, g = hard_score(problem, _plan_of(th, problem))
-        j, worst = float(j), float(jnp.max(g))
-        if not (math.isfinite(j) and math.isfinite(worst)):
-            return (True, math.inf)  # never the best seen (NaN > tol is False: it read as "met")
-        return (worst > options.violation_tol, j)
+        return hard_rank(problem, _plan_of(th, problem), options.violation_tol)
 
     best = (key(theta), theta)
     interrupted = False

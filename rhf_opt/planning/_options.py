@@ -24,7 +24,8 @@ class Options:
 
     * ``search_population`` plans per schedule and generation, ``search_generations``
       generations in all (split into rounds of successive halving across the schedules);
-    * ``refine``: the best of its plans that a gradient fit then refines.
+    * ``refine``: how many of the best plans so far (the search's points and the beam schedules'
+      own fits, ranked by the hard-switch objective) a gradient fit then refines.
 
     The continuous fits (:func:`rhf_opt.planning.fit_continuous`), Adam on an augmented
     Lagrangian of the safety constraints, then an L-BFGS polish:

@@ -6,6 +6,7 @@ traced ones does not recompile."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -107,3 +108,13 @@ def hard_score(problem: FitProblem, plan: Plan):
     checkpoints and every result)."""
     traj = run_rollout(problem.ctx.cfg, problem.ctx.scene, plan)
     return (traj, *trajectory_measures(plan, traj, problem))
+
+
+def hard_rank(problem: FitProblem, plan: Plan, tol: float) -> tuple[bool, float]:
+    """The order in which fits keep plans: constraints met (every g within ``tol``) before unmet,
+    then the hard-switch objective; a non-finite score last."""
+    _, j, g = hard_score(problem, plan)
+    j, worst = float(j), float(jnp.max(g))
+    if not (math.isfinite(j) and math.isfinite(worst)):
+        return (True, math.inf)  # never the best seen (NaN > tol is False: it would read as met)
+    return (worst > tol, j)

@@ -15,9 +15,9 @@ comparison is fair:
   population in one batch of hard-switch rollouts, successive halving across the schedules) over
   the route timing, shape keyframes, switch times anywhere along the route and blend times of
   the best beam schedules and both baselines' fitted plans, while the best two beam schedules
-  are also fitted by gradient from their own starts; then gradient fits refining the search's
-  best points. The plan returned is the best feasible one by the hard-switch objective, so it is never
-  worse than either baseline.
+  are also fitted by gradient from their own starts; then gradient fits refining the best of
+  these points (the search's and the fits', by the hard-switch objective). The plan returned is
+  the best feasible one by the hard-switch objective, so it is never worse than either baseline.
 
 Every discrete candidate is a viable leader set and a symmetry of the shape whose relabelling
 blend keeps the shape and fits the vehicles' speed, so det(Omega_FF) > 0 (1 in the power-centric
@@ -50,7 +50,7 @@ from ..score import metrics as hard_metrics
 from ._beam import beam_search
 from ._fit import fit_continuous
 from ._options import Options
-from ._problem import fit_problem, hard_score
+from ._problem import fit_problem, hard_rank, hard_score
 from ._schedules import collapse, fixed_plan, heuristic_plan, per_turn, retimed
 from ._search import SCORE_DTYPE, population_search
 
@@ -243,9 +243,19 @@ class _Run:
         return [f"search {label}" for label in found]
 
 
+def _by_hard_rank(mission: Mission, plans: dict[str, Plan], labels, options: Options) -> list[str]:
+    """``labels`` in the order the fits rank their plans (:func:`hard_rank`), best first."""
+
+    def key(label):
+        problem = fit_problem(mission, plans[label], options)
+        return hard_rank(problem, as_arrays(plans[label]), options.violation_tol)
+
+    return sorted(labels, key=key)
+
+
 def _best_by(label: str) -> str:
     """The phase that produced a candidate: a baseline's fit, a beam schedule's fit ("fitted"),
-    the search, or a refinement of one of its plans."""
+    the search, or a refinement of one of the best of these ("refined")."""
     return label if label in ("fixed", "heuristic") else label.split(" ", 1)[0]
 
 
@@ -299,7 +309,9 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                     best = run.search(starts, scorer)
                 finally:
                     run.collect(local)
-                run.fit_all(pool, {f"refined {label[7:]}": run.plans[label] for label in best[: options.refine]})
+                # the best few of the search's points and of the schedules' own fits, refined
+                chosen = _by_hard_rank(mission, run.plans, best + list(local), options)[: options.refine]
+                run.fit_all(pool, {f"refined {k.removeprefix('search ')}": run.plans[k] for k in chosen})
     except KeyboardInterrupt:
         stopped = "continuous" if run.plans else "search"
     if bar is not None:
