@@ -32,6 +32,7 @@ from importlib import metadata
 from pathlib import Path
 
 import jax
+import numpy as np
 
 #: The artifacts' folder, inside the compilation cache's directory.
 FOLDER = "rhf-opt-exported"
@@ -60,9 +61,27 @@ def _code_fingerprint() -> str:
     return h.hexdigest()
 
 
-def _folder() -> Path | None:
-    cache = jax.config.jax_compilation_cache_dir
+@functools.lru_cache(maxsize=8)
+def _folder(cache: str | None) -> Path | None:
+    """The artifacts' folder for the compilation cache's directory ``cache`` (None: no cache)."""
     return Path(cache) / FOLDER if cache else None
+
+
+def _aval(x) -> tuple:
+    """What a leaf's program depends on: shape, dtype and weak type (arrays read directly: it is
+    on the hot path)."""
+    if isinstance(x, np.ndarray):
+        return (x.shape, x.dtype, False)
+    if isinstance(x, jax.Array):
+        return (x.shape, x.dtype, x.weak_type)
+    a = jax.typeof(x)  # Python and NumPy scalars
+    return (a.shape, a.dtype, a.weak_type)
+
+
+def args_of(parameters: tuple[str, ...], static: dict, dynamic) -> list:
+    """The positional arguments: each parameter's static value, or the next dynamic one."""
+    rest = iter(dynamic)
+    return [static[name] if name in static else next(rest) for name in parameters]
 
 
 class _Jit:
@@ -72,6 +91,12 @@ class _Jit:
         self._fun = fun
         self._static = static_argnames
         self._signature = inspect.signature(fun)
+        self._parameters = tuple(self._signature.parameters)
+        kinds = {p.kind for p in self._signature.parameters.values()}
+        if kinds - {inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.POSITIONAL_ONLY}:
+            raise TypeError(
+                f"persistent_jit: {fun!r} may only have plain parameters (no *args, **kwargs or keyword-only)"
+            )
         self._plain = jax.jit(fun, static_argnames=static_argnames)
         code = getattr(inspect.unwrap(fun), "__code__", None)
         where = f":{code.co_firstlineno}" if code is not None else ""  # two lambdas of a module differ
@@ -82,21 +107,23 @@ class _Jit:
         functools.update_wrapper(self, fun)
 
     def __call__(self, *args, **kwargs):
-        folder = _folder()
+        folder = _folder(jax.config.jax_compilation_cache_dir)
         if folder is None:
             return self._plain(*args, **kwargs)
-        bound = self._signature.bind(*args, **kwargs)
-        bound.apply_defaults()
-        static = tuple((k, bound.arguments[k]) for k in self._static)
-        dynamic = {k: v for k, v in bound.arguments.items() if k not in self._static}
-        leaves, tree = jax.tree_util.tree_flatten(dynamic)
+        if kwargs or self._static or len(args) != len(self._parameters):
+            bound = self._signature.bind(*args, **kwargs)
+            bound.apply_defaults()
+            static = tuple((k, bound.arguments[k]) for k in self._static)
+            args = tuple(v for k, v in bound.arguments.items() if k not in self._static)
+        else:  # the common call, every argument by position: no binding (it is on the hot path)
+            static = ()
+        leaves, tree = jax.tree_util.tree_flatten(args)
         if any(isinstance(x, jax.core.Tracer) for x in leaves):  # inside another trace: inlined anyway
-            return self._plain(*args, **kwargs)
-        avals = tuple((tuple(a.shape), str(a.dtype), bool(a.weak_type)) for a in map(jax.typeof, leaves))
-        key = (static, tree, avals, tuple(getattr(jax.config, name) for name in _TRACE_CONFIG))
+            return self._plain(*args_of(self._parameters, dict(static), args))
+        key = (static, tree, tuple(map(_aval, leaves)), tuple(getattr(jax.config, name) for name in _TRACE_CONFIG))
         entry = self._loaded.get(key) or self._load(folder, key, dict(static), tree)
         if entry is None:  # not exportable: plain jit
-            return self._plain(*args, **kwargs)
+            return self._plain(*args_of(self._parameters, dict(static), args))
         call, out_tree = entry
         return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
 
@@ -126,10 +153,7 @@ class _Jit:
         out_trees = []
 
         def flat(*leaves):
-            dynamic = jax.tree_util.tree_unflatten(tree, leaves)
-            merged = {name: static[name] if name in static else dynamic[name] for name in self._signature.parameters}
-            bound = inspect.BoundArguments(self._signature, merged)  # positional where the function wants them
-            out = self._fun(*bound.args, **bound.kwargs)
+            out = self._fun(*args_of(self._parameters, static, jax.tree_util.tree_unflatten(tree, leaves)))
             leaves_out, out_tree = jax.tree_util.tree_flatten(out)
             out_trees.append(out_tree)
             return leaves_out

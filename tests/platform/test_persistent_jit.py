@@ -10,7 +10,7 @@ from rhf_opt import _persistent_jit as pj
 
 @pytest.fixture
 def folder(tmp_path, monkeypatch):
-    monkeypatch.setattr(pj, "_folder", lambda: tmp_path)
+    monkeypatch.setattr(pj, "_folder", lambda cache: tmp_path)
     return tmp_path
 
 
@@ -71,7 +71,7 @@ def test_a_damaged_file_is_traced_again(folder):
 
 
 def test_without_a_compilation_cache_it_is_plain_jit(tmp_path, monkeypatch):
-    monkeypatch.setattr(pj, "_folder", lambda: None)
+    monkeypatch.setattr(pj, "_folder", lambda cache: None)
     traces = []
     f = pj.persistent_jit(_counting(traces), static_argnames="power")
     f(Box(jnp.ones(3), 1.0), np.ones(3), power=2)

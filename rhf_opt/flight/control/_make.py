@@ -7,7 +7,6 @@ import dataclasses
 import jax
 import numpy as np
 
-from ..._persistent_jit import persistent_jit
 from ...errors import MissionError
 from ...mission import Mission, signed_distance
 from ._osqp import LinearMPC
@@ -26,9 +25,7 @@ def floor_altitude(mission: Mission) -> float:
 
 #: One point's distance to the environment and its gradient, over points (m, d): compiled once
 #: per environment shape, not per controller (the closed loop builds one per run and fallback).
-_field = persistent_jit(
-    jax.vmap(jax.value_and_grad(lambda env, q: signed_distance(env, q), argnums=1), in_axes=(None, 0))
-)
+_field = jax.jit(jax.vmap(jax.value_and_grad(lambda env, q: signed_distance(env, q), argnums=1), in_axes=(None, 0)))
 
 
 def clearance_field(mission: Mission):
