@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import scipy.signal
 
 from ..errors import MissionError
 
@@ -70,5 +69,7 @@ def gusts(rng: np.random.Generator, shape: tuple[int, ...], dt: float, strength:
     noise = rng.standard_normal(shape)
     if strength <= 0:
         return np.zeros(shape)
+    import scipy.signal  # here, not at the top: importing it takes about 1 s and only windy flights need it
+
     b = strength * np.sqrt(2 * dt / tau)
     return scipy.signal.lfilter([b], [1.0, -(1.0 - dt / tau)], noise, axis=0)
