@@ -56,6 +56,7 @@ def fit_continuous(
     seed: int = 0,
     free_shape: bool = True,
     free_switches: bool = True,
+    jitter: bool = True,
     progress=None,
     history=None,
     deadline=None,
@@ -63,7 +64,9 @@ def fit_continuous(
 ) -> tuple[Plan, bool]:
     """Adam on the augmented Lagrangian (``options.al_phases`` multiplier updates), then L-BFGS,
     on the leg durations and, where free, the shape keyframes (if the mission lets them change)
-    and the switch and blend times.
+    and the switch and blend times. ``jitter`` starts the free keyframes a seeded 1e-3 off the
+    plan's, which breaks the symmetric ties of a schedule's untouched nominal shape; a refinement
+    of a point already found starts on it exactly, so it never returns a worse plan than its start.
 
     Returns the best plan seen (a met constraint set first, then the hard-switch objective) and
     whether the run was interrupted (Ctrl-C, or ``stop()`` turning True, polled each iteration).
@@ -74,7 +77,7 @@ def fit_continuous(
     history = [] if history is None else history
     free_shape = free_shape and mission.optimize_shape
     problem = fit_problem(mission, plan, options, free_shape, free_switches)
-    theta = initial_variables(plan, problem, mission.scale, np.random.default_rng(seed), free_shape)
+    theta = initial_variables(plan, problem, mission.scale, np.random.default_rng(seed), free_shape and jitter)
 
     def key(th):
         return hard_rank(problem, _plan_of(th, problem), options.violation_tol)

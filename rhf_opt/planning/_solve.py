@@ -311,7 +311,8 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                     run.collect(local)
                 # the best few of the search's points and of the schedules' own fits, refined
                 chosen = _by_hard_rank(mission, run.plans, best + list(local), options)[: options.refine]
-                run.fit_all(pool, {f"refined {k.removeprefix('search ')}": run.plans[k] for k in chosen})
+                refine = {f"refined {k.removeprefix('search ')}": run.plans[k] for k in chosen}
+                run.fit_all(pool, refine, jitter=False)
     except KeyboardInterrupt:
         stopped = "continuous" if run.plans else "search"
     if bar is not None:

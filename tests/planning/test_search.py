@@ -11,6 +11,7 @@ from rhf_opt.mission import mission_from_dict
 from rhf_opt.plan import as_arrays
 from rhf_opt.planning import (
     Options,
+    fit_continuous,
     fit_problem,
     fixed_plan,
     hard_violation,
@@ -20,6 +21,7 @@ from rhf_opt.planning import (
     rank_keys,
     solve,
 )
+from rhf_opt.planning._problem import hard_rank
 from rhf_opt.planning._search import SCORE_DTYPE, Flat, _flatten
 from rhf_opt.planning._variables import initial_variables
 from rhf_opt.score import PlanScorer, stack, violations
@@ -104,6 +106,26 @@ def test_optimized_reports_its_search_and_never_loses_to_it(mission):
     assert {"fixed", "heuristic"} <= starts and any(s.startswith("search ") for s in starts)
     best = min((not c["feasible"], c["objective"]) for c in met["candidates"])
     assert (not met["feasible"], met["objective"]) <= best
+
+
+def test_a_refinement_starts_on_its_plan_and_never_ends_worse():
+    mission = mission_from_dict({**TURNING, "maneuver": {"transition": 1.5}})  # a free shape
+    options = dataclasses.replace(SMALL, iterations=4, polish_iterations=2)
+    start = as_arrays(heuristic_plan(mission))
+
+    def first(jitter):  # stopped before its first step: the fit's start
+        return fit_continuous(mission, start, options=options, jitter=jitter, stop=lambda: True)[0]
+
+    def moved(plan):
+        return np.max(np.abs(np.asarray(plan.shape_keys) - np.asarray(start.shape_keys)))
+
+    assert moved(first(False)) < 1e-9 < 1e-5 < moved(first(True))
+
+    def rank(plan):
+        return hard_rank(fit_problem(mission, plan, options), as_arrays(plan), options.violation_tol)
+
+    (was_unmet, was), (unmet, now) = rank(start), rank(fit_continuous(mission, start, options=options, jitter=False)[0])
+    assert unmet <= was_unmet and (unmet < was_unmet or now <= was + 1e-9 * abs(was))
 
 
 def test_budget_ends_the_optimizer_early_with_a_plan(mission):
