@@ -69,7 +69,7 @@ def gusts(rng: np.random.Generator, shape: tuple[int, ...], dt: float, strength:
     noise = rng.standard_normal(shape)
     if strength <= 0:
         return np.zeros(shape)
-    import scipy.signal  # here, not at the top: importing it takes about 1 s and only windy flights need it
+    import scipy.signal  # here, not at the top: its import costs about 0.5 s and only windy flights need it
 
     b = strength * np.sqrt(2 * dt / tau)
     return scipy.signal.lfilter([b], [1.0, -(1.0 - dt / tau)], noise, axis=0)
