@@ -42,6 +42,8 @@ MAX_BYTES = 256 * 1024**2
 #: The signatures one function keeps loaded in memory (JAX's own caches hold the executables).
 MAX_LOADED = 64
 _log = logging.getLogger(__name__)
+#: A signature not looked up yet (None in the loaded table: one that cannot be exported).
+_UNSEEN = object()
 
 #: Configuration that changes what a trace produces.
 _TRACE_CONFIG = ("jax_enable_x64", "jax_default_matmul_precision", "jax_numpy_dtype_promotion")
@@ -121,8 +123,10 @@ class _Jit:
         if any(isinstance(x, jax.core.Tracer) for x in leaves):  # inside another trace: inlined anyway
             return self._plain(*args_of(self._parameters, dict(static), args))
         key = (static, tree, tuple(map(_aval, leaves)), tuple(getattr(jax.config, name) for name in _TRACE_CONFIG))
-        entry = self._loaded.get(key) or self._load(folder, key, dict(static), tree)
-        if entry is None:  # not exportable: plain jit
+        entry = self._loaded.get(key, _UNSEEN)
+        if entry is _UNSEEN:
+            entry = self._load(folder, key, dict(static), tree)
+        if entry is None:  # not exportable (remembered as None): plain jit
             return self._plain(*args_of(self._parameters, dict(static), args))
         call, out_tree = entry
         return jax.tree_util.tree_unflatten(out_tree, call(*leaves))

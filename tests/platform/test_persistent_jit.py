@@ -107,3 +107,17 @@ def test_the_folder_keeps_its_size_cap(folder, monkeypatch):
     for n in range(1, 4):
         f(np.ones(n))
     assert len(list(folder.glob("*.exported"))) == 1  # only the newest stays
+
+
+def test_a_program_that_cannot_be_exported_runs_as_plain_jit_and_is_looked_up_once(folder, monkeypatch):
+    def f(x):  # a host callback has no serialization guarantee: jax.export refuses it
+        return jax.pure_callback(np.sin, jax.ShapeDtypeStruct(x.shape, x.dtype), x) * 2.0
+
+    g = pj.persistent_jit(f)
+    loads = []
+    load = g._load
+    monkeypatch.setattr(g, "_load", lambda *a: loads.append(1) or load(*a))
+    x = np.linspace(0.0, 1.0, 4)
+    for _ in range(3):
+        np.testing.assert_allclose(np.asarray(g(x)), 2.0 * np.sin(x))
+    assert len(loads) == 1 and not list(folder.glob("*.exported"))
