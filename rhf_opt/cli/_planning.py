@@ -21,6 +21,7 @@ from ..interop import (
     RUN_FILES,
     Output,
     atomic_write_text,
+    changed_inputs,
     clean_metrics,
     map_files,
     plot_run,
@@ -103,6 +104,10 @@ def cmd_check(args) -> int:
         info["warnings"] = warnings
     if args.plan:
         plan = read_plan(args.plan, mission)
+        for path in changed_inputs(mission, args.plan):
+            print(f"rhf-opt: warning: {path} is not the file {args.plan} was made with (SHA-256 differs)",
+                  file=sys.stderr)  # fmt: skip
+            info.setdefault("changed_inputs", []).append(path)
         info["plan"] = {
             "file": str(args.plan),
             "segments": plan.n_segments,

@@ -8,6 +8,7 @@ field (:class:`rhf_opt.MissionError`), never a traceback.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -43,23 +44,51 @@ def clean_metrics(metrics: dict) -> dict:
 
 
 def write_run(out: Path, mission, plan: Plan, trajectory, metrics: dict, extra: dict | None = None) -> None:
-    """plan.json, metrics.json, trajectories.csv and mission.toml (a copy of the source) in ``out``."""
-    data = {"mission": mission.name, **plan.to_dict(), **(extra or {})}
+    """plan.json, metrics.json, trajectories.csv and mission.toml in ``out``: the mission file and
+    its map files as they were read when the mission was loaded (not as they are now), their
+    SHA-256 digests in plan.json's ``"inputs"`` (checked by :func:`read_run`)."""
+    data = {"mission": mission.name, **plan.to_dict(), "inputs": input_digests(mission), **(extra or {})}
     write_json(out / "plan.json", data)
     write_json(out / "metrics.json", clean_metrics(metrics))
     write_trajectories(out / "trajectories.csv", trajectory)
+    if not mission.text:  # a mission built in Python has no file to record
+        return
     src = Path(mission.source)
-    if src.is_file() and src.resolve() != (out / "mission.toml").resolve():
-        atomic_write_bytes(out / "mission.toml", src.read_bytes())
-        for name in map_files(mission):  # beside the copy, where its mission.toml looks for them
-            if (src.parent / name).resolve() != (out / name).resolve():
-                (out / name).parent.mkdir(parents=True, exist_ok=True)
-                atomic_write_bytes(out / name, (src.parent / name).read_bytes())
+    if not (src.exists() and src.resolve() == (out / "mission.toml").resolve()):
+        atomic_write_bytes(out / "mission.toml", mission.text)
+    for name in map_files(mission):  # beside the copy, where its mission.toml looks for them
+        if not ((src.parent / name).exists() and (src.parent / name).resolve() == (out / name).resolve()):
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(out / name, mission.files[name])
+
+
+def input_digests(mission) -> dict[str, str]:
+    """SHA-256 of the mission file (as ``"mission.toml"``) and of each map file (by its name in
+    the mission) as read when the mission was loaded."""
+    out = {"mission.toml": hashlib.sha256(mission.text).hexdigest()} if mission.text else {}
+    return out | {name: hashlib.sha256(data).hexdigest() for name, data in mission.files.items()}
+
+
+def changed_inputs(mission, plan_path) -> list[str]:
+    """The inputs (the mission file, its map files) whose bytes differ from those plan.json's
+    ``"inputs"`` recorded when the plan was made, as paths; empty if they agree or none were
+    recorded (a plan.json written without digests)."""
+    recorded = json.loads(Path(plan_path).read_text(encoding="utf-8")).get("inputs")
+    if recorded is None:
+        return []
+    if not isinstance(recorded, dict) or not all(isinstance(v, str) for v in recorded.values()):
+        raise MissionError(f"{plan_path}: inputs = {recorded!r}, expected an object of SHA-256 digests")
+    now, base = input_digests(mission), Path(mission.source).parent
+    return [
+        str(Path(mission.source) if name == "mission.toml" else base / name)
+        for name, digest in recorded.items()
+        if now.get(name) != digest
+    ]
 
 
 def map_files(mission) -> tuple[str, ...]:
     """The map files a run folder copies with its mission.toml: those given relative to the
-    mission file (an absolute path is found from anywhere)."""
+    mission file (an absolute path is found from anywhere; plan.json's digests tell if it changed)."""
     return tuple(m.file for m in mission.maps if not Path(m.file).is_absolute())
 
 
@@ -245,6 +274,12 @@ def read_run(run_dir) -> RunFolder:
         raise MissionError(f"{run}: not a complete run folder, missing {', '.join(missing)}")
     mission = load_mission(run / "mission.toml")
     plan = read_plan(run / "plan.json", mission)
+    changed = changed_inputs(mission, run / "plan.json")
+    if changed:
+        raise MissionError(
+            f"{changed[0]}: not the file this run was made with (its SHA-256 differs from plan.json's inputs); "
+            "the run's results do not hold for it"
+        )
     data = read_trajectories(run / "trajectories.csv", mission)
     metrics = read_metrics(run / "metrics.json") if (run / "metrics.json").is_file() else None
     return RunFolder(run, mission, plan, data, metrics)

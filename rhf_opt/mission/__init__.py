@@ -5,10 +5,11 @@ Every key of a mission file is listed in docs/missions.md; every error names the
 and the value.
 """
 
+from ._clearance import exact_distances
 from ._disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND, Disturbance, gusts, initial_offsets
 from ._environment import Environment, obstacle_distances, random_forest, signed_distance
 from ._load import load_mission, mission_from_dict
-from ._map import ObstacleMap, exact_distances
+from ._map import ObstacleMap
 from ._mission import (
     DEFAULT_WEIGHTS,
     FAILURE_KINDS,

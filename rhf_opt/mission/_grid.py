@@ -1,8 +1,9 @@
 """The distance grid of a mission's maps: built once on the host, read by trilinear interpolation
 in the jitted rollout.
 
-The grid's nodes hold the exact distance to the nearest map point (a KD-tree query, capped at
-``cap``) less each map's slack and inflate, negative at nodes inside occupied space (the Euclidean
+The grid's nodes hold each map's hard distance (:meth:`ObstacleMap.capped_distance
+<rhf_opt.mission.ObstacleMap.capped_distance>`: to the nearest point less the slack, or to a mesh's
+triangles; capped at ``cap``) less inflate, negative at nodes inside occupied space (the Euclidean
 distance transform of the occupied cells, ``sampling = resolution``), and less half a cell's
 diagonal: trilinear interpolation of a 1-Lipschitz distance reads at most that much above it, so
 the interpolated grid never reads a point as farther from the map than it is.
@@ -17,7 +18,6 @@ from jax.scipy.ndimage import map_coordinates
 from scipy.ndimage import distance_transform_edt
 
 from ..errors import MissionError
-from ._map import ObstacleMap
 
 #: The largest grid built (bytes of float64 nodes).
 MAX_GRID_BYTES = 1 << 30
@@ -42,7 +42,7 @@ def check_size(lo, hi, resolution: float, label: str) -> tuple[int, ...]:
     return shape
 
 
-def distance_grid(maps: list[ObstacleMap], lo, hi, cap: float) -> tuple[np.ndarray, np.ndarray, float]:
+def distance_grid(maps: list, lo, hi, cap: float) -> tuple[np.ndarray, np.ndarray, float]:
     """The grid (G_1, ..., G_d), its origin (d,) and spacing of ``maps`` over the box [lo, hi]
     (see the module doc), at the finest of their resolutions."""
     step = min(m.resolution for m in maps)
@@ -57,8 +57,7 @@ def distance_grid(maps: list[ObstacleMap], lo, hi, cap: float) -> tuple[np.ndarr
         rest = np.stack(np.meshgrid(*axes[1:], indexing="ij"), -1).reshape(-1, d - 1)
         for i, x in enumerate(axes[0]):
             nodes = np.concatenate([np.full((len(rest), 1), x), rest], axis=1)
-            dist, _ = m.tree.query(nodes, distance_upper_bound=cap + m.slack + m.inflate, workers=-1)
-            grid[i] = np.minimum(grid[i], dist.reshape(shape[1:]) - m.slack - m.inflate)
+            grid[i] = np.minimum(grid[i], m.capped_distance(nodes, cap).reshape(shape[1:]))
         cell = np.rint((m.points - lo) / step).astype(np.int64)
         inside = np.all((cell >= 0) & (cell < shape), axis=1)
         occupied[tuple(cell[inside].T)] = True

@@ -344,7 +344,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     # overshoot at turns), and saturates 1 m beyond a body and its margin (the clearance term and
     # the MPCs' rows read only distances below those)
     cap = 1.0 + vehicle.radius + vehicle.safety_margin
-    env, names, gates, maps = read_obstacles(rd, d, waypoints, pad=reach + 1.0, cap=cap)
+    env, names, gates, maps, files = read_obstacles(rd, d, waypoints, pad=reach + 1.0, cap=cap)
     key = "formation.size" if rd.data["formation"].get("shape") is not None else "formation.nominal"
     if maneuver["maneuver"] == "heading":
         check_turns(rd, key, nominal, smallest, vehicle.max_speed, horizon, waypoints)
@@ -385,6 +385,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         gates=gates,
         source=source,
         maps=maps,
+        files=files,
         **maneuver,
         **reorganization,
     )
@@ -394,7 +395,8 @@ def load_mission(path) -> Mission:
     """Load and validate a mission TOML file (docs/missions.md lists every key)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()  # read once: the mission keeps these bytes, and a run folder writes them
+        text = raw.decode("utf-8")
     except OSError as exc:
         raise MissionError(f"{p}: cannot read the mission file ({exc.strerror})") from None
     except UnicodeDecodeError as exc:
@@ -404,4 +406,4 @@ def load_mission(path) -> Mission:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(f"{p}: not valid TOML ({exc})") from None
-    return mission_from_dict(data, str(p))
+    return dataclasses.replace(mission_from_dict(data, str(p)), text=raw)

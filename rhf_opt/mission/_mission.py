@@ -120,6 +120,10 @@ class Mission:
     gates: tuple[tuple[float, ...], ...] = ()  # centres of the gates and hoops (shape keyframes may sit there)
     source: str = "<dict>"
     maps: tuple = ()  # ObstacleMap per ``type = "map"`` obstacle (their grid is in environment)
+    # the inputs as they were read, so a run folder records what ran: the mission file's bytes
+    # (empty for a mission built from a dict) and each map file's bytes, by its name in the mission
+    text: bytes = dataclasses.field(default=b"", repr=False)
+    files: Mapping[str, bytes] = dataclasses.field(default_factory=lambda: MappingProxyType({}), repr=False)
 
     @property
     def n(self) -> int:

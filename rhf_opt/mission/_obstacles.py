@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import stat
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
 from ..errors import MissionError
 from ._environment import Environment, random_forest
 from ._grid import check_size, distance_grid
-from ._map import ObstacleMap, obstacle_map, place, read_points
+from ._map import ObstacleMap, obstacle_map, place
+from ._map_files import SUFFIXES, read_map
 from ._mission import MAX_COORDINATE
 from ._tables import TableReader
 
@@ -43,12 +46,14 @@ def _gate_boxes(o: TableReader, d: int) -> list[list[float]]:
 class _Collected:
     """The obstacles read so far, by Environment kind, each row with its report name."""
 
-    def __init__(self):
+    def __init__(self, exact_within: float, grid_box: tuple[np.ndarray, np.ndarray]):
+        self.exact_within = exact_within  # m: a mesh's hard distances are exact below this
+        self.grid_box = grid_box  # (lo, hi): the box the maps' distance grid will span
         self.rows = {kind: [] for kind in ("spheres", "cylinders", "boxes", "hoops")}
         self.names = {kind: [] for kind in self.rows}
         self.gates: list[tuple[float, ...]] = []
         self.maps: list[ObstacleMap] = []
-        self.map_keys: list[str] = []  # each map's resolution key, for errors
+        self.files: dict[str, bytes] = {}  # each map file's bytes as read, by its name in the mission
 
     def add(self, kind: str, rows: list, label: str) -> None:
         self.rows[kind].extend(rows)
@@ -123,19 +128,53 @@ def _map(o: TableReader, d: int, out: _Collected, label: str) -> None:
     if covers is not None and (covers.shape != (2, d) or np.any(covers[1] <= covers[0])):
         raise o.fail("extent", f"expected [[lowest corner], [highest corner]] of {d} numbers each, highest > lowest")
     where = f"{o.source}: {o.key('file')}"
-    points, kind, slack = read_points(base / file, where, resolution)
-    points = place(points, d, offset, o.angle("yaw_deg", 0.0), z_range, where)
+    check_size(*out.grid_box, resolution, f"{o.source}: {o.key('resolution')}")  # before any reading
+    if file not in out.files:
+        out.files[file] = _file_bytes(base / file, where)
+    data = read_map(out.files[file], str(base / file), where, d)
+    points, triangles, solid = place(data, d, offset, o.angle("yaw_deg", 0.0), z_range, where)
     if np.abs(points).max() > MAX_COORDINATE:
         raise o.fail("file", f"= {file!r}: a point reaches beyond {MAX_COORDINATE:g} m (wrong units?)")
-    out.map_keys.append(f"{o.source}: {o.key('resolution')}")
     name = f"{label[:-1]} {Path(file).name})"
-    out.maps.append(obstacle_map(name, file, kind, points, slack, resolution, inflate, covers))
+    out.maps.append(
+        obstacle_map(
+            name, file, data.kind, points, data.slack, resolution, inflate, covers, triangles, solid, out.exact_within
+        )
+    )
 
 
-#: ``[[obstacles]] type = ...``: the reader of each kind.
-KINDS = {"sphere": _sphere, "cylinder": _cylinder, "box": _box, "gate": _gate, "hoop": _hoop, "map": _map}
-_KEYS = {"type", "center", "radius", "z_min", "z_max", "size", "yaw_deg", "thickness", "width", "wall", "height"}
-_KEYS |= {"file", "resolution", "inflate", "offset", "z_range", "extent"}
+def _file_bytes(path: Path, label: str) -> bytes:
+    """A map file's bytes, read once (the mission keeps them: a run folder writes what was read)."""
+    suffix = path.suffix.lower()
+    if suffix not in SUFFIXES:
+        raise MissionError(
+            f"{label}: {path.name}: unknown map format {suffix!r} (expected one of {', '.join(SUFFIXES)})"
+        )
+    try:
+        mode = path.stat().st_mode
+    except OSError as exc:
+        reason = "does not exist" if isinstance(exc, FileNotFoundError) else f"cannot be read ({exc.strerror})"
+        raise MissionError(f"{label}: {path} {reason}") from None
+    if stat.S_ISDIR(mode):
+        raise MissionError(f"{label}: {path} is a directory, not a map file")
+    if not stat.S_ISREG(mode):
+        raise MissionError(f"{label}: {path} is not a regular file (a pipe or device cannot be a map)")
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise MissionError(f"{label}: {path} cannot be read ({exc.strerror})") from None
+
+
+#: ``[[obstacles]] type = ...``: the reader of each kind and the keys it reads (a key of another
+#: kind is an error: a map with a ``radius`` would otherwise be read without it, in silence).
+KINDS = {
+    "sphere": (_sphere, {"center", "radius"}),
+    "cylinder": (_cylinder, {"center", "radius", "z_min", "z_max"}),
+    "box": (_box, {"center", "size", "yaw_deg"}),
+    "gate": (_gate, {"center", "width", "wall", "thickness", "yaw_deg", "height"}),
+    "hoop": (_hoop, {"center", "radius", "thickness", "yaw_deg"}),
+    "map": (_map, {"file", "resolution", "inflate", "offset", "yaw_deg", "z_range", "extent"}),
+}
 
 
 def _forest(fo: TableReader, waypoints: np.ndarray, out: _Collected) -> None:
@@ -204,27 +243,19 @@ def _coverage(rd: TableReader, maps: list[ObstacleMap], waypoints: np.ndarray, p
         )
 
 
-def _grid(keys: list[str], maps: list[ObstacleMap], waypoints: np.ndarray, pad: float, cap: float):
-    """The maps' distance grid over the route's box grown by ``pad``."""
-    lo, hi = waypoints.min(axis=0) - pad, waypoints.max(axis=0) + pad
-    finest = min(range(len(maps)), key=lambda i: maps[i].resolution)
-    check_size(lo, hi, maps[finest].resolution, keys[finest])
-    return distance_grid(maps, lo, hi, cap)
-
-
-def read_obstacles(
-    rd: TableReader, d: int, waypoints: np.ndarray, pad: float, cap: float
-) -> tuple[Environment, tuple[str, ...], tuple[tuple[float, ...], ...], tuple[ObstacleMap, ...]]:
+def read_obstacles(rd: TableReader, d: int, waypoints: np.ndarray, pad: float, cap: float) -> tuple:
     """The environment, one name per obstacle in Environment order then one per map (for violation
-    reports), the centres of the gates and hoops, and the maps. The maps' distance grid spans the
+    reports), the centres of the gates and hoops, the maps, and each map file's bytes as read (by
+    its name in the mission file). The maps' distance grid spans the
     route's box grown by ``pad`` (m, the formation's reach) and saturates at ``cap`` (m)."""
-    out = _Collected()
+    out = _Collected(exact_within=cap, grid_box=(waypoints.min(axis=0) - pad, waypoints.max(axis=0) + pad))
     for i, o in enumerate(rd.tables("obstacles", "[[obstacles]]")):
         kind = o.get("type")
         if kind not in KINDS:
             raise o.fail("type", f"= {kind!r}: expected one of {', '.join(KINDS)}")
-        KINDS[kind](o, d, out, f"obstacles[{i}] ({kind})")
-        o.check_unknown(_KEYS)
+        read, keys = KINDS[kind]
+        o.check_unknown({"type", *keys})  # before reading: a stray key is named, not misread
+        read(o, d, out, f"obstacles[{i}] ({kind})")
     if rd.get("forest") is not None:
         _forest(rd.table("forest"), waypoints, out)
     widths = {"spheres": d + 1, "cylinders": 5, "boxes": 2 * d + 1, "hoops": d + 3}
@@ -232,7 +263,7 @@ def read_obstacles(
     env = dataclasses.replace(Environment.empty(d), **arrays, bounds=_bounds(rd))
     if out.maps:
         _coverage(rd, out.maps, waypoints, pad)
-        grid, origin, step = _grid(out.map_keys, out.maps, waypoints, pad, cap)
+        grid, origin, step = distance_grid(out.maps, *out.grid_box, cap)  # each resolution checked when read
         env = dataclasses.replace(env, grid=grid, grid_origin=origin, grid_step=np.asarray(step))
     names = tuple(name for kind in widths for name in out.names[kind]) + tuple(m.name for m in out.maps)
-    return env, names, tuple(out.gates), tuple(out.maps)
+    return env, names, tuple(out.gates), tuple(out.maps), MappingProxyType(out.files)

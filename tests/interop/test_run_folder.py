@@ -78,3 +78,44 @@ def test_a_damaged_metrics_json_is_named(run_folder, tmp_path):
     (out / "metrics.json").write_text('{"objective": 1.0')
     with pytest.raises(MissionError, match="metrics.json: not valid JSON"):
         read_run(out)
+
+
+def test_a_run_folder_records_the_inputs_as_loaded_not_as_they_are_at_the_end(tmp_path):
+    """The mission and its map changed, then deleted, while a run works: the folder holds the bytes
+    that ran, and a folder whose map is then swapped is refused by every reader."""
+    import numpy as np
+    from conftest import RUN_MISSION_TOML
+
+    from rhf_opt.interop import changed_inputs, write_run
+    from rhf_opt.mission import load_mission
+    from rhf_opt.plan import initial_plan
+    from rhf_opt.score import metrics
+    from rhf_opt.simulation import rollout
+
+    src = tmp_path / "src"
+    (src / "maps").mkdir(parents=True)
+    cloud = np.array([[2.0, 2.5], [2.1, 2.5], [2.0, 2.6]])
+    np.save(src / "maps" / "posts.npy", cloud)
+    entry = 'type = "map"\nfile = "maps/posts.npy"\nextent = [[-3.0, -3.0], [9.0, 6.0]]\n'
+    text = RUN_MISSION_TOML + "\n[[obstacles]]\n" + entry
+    (src / "m.toml").write_text(text)
+    mission = load_mission(src / "m.toml")
+    plan = initial_plan(mission)
+    traj = rollout(mission, plan)
+    met = metrics(mission, plan, traj)
+    # mid-run: the radius edited, the map replaced by a wall across the route, then both deleted
+    (src / "m.toml").write_text(text.replace("size = 1.2", "size = 3.0"))
+    np.save(src / "maps" / "posts.npy", np.array([[3.0, 0.0], [3.0, 0.1]]))
+    (src / "m.toml").unlink()
+    (src / "maps" / "posts.npy").unlink()
+    out = tmp_path / "run"
+    out.mkdir()
+    write_run(out, mission, plan, traj, met)
+    assert (out / "mission.toml").read_text() == text
+    assert np.array_equal(np.load(out / "maps" / "posts.npy"), cloud)
+    run = read_run(out)
+    assert run.metrics["min_clearance_m"] == pytest.approx(met["min_clearance_m"])
+    assert changed_inputs(run.mission, out / "plan.json") == []
+    np.save(out / "maps" / "posts.npy", np.array([[3.0, 0.0], [3.0, 0.1]]))
+    with pytest.raises(MissionError, match=r"posts.npy: not the file this run was made with"):
+        read_run(out)

@@ -88,9 +88,11 @@ def test_a_mesh_is_its_surface_and_an_occupancy_grid_its_cells(tmp_path):
         }
     )
     (mesh,) = m3.maps
-    assert mesh.kind == "mesh" and mesh.slack == pytest.approx(0.025)
-    # the face nearest (3, 1, 1) is at y = 1.95: the exact distance less the sampling bound
-    assert 0.95 - 0.026 <= float(mesh.distance([3.0, 1.0, 1.0])) <= 0.95
+    assert mesh.kind == "mesh" and mesh.slack == 0.0 and mesh.surface.solid
+    # the face nearest (3, 1, 1) is at y = 1.95: the distance to the triangles, exactly
+    assert float(mesh.distance([3.0, 1.0, 1.0])) == pytest.approx(0.95, abs=1e-6)  # STL holds float32
+    # inside the closed box: minus the distance to its nearest face (x = 3.25)
+    assert float(mesh.distance([3.1, 2.2, 1.0])) == pytest.approx(-0.15, abs=1e-6)
 
     occ = np.zeros((40, 30), dtype=bool)
     occ[26:34, 19:25] = True  # a block of cells of 0.2 m from x = 5.2..6.8 (origin -0 ...)
