@@ -277,8 +277,7 @@ def batched_objective(m, plan, batch):
     """The summed objective of ``batch`` perturbed missions (initial errors), float32, as a
     function of the shape keyframes, sharded over the local devices; and its arguments."""
     f32 = jnp.float32
-    ctx = context(m)
-    ctx32 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), ctx)
+    ctx32 = context(m, f32)  # floating leaves in float32; index arrays keep their integer type
     plan32 = as_arrays(plan, f32)
     w = weighted_terms(m, f32)
     errors = jnp.asarray(np.random.default_rng(0).normal(scale=0.05, size=(batch, m.n, m.d)), f32)

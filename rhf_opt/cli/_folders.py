@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MissionError
+from ..errors import MissionError, UnsafeExport
 from ..flight import load_sweep, summary_table, sweep
 from ..interop import (
     ANIMATION,
@@ -22,6 +22,7 @@ from ..interop import (
     read_run,
     validate,
 )
+from ..score import describe
 from ._planning import interrupted_exit
 
 
@@ -54,19 +55,38 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_export(args) -> int:
-    if args.format == "px4":
-        res = export_px4(args.dir, args.out, rate=args.rate or 50.0, altitude=args.altitude, yaw=args.yaw,
-                         force=args.force)  # fmt: skip
-        keys = ("format", "rate_hz", "max_position_error_m", "wall_time_s")
-        print(json.dumps({k: res[k] for k in keys} | {"setpoints": [d["setpoints"] for d in res["drones"]]}))
-    elif args.format == "mcap":
-        res = export_mcap(args.dir, args.out, rate=args.rate or 10.0, altitude=args.altitude, force=args.force)
-        print(json.dumps({k: res[k] for k in ("format", "file", "rate_hz", "bytes", "wall_time_s")}))
-    else:
-        res = export_crazyswarm2(args.dir, args.out, pieces=args.pieces, tolerance=args.tolerance,
-                                 altitude=args.altitude, yaw=args.yaw, force=args.force)  # fmt: skip
-        keys = ("format", "max_position_error_m", "max_velocity_error_mps", "wall_time_s")
-        print(json.dumps({k: res[k] for k in keys} | {"pieces": [d["pieces"] for d in res["drones"]]}))
+    if args.format == "crazyswarm2" and args.rate is not None:
+        raise MissionError("--rate: Crazyswarm2 flies polynomials, not setpoints (--rate is for px4 and mcap)")
+    if args.format != "crazyswarm2" and args.tolerance is not None:
+        raise MissionError(f"--tolerance: only crazyswarm2 fits curves; {args.format} writes the plan's samples")
+    common = {"altitude": args.altitude, "allow_infeasible": args.allow_infeasible, "force": args.force}
+    try:
+        if args.format == "px4":
+            res = export_px4(args.dir, args.out, rate=args.rate or 50.0, yaw=args.yaw, **common)
+            keys = ("format", "rate_hz", "max_position_error_m", "feasible", "wall_time_s")
+            print(json.dumps({k: res[k] for k in keys} | {"setpoints": [d["setpoints"] for d in res["drones"]]}))
+        elif args.format == "mcap":
+            res = export_mcap(args.dir, args.out, rate=args.rate or 10.0, **common)
+            print(json.dumps({k: res[k] for k in ("format", "file", "rate_hz", "bytes", "feasible", "wall_time_s")}))
+        else:
+            res = export_crazyswarm2(args.dir, args.out, pieces=args.pieces, tolerance=args.tolerance, yaw=args.yaw,
+                                     **common)  # fmt: skip
+            keys = (
+                "format",
+                "tolerance_m",
+                "max_position_error_m",
+                "max_velocity_error_mps",
+                "feasible",
+                "wall_time_s",
+            )
+            print(json.dumps({k: res[k] for k in keys} | {"pieces": [d["pieces"] for d in res["drones"]]}))
+    except UnsafeExport as exc:
+        print(f"rhf-opt: {exc}", file=sys.stderr)
+        return 3
+    if not res["feasible"]:
+        worst = describe(res["violations"][0])
+        print(f"rhf-opt: warning: wrote an infeasible export (--allow-infeasible): {len(res['violations'])} "
+              f"violations listed in export.json, the worst: {worst}", file=sys.stderr)  # fmt: skip
     return 0
 
 

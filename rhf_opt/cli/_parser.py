@@ -45,9 +45,13 @@ def _amount(text: str) -> float:
 
 
 def _positive(text: str) -> float:
-    value = _amount(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text} must be positive")
+    """argparse type: a finite number > 0 (one message for zero and negatives alike)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number > 0")
     return value
 
 
@@ -92,8 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
             type=_positive,
             default=None,
             metavar="SECONDS",
-            help="wall-time budget: the search stops there with the best plan so far "
-            "(default: its set generations, the same plan for the same seed)",
+            help="wall-time budget from the start of planning: the search stops there with the best plan so far "
+            "(default: its set generations, the same plan for the same seed). It cannot cut short what comes first, "
+            "compiling the mission's programs and fitting the baselines (tens of seconds with an empty compilation "
+            "cache, docs/runtime.md)",
         )
         p.add_argument("--force", action="store_true", help="overwrite results already in --out")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -158,9 +164,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=PIECES_MAX,
         help=f"pieces of a one-load flight, 2 to {PIECES_MAX} (longer flights are chunked)",
     )
-    p.add_argument("--tolerance", type=_positive, default=0.03, help="largest position error allowed (m)")
+    p.add_argument(
+        "--tolerance",
+        type=_positive,
+        default=None,
+        help="crazyswarm2: largest position error allowed (m; default a fifth of the mission's safety margin)",
+    )
     p.add_argument("--altitude", type=_positive, default=1.0, help="flight height of a 2D mission (m)")
     p.add_argument("--yaw", choices=YAW_MODES, default="zero", help="zero, or the direction of flight")
+    p.add_argument(
+        "--allow-infeasible",
+        action="store_true",
+        help="write even if the plan or the written curves (as the vehicle flies them) break a safety constraint",
+    )
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_folders.cmd_export)
     p = sub.add_parser("validate", help="fly a run folder in an independent quadrotor simulator (crazyflow)")

@@ -97,13 +97,14 @@ def summary_table(result: dict) -> str:
 
 
 def _figure(path, cells) -> None:
-    from ..interop import plt, save_figure
+    from ..interop import figure, save_figure
 
     labels = [f"{c['mission']}\n{c['controller']} / {c['failure']}" for c in cells]
     rate = np.array([c["success_rate"] for c in cells])
     lo = np.maximum(rate - np.array([c["ci95"][0] for c in cells]), 0)  # rounding can cross the rate
     hi = np.maximum(np.array([c["ci95"][1] for c in cells]) - rate, 0)
-    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(cells)), 4))
+    fig = figure(figsize=(max(6, 0.9 * len(cells)), 4))
+    ax = fig.subplots()
     ax.bar(range(len(cells)), 100 * rate, yerr=100 * np.stack([lo, hi]), capsize=3, color="tab:blue")
     ax.set_xticks(range(len(cells)), labels, rotation=60, ha="right", fontsize=7)
     ax.set_ylabel("success (%)")

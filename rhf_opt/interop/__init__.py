@@ -3,7 +3,7 @@ flight stacks, validation in an independent simulator (crazyflow), figures."""
 
 from ._crazyflow import DRONES, SIMULATORS, SimulatorError, validate
 from ._output import LOCK_NAME, Output, atomic_write_bytes, atomic_write_text, check_output, prepare_output, write_json
-from ._plotting import animate_run, plot_run, plt, recovery_histogram, save_figure
+from ._plotting import agent_colors, animate_run, figure, plot_run, recovery_histogram, save_figure
 from ._run_folder import (
     ANIMATION,
     CSV_COLUMNS,
@@ -39,7 +39,9 @@ __all__ = [
     "SIMULATORS",
     "ExportError",
     "SimulatorError",
+    "agent_colors",
     "animate_run",
+    "figure",
     "atomic_write_text",
     "check_output",
     "changed_inputs",
@@ -50,7 +52,6 @@ __all__ = [
     "export_px4",
     "flight_samples",
     "plot_run",
-    "plt",
     "prepare_output",
     "read_plan",
     "read_run",

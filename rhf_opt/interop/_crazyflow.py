@@ -246,10 +246,11 @@ def _write_flown(path, t, p, v) -> None:
 
 
 def _figure(path, t, planned, flown, name) -> None:
-    from ._plotting import plt, save_figure
+    from ._plotting import agent_colors, figure, save_figure
 
-    fig, (top, side) = plt.subplots(1, 2, figsize=(11, 4.5))
-    colors = plt.cm.tab10(np.arange(planned.shape[1]) % 10)
+    fig = figure(figsize=(11, 4.5))
+    top, side = fig.subplots(1, 2)
+    colors = agent_colors(planned.shape[1])
     for i, c in enumerate(colors):
         top.plot(planned[:, i, 0], planned[:, i, 1], color=c, lw=2.5, alpha=0.35)
         top.plot(flown[:, i, 0], flown[:, i, 1], color=c, lw=0.8, label=f"drone {i}")

@@ -1,4 +1,8 @@
-"""Figures with matplotlib (Agg): trajectories coloured by role, speed curves, an animation."""
+"""Figures with matplotlib: trajectories coloured by role, speed curves, an animation.
+
+Every figure is a :class:`matplotlib.figure.Figure` on its own Agg canvas (:func:`figure`), never
+pyplot's: drawing here leaves the caller's backend and open figures as they were.
+"""
 
 from __future__ import annotations
 
@@ -8,21 +12,32 @@ import tempfile
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .. import interrupts
+from ..errors import MissionError
+from ._output import atomic_write_bytes
 
-from .. import interrupts  # noqa: E402
-from ..errors import MissionError  # noqa: E402
-from ._output import atomic_write_bytes  # noqa: E402
+
+def figure(**kwargs) -> Figure:
+    """A figure on its own Agg canvas (``kwargs`` as :class:`~matplotlib.figure.Figure` takes)."""
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def agent_colors(n: int) -> np.ndarray:
+    """(n, 4) RGBA colours, one per agent (tab10, repeating)."""
+    return matplotlib.colormaps["tab10"](np.arange(n) % 10)
 
 
 def save_figure(fig, path, dpi: int = 120) -> Path:
-    """``fig`` as a PNG at ``path``, written atomically (whole or not at all), then closed."""
+    """``fig`` as a PNG at ``path``, written atomically (whole or not at all)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
     return Path(path)
 
@@ -32,23 +47,21 @@ def _obstacles(ax, mission):
         return
     env = mission.environment
     for c in env.cylinders:
-        ax.add_patch(plt.Circle(c[:2], c[2], color="0.6", alpha=0.6))
+        ax.add_patch(Circle(c[:2], c[2], color="0.6", alpha=0.6))
     for s in env.spheres:
-        ax.add_patch(plt.Circle(s[:2], s[-1], color="0.6", alpha=0.6))
+        ax.add_patch(Circle(s[:2], s[-1], color="0.6", alpha=0.6))
     d = mission.d
     for b in env.boxes:
         ang = np.degrees(b[2 * d])
         corner = b[:2] - b[d : d + 2]
         ax.add_patch(
-            matplotlib.patches.Rectangle(
-                corner, 2 * b[d], 2 * b[d + 1], angle=ang, rotation_point="center", color="0.6", alpha=0.6
-            )
+            Rectangle(corner, 2 * b[d], 2 * b[d + 1], angle=ang, rotation_point="center", color="0.6", alpha=0.6)
         )
     for h in env.hoops:
         normal = np.array([np.cos(h[d]), np.sin(h[d])])
         side = np.array([-normal[1], normal[0]])
         for sgn in (-1, 1):
-            ax.add_patch(plt.Circle(h[:2] + sgn * h[d + 1] * side, h[d + 2], color="tab:red"))
+            ax.add_patch(Circle(h[:2] + sgn * h[d + 1] * side, h[d + 2], color="tab:red"))
     for m in mission.maps:  # at most 20000 points each, evenly subsampled (seeded: the same figure)
         pts = m.points
         if len(pts) > 20_000:
@@ -63,8 +76,9 @@ def plot_run(data: dict, out: Path, mission=None, switch_times=()) -> list[Path]
     and speeds.png (speed of every drone against time, as the paper's Fig. 7)."""
     t, pos, vel, lead = data["t"], data["positions"], data["velocities"], data["leader"]
     n = pos.shape[1]
-    colors = plt.cm.tab10(np.arange(n) % 10)
-    fig, ax = plt.subplots(figsize=(7, 6))
+    colors = agent_colors(n)
+    fig = figure(figsize=(7, 6))
+    ax = fig.subplots()
     _obstacles(ax, mission)
     for i in range(n):
         ax.plot(pos[:, i, 0], pos[:, i, 1], color=colors[i], lw=0.8, label=f"drone {i}")
@@ -81,7 +95,8 @@ def plot_run(data: dict, out: Path, mission=None, switch_times=()) -> list[Path]
     ax.legend(fontsize=7, loc="best")
     files = [out / "trajectories.png"]
     save_figure(fig, files[0])
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig = figure(figsize=(7, 3.5))
+    ax = fig.subplots()
     speed = np.linalg.norm(vel, axis=-1)
     for i in range(n):
         ax.plot(t, speed[:, i], color=colors[i], lw=1, label=f"drone {i}")
@@ -103,7 +118,8 @@ def animate_run(data: dict, out: Path, mission=None, frames: int = 80) -> Path:
         raise MissionError(f"frames = {frames!r} must be an integer of at least 2")
     t, pos, lead = data["t"], data["positions"], data["leader"]
     idx = np.linspace(0, len(t) - 1, frames).astype(int)
-    fig, ax = plt.subplots(figsize=(5, 5))
+    fig = figure(figsize=(5, 5))
+    ax = fig.subplots()
     _obstacles(ax, mission)
     lo, hi = pos[..., :2].min((0, 1)) - 1, pos[..., :2].max((0, 1)) + 1
     ax.set_xlim(lo[0], hi[0])
@@ -130,13 +146,13 @@ def animate_run(data: dict, out: Path, mission=None, frames: int = 80) -> Path:
         atomic_write_bytes(path, Path(tmp).read_bytes())
     finally:
         Path(tmp).unlink(missing_ok=True)
-        plt.close(fig)
     return path
 
 
 def recovery_histogram(times: dict, path: Path, kind: str) -> Path:
     """Histogram of recovery times per method (runs that recovered)."""
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     for method, values in times.items():
         if values:
             ax.hist(values, bins=30, alpha=0.6, label=f"{method} ({len(values)} recovered)")

@@ -46,11 +46,14 @@ def clean_metrics(metrics: dict) -> dict:
 def write_run(out: Path, mission, plan: Plan, trajectory, metrics: dict, extra: dict | None = None) -> None:
     """plan.json, metrics.json, trajectories.csv and mission.toml in ``out``: the mission file and
     its map files as they were read when the mission was loaded (not as they are now), their
-    SHA-256 digests in plan.json's ``"inputs"`` (checked by :func:`read_run`)."""
-    data = {"mission": mission.name, **plan.to_dict(), "inputs": input_digests(mission), **(extra or {})}
-    write_json(out / "plan.json", data)
+    SHA-256 digests in plan.json's ``"inputs"``, and trajectories.csv's in its ``"outputs"`` (both
+    checked by :func:`read_run`)."""
+    csv_text = trajectories_text(trajectory)
+    outputs = {"trajectories.csv": hashlib.sha256(csv_text.encode()).hexdigest()}
+    data = {"mission": mission.name, **plan.to_dict(), "inputs": input_digests(mission), "outputs": outputs}
+    write_json(out / "plan.json", data | (extra or {}))
     write_json(out / "metrics.json", clean_metrics(metrics))
-    write_trajectories(out / "trajectories.csv", trajectory)
+    atomic_write_text(out / "trajectories.csv", csv_text)
     if not mission.text:  # a mission built in Python has no file to record
         return
     src = Path(mission.source)
@@ -93,8 +96,13 @@ def map_files(mission) -> tuple[str, ...]:
 
 
 def write_trajectories(path, traj) -> None:
-    """One row per (time step, agent): t, agent, role (leader/follower), slot, position,
-    velocity, acceleration; 2D missions leave z at 0."""
+    """:func:`trajectories_text` written to ``path``."""
+    atomic_write_text(path, trajectories_text(traj))
+
+
+def trajectories_text(traj) -> str:
+    """trajectories.csv: one row per (time step, agent): t, agent, role (leader/follower), slot,
+    position, velocity, acceleration; 2D missions leave z at 0."""
     t = np.asarray(traj.t)
     pos, vel, acc = (np.asarray(x) for x in (traj.positions, traj.velocities, traj.accelerations))
     lead, slots = np.asarray(traj.leader_mask) > 0.5, np.asarray(traj.slots)
@@ -115,7 +123,7 @@ def write_trajectories(path, traj) -> None:
                     *(f"{v:.5f}" for v in (*pos[k, i], *vel[k, i], *acc[k, i])),
                 ]
             )
-    atomic_write_text(path, buf.getvalue())
+    return buf.getvalue()
 
 
 def read_trajectories(path, mission=None) -> dict:
@@ -281,6 +289,13 @@ def read_run(run_dir) -> RunFolder:
             "the run's results do not hold for it"
         )
     data = read_trajectories(run / "trajectories.csv", mission)
+    recorded = json.loads((run / "plan.json").read_text(encoding="utf-8")).get("outputs", {})
+    digest = recorded.get("trajectories.csv") if isinstance(recorded, dict) else None
+    if digest is not None and hashlib.sha256((run / "trajectories.csv").read_bytes()).hexdigest() != digest:
+        raise MissionError(
+            f"{run / 'trajectories.csv'}: not the file this run wrote (its SHA-256 differs from plan.json's outputs; "
+            "edited?)"
+        )
     metrics = read_metrics(run / "metrics.json") if (run / "metrics.json").is_file() else None
     return RunFolder(run, mission, plan, data, metrics)
 

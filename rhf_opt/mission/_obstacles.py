@@ -46,9 +46,11 @@ def _gate_boxes(o: TableReader, d: int) -> list[list[float]]:
 class _Collected:
     """The obstacles read so far, by Environment kind, each row with its report name."""
 
-    def __init__(self, exact_within: float, grid_box: tuple[np.ndarray, np.ndarray]):
+    def __init__(self, exact_within: float, waypoints: np.ndarray, pad: float):
         self.exact_within = exact_within  # m: a mesh's hard distances are exact below this
-        self.grid_box = grid_box  # (lo, hi): the box the maps' distance grid will span
+        self.waypoints = waypoints
+        self.grid_box = (waypoints.min(axis=0) - pad, waypoints.max(axis=0) + pad)  # the distance grid's box
+        self.size_keys: list[str] = []  # each map's resolution key, for the grid's size error
         self.rows = {kind: [] for kind in ("spheres", "cylinders", "boxes", "hoops")}
         self.names = {kind: [] for kind in self.rows}
         self.gates: list[tuple[float, ...]] = []
@@ -128,7 +130,9 @@ def _map(o: TableReader, d: int, out: _Collected, label: str) -> None:
     if covers is not None and (covers.shape != (2, d) or np.any(covers[1] <= covers[0])):
         raise o.fail("extent", f"expected [[lowest corner], [highest corner]] of {d} numbers each, highest > lowest")
     where = f"{o.source}: {o.key('file')}"
-    check_size(*out.grid_box, resolution, f"{o.source}: {o.key('resolution')}")  # before any reading
+    size_key = f"{o.source}: {o.key('resolution')}"
+    if covers is not None and np.all((out.waypoints >= covers[0]) & (out.waypoints <= covers[1])):
+        check_size(*out.grid_box, resolution, size_key)  # known before reading: refuse before any work
     if file not in out.files:
         out.files[file] = _file_bytes(base / file, where)
     data = read_map(out.files[file], str(base / file), where, d)
@@ -136,6 +140,7 @@ def _map(o: TableReader, d: int, out: _Collected, label: str) -> None:
     if np.abs(points).max() > MAX_COORDINATE:
         raise o.fail("file", f"= {file!r}: a point reaches beyond {MAX_COORDINATE:g} m (wrong units?)")
     name = f"{label[:-1]} {Path(file).name})"
+    out.size_keys.append(size_key)
     out.maps.append(
         obstacle_map(
             name, file, data.kind, points, data.slack, resolution, inflate, covers, triangles, solid, out.exact_within
@@ -248,7 +253,7 @@ def read_obstacles(rd: TableReader, d: int, waypoints: np.ndarray, pad: float, c
     reports), the centres of the gates and hoops, the maps, and each map file's bytes as read (by
     its name in the mission file). The maps' distance grid spans the
     route's box grown by ``pad`` (m, the formation's reach) and saturates at ``cap`` (m)."""
-    out = _Collected(exact_within=cap, grid_box=(waypoints.min(axis=0) - pad, waypoints.max(axis=0) + pad))
+    out = _Collected(exact_within=cap, waypoints=waypoints, pad=pad)
     for i, o in enumerate(rd.tables("obstacles", "[[obstacles]]")):
         kind = o.get("type")
         if kind not in KINDS:
@@ -263,7 +268,9 @@ def read_obstacles(rd: TableReader, d: int, waypoints: np.ndarray, pad: float, c
     env = dataclasses.replace(Environment.empty(d), **arrays, bounds=_bounds(rd))
     if out.maps:
         _coverage(rd, out.maps, waypoints, pad)
-        grid, origin, step = distance_grid(out.maps, *out.grid_box, cap)  # each resolution checked when read
+        finest = min(range(len(out.maps)), key=lambda i: out.maps[i].resolution)
+        check_size(*out.grid_box, out.maps[finest].resolution, out.size_keys[finest])
+        grid, origin, step = distance_grid(out.maps, *out.grid_box, cap)
         env = dataclasses.replace(env, grid=grid, grid_origin=origin, grid_step=np.asarray(step))
     names = tuple(name for kind in widths for name in out.names[kind]) + tuple(m.name for m in out.maps)
     return env, names, tuple(out.gates), tuple(out.maps), MappingProxyType(out.files)

@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from ..errors import MissionError
+from ._map_files import MAX_POINTS
 from ._mission import Mission
 
 
@@ -78,6 +79,25 @@ def _hoop(row, d, spacing) -> np.ndarray:
     return c + pts.reshape(-1, 3)
 
 
+def _surface(env, d: int, z_lo: float, z_hi: float) -> float:
+    """The obstacles' surface measure (m in 2D, m^2 in 3D) as the scan samples it."""
+    if d == 2:
+        return float(
+            sum(2 * math.pi * r[d] for r in env.spheres)
+            + sum(2 * math.pi * r[2] for r in env.cylinders)
+            + sum(4 * (r[d] + r[d + 1]) for r in env.boxes)
+            + sum(4 * math.pi * r[d + 2] for r in env.hoops)
+        )
+    tall = [max(min(r[4], z_hi) - max(r[3], z_lo), 0.0) for r in env.cylinders]
+    h = [r[d : 2 * d] for r in env.boxes]
+    return float(
+        sum(4 * math.pi * r[d] ** 2 for r in env.spheres)
+        + sum(2 * math.pi * r[2] * (z + r[2]) for r, z in zip(env.cylinders, tall))
+        + sum(8 * (a * b + b * c + a * c) for a, b, c in h)
+        + sum(4 * math.pi**2 * r[d + 1] * r[d + 2] for r in env.hoops)
+    )
+
+
 def scan_points(mission: Mission, spacing: float = 0.05, noise: float = 0.0, seed: int = 0) -> np.ndarray:
     """Points (N, d) on the surfaces of ``mission``'s analytic obstacles, about ``spacing`` apart,
     each moved by Gaussian noise of standard deviation ``noise`` (m), seeded. A 3D cylinder without
@@ -90,6 +110,13 @@ def scan_points(mission: Mission, spacing: float = 0.05, noise: float = 0.0, see
     heights = mission.waypoints[:, -1]
     z_lo = env.bounds[0] if np.isfinite(env.bounds[0]) else heights.min() - 2.0
     z_hi = env.bounds[1] if np.isfinite(env.bounds[1]) else heights.max() + 2.0
+    count = _surface(env, d, z_lo, z_hi) / spacing ** (d - 1)
+    if count > MAX_POINTS:  # estimated before any point is drawn: a fine spacing is refused, not swapped
+        fits = spacing * (count / MAX_POINTS) ** (1 / (d - 1)) * 1.01
+        raise MissionError(
+            f"spacing = {spacing:g} m: the obstacles' surfaces would be about {count:.3g} points, more than a map "
+            f"holds ({MAX_POINTS}); spacing = {fits:.3g} m would fit"
+        )
     parts = [_sphere(r, d, spacing) for r in env.spheres]
     parts += [_cylinder(r, d, spacing, z_lo, z_hi) for r in env.cylinders]
     parts += [_box(r, d, spacing) for r in env.boxes]

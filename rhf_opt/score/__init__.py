@@ -33,7 +33,7 @@ from ._objective import (
     total,
 )
 from ._report import compare_table, report_violations
-from ._safety import LIMIT_TOLERANCE, describe, violations
+from ._safety import LIMIT_TOLERANCE, describe, flight_violations, violations
 from ._sharding import BATCH, EVERY, Layout, layout
 from ._terms import SEPARATION_SAMPLES, TERMS, Term
 
@@ -55,6 +55,7 @@ __all__ = [
     "compare_table",
     "context",
     "describe",
+    "flight_violations",
     "det_omega_ff",
     "distance",
     "evaluate_batch",

@@ -59,10 +59,11 @@ def _clearance(mission: Mission, t, pos) -> list[dict]:
     return out
 
 
-def _limits(mission: Mission, t, series, limit, name) -> list[dict]:
+def _limits(t, series, bound, limit, name) -> list[dict]:
+    """The agents whose ``series`` (T, n, d) passes ``bound``, each at its worst, against ``limit``."""
     mag = distance(series)  # (T, n)
     out = []
-    for i in np.flatnonzero(mag.max(axis=0) > limit * (1 + LIMIT_TOLERANCE)):
+    for i in np.flatnonzero(mag.max(axis=0) > bound):
         k = int(mag[:, i].argmax())
         out.append(_entry(name, t[k], (i,), mag[k, i], limit))
     return out
@@ -89,20 +90,32 @@ def _severity(v: dict) -> float:
     return (v["limit"] - v["value"]) / scale if lower else (v["value"] - v["limit"]) / scale
 
 
+def flight_violations(
+    mission: Mission, t, positions, velocities, accelerations, *, limit_tolerance: float = LIMIT_TOLERANCE
+) -> list[dict]:
+    """The violated separation, clearance, floor, ceiling, speed and acceleration constraints of
+    sampled states (T, n, d) at times t (T,) (no route or horizon: e.g. a written export's curves),
+    as :func:`violations` lists them, most severe first; speed and acceleration may pass their
+    limits by the fraction ``limit_tolerance``."""
+    t, pos = np.asarray(t), np.asarray(positions)
+    v = mission.vehicle
+    found = (
+        _separation(mission, t, pos)
+        + _clearance(mission, t, pos)
+        + _limits(t, np.asarray(velocities), v.max_speed * (1 + limit_tolerance), v.max_speed, "speed")
+        + _limits(t, np.asarray(accelerations), v.max_accel * (1 + limit_tolerance), v.max_accel, "acceleration")
+    )
+    return sorted(found, key=_severity, reverse=True)
+
+
 def violations(mission: Mission, plan, trajectory) -> list[dict]:
     """Every violated constraint (see the module doc) as ``{"constraint", "time_s", "agents",
     "value", "limit"}`` (plus ``"obstacle"`` or ``"waypoint"`` where it applies), most severe
     first; empty when the trajectory is feasible."""
     t = np.asarray(trajectory.t)
     pos = np.asarray(trajectory.positions)
-    found = (
-        _separation(mission, t, pos)
-        + _clearance(mission, t, pos)
-        + _limits(mission, t, np.asarray(trajectory.velocities), mission.vehicle.max_speed, "speed")
-        + _limits(mission, t, np.asarray(trajectory.accelerations), mission.vehicle.max_accel, "acceleration")
-        + _route(mission, plan, t, pos)
-    )
-    return sorted(found, key=_severity, reverse=True)
+    found = flight_violations(mission, t, pos, trajectory.velocities, trajectory.accelerations)
+    return sorted(found + _route(mission, plan, t, pos), key=_severity, reverse=True)
 
 
 def describe(v: dict) -> str:

@@ -93,13 +93,17 @@ def test_two_piece_file_and_tolerance_refusal(run_folder, tmp_path):
     res = export_crazyswarm2(run_folder, tmp_path / "two", pieces=2, tolerance=10.0)
     assert all(len(load_like_crazyswarm2(tmp_path / "two" / d["file"])) == 2 for d in res["drones"])
     assert all(len(d["chunks"]) == 1 and d["chunks"][0]["trajectory_id"] == 1 for d in res["drones"])
-    # below float32's resolution no number of pieces will do: refused, nothing written
-    with pytest.raises(ExportError, match=r"drone \d+ cannot be fitted within --tolerance 1e-09 m"):
+    # below float32's resolution no number of pieces will do: refused before fitting, nothing written
+    with pytest.raises(MissionError, match=r"float32 arithmetic steps by .* allowed; keep every coordinate"):
         export_crazyswarm2(run_folder, tmp_path / "tight", pieces=2, tolerance=1e-9)
     assert not list((tmp_path / "tight").glob("drone_*.csv"))  # nothing half-written
+    # within float32 but beyond what the chunked fits reach in their tries: named, nothing written
+    with pytest.raises(ExportError, match=r"drone \d+ cannot be fitted within --tolerance 3e-06 m"):
+        export_crazyswarm2(run_folder, tmp_path / "tight", pieces=2, tolerance=3e-6)
+    assert not list((tmp_path / "tight").glob("drone_*.csv"))
     proc = subprocess.run(
         [sys.executable, "-m", "rhf_opt.cli", "export", str(run_folder), "--out", str(tmp_path / "cli"),
-         "--pieces", "2", "--tolerance", "1e-9"],
+         "--pieces", "2", "--tolerance", "3e-6"],
         capture_output=True,
         text=True,
     )  # fmt: skip

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhf_opt.errors import MissionError
+from rhf_opt.errors import MissionError, UnsafeExport
 from rhf_opt.interop import read_trajectories, write_run
 from rhf_opt.interop.export import PX4_HEADER, enu_to_ned, export_mcap, export_px4
 from rhf_opt.mission import load_mission
@@ -71,7 +71,11 @@ def test_px4_refuses_bad_rates_and_keeps_old_files(run_folder, tmp_path):
 def test_mcap_reads_back_as_ros2_messages(forest_run, tmp_path):
     from mcap_ros2.reader import read_ros2_messages
 
-    res = export_mcap(forest_run, tmp_path / "mcap", rate=10.0)
+    # forest's fixed plan flies into a tree: a log of it is written only when asked for, and says so
+    with pytest.raises(UnsafeExport, match=r"the worst \(plan\): clearance \(forest tree"):
+        export_mcap(forest_run, tmp_path / "mcap", rate=10.0)
+    res = export_mcap(forest_run, tmp_path / "mcap", rate=10.0, allow_infeasible=True)
+    assert res["feasible"] is False and res["allow_infeasible"] is True
     data = read_trajectories(forest_run / "trajectories.csv")
     t = data["t"] - data["t"][0]
     mission = load_mission(forest_run / "mission.toml")

@@ -148,3 +148,22 @@ def test_a_sphere_with_a_maps_key_is_refused():
                 "obstacles": [{"type": "sphere", "center": [3.0, 2.0], "radius": 0.3, "resolution": 0.1}],
             }
         )
+
+
+def test_a_scan_too_fine_to_hold_is_refused_before_sampling_with_the_spacing_that_fits():
+    from rhf_opt.mission import scan_points
+
+    m = mission_from_dict(
+        {
+            "name": "block",
+            "formation": {"shape": "pyramid", "size": 0.8, "leaders": 4},
+            "time": {"dt": 0.05, "horizon": 30.0},
+            "route": {"waypoints": [[0.0, 0.0, 1.0], [16.0, 0.0, 1.0]], "speed": 1.0},
+            "obstacles": [{"type": "box", "center": [8.0, 8.0, 2.5], "size": [10.0, 10.0, 5.0]}],
+        }
+    )
+    with pytest.raises(
+        MissionError, match=r"spacing = 0.001 m: .* about 4e\+08 points, .*; spacing = 0.0045. m would fit"
+    ):
+        scan_points(m, spacing=0.001)
+    assert len(scan_points(m, spacing=0.5)) > 1000

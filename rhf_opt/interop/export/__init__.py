@@ -6,7 +6,6 @@ from ._crazyswarm2 import (
     HEADER,
     PIECES_MAX,
     PIECES_MIN,
-    YAW_MODES,
     ExportError,
     PiecewisePolynomial,
     export_crazyswarm2,
@@ -16,6 +15,7 @@ from ._crazyswarm2 import (
     write_csv,
 )
 from ._mcap import SCHEMAS, export_mcap
+from ._preflight import YAW_MODES
 from ._px4 import PX4_HEADER, enu_to_ned, export_px4, read_setpoints, setpoints
 
 FORMATS = ("crazyswarm2", "px4", "mcap")

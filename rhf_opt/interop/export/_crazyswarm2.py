@@ -34,12 +34,23 @@ from ...errors import MissionError
 from .._output import Output, atomic_write_text, check_output, write_json
 from .._run_folder import flight_samples, read_run
 from ._chunks import CHUNK_OWN, CHUNK_PIECES, CHUNKS_MAX, Chunk, chunk_count, chunk_entries, cut
+from ._preflight import (
+    CHECKS_SCRIPT,
+    check_flight_options,
+    check_float32,
+    check_record,
+    curve_peaks,
+    curve_violations,
+    default_tolerance,
+    flight_files,
+    run_violations,
+    verdict,
+)
 
 DEGREE = 7
 PIECES_MIN, PIECES_MAX = 2, 31  # Crazyswarm2's reader needs 2 rows; the firmware holds 31
 AXES = ("x", "y", "z", "yaw")
 HEADER = "duration," + ",".join(f"{a}^{k}" for a in AXES for k in range(DEGREE + 1))
-YAW_MODES = ("zero", "heading")
 _KNOT_PASSES = 6  # refinements of the knot placement; the best of them is kept
 FLY_SCRIPT = "fly_crazyswarm2.py"
 _CHUNK_TRIES = 4  # chunked fits tried per drone, each with more pieces, before giving up
@@ -208,14 +219,6 @@ def heading_yaw(velocities: np.ndarray, min_speed: float = 0.05) -> np.ndarray:
     return np.unwrap(raw[idx])
 
 
-def check_flight_options(altitude: float, yaw: str = "zero") -> None:
-    """Refuse an export's altitude (m, of a 2D mission) or yaw mode that makes no sense."""
-    if not (isinstance(altitude, (int, float)) and np.isfinite(altitude) and altitude > 0):
-        raise MissionError(f"altitude = {altitude!r}: must be a positive height in metres")
-    if yaw not in YAW_MODES:
-        raise MissionError(f"yaw = {yaw!r}: expected one of {', '.join(YAW_MODES)}")
-
-
 def _yaml_fragment(mission_name: str, starts: list[list[float]]) -> str:
     lines = [
         f"# Crazyswarm2 robots for the rhf-opt plan of mission {mission_name!r}.",
@@ -240,9 +243,10 @@ def export_crazyswarm2(
     out,
     *,
     pieces: int = PIECES_MAX,
-    tolerance: float = 0.03,
+    tolerance: float | None = None,
     altitude: float = 1.0,
     yaw: str = "zero",
+    allow_infeasible: bool = False,
     force: bool = False,
 ) -> dict:
     """Write each drone's trajectory, ``export.json``, ``crazyflies.yaml`` and
@@ -258,10 +262,15 @@ def export_crazyswarm2(
         run_dir: a run folder (``plan.json``, ``trajectories.csv``, ``mission.toml``).
         out: output folder (refused if it already holds an export, unless ``force``).
         pieces: polynomial pieces of a single-load flight, 2 to 31.
-        tolerance: largest position error (m) allowed anywhere; if even the chunked fit cannot
-            meet it, nothing is written and :class:`ExportError` names the drone and the error.
+        tolerance: largest position error (m) allowed anywhere (default: a fifth of the
+            mission's safety margin); if even the chunked fit cannot meet it, nothing is written
+            and :class:`ExportError` names the drone and the error.
         altitude: flight height (m) of a 2D mission.
         yaw: "zero" (constant 0) or "heading" (the drone's direction of flight).
+        allow_infeasible: write even if the plan, or the written polynomials evaluated in
+            float32 as the firmware does, break a safety constraint (export.json records it);
+            otherwise :class:`rhf_opt.errors.UnsafeExport` names the worst and nothing is written
+            (see :mod:`._preflight`).
 
     Returns:
         The content of ``export.json``.
@@ -271,34 +280,43 @@ def export_crazyswarm2(
             f"pieces = {pieces!r}: must be an integer from {PIECES_MIN} to {PIECES_MAX} "
             "(Crazyswarm2 reads at least 2 rows; the firmware holds 31 pieces)"
         )
-    if not (np.isfinite(tolerance) and tolerance > 0):
+    if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
         raise MissionError(f"tolerance = {tolerance!r}: must be a positive number of metres")
     check_flight_options(altitude, yaw)
     t0 = time.perf_counter()
     run = read_run(run_dir)
     mission, data = run.mission, run.trajectories
+    tolerance = default_tolerance(mission) if tolerance is None else float(tolerance)
     n = data["positions"].shape[1]
     # every file an export may leave here: an older export's chunks are checked and replaced too
-    fixed = ("export.json", "crazyflies.yaml", FLY_SCRIPT)
+    fixed = ("export.json", "crazyflies.yaml", FLY_SCRIPT, CHECKS_SCRIPT)
     old = sorted(p.name for p in Path(out).glob("drone_*.csv")) if Path(out).is_dir() else []
     files = sorted({*fixed, *(f"drone_{i}.csv" for i in range(n)), *old})
     check_output(out, force, files)
     with interrupts.stop_requests():
         t = data["t"]
         pos, vel, acc = flight_samples(mission, data, altitude)
-        drones, texts = [], {}
+        check_float32(pos, tolerance, f"{run_dir}: export at --altitude {altitude:g}")
+        check_record(run)
+        found = {"plan": run_violations(run)}
+        drones, texts, flown = [], {}, []
         for i in range(n):
             interrupts.check()  # between drones: a signal stops the export, nothing written
             yaw_i = heading_yaw(vel[:, i]) if yaw == "heading" else None
-            entry, written = _drone(i, t, pos[:, i], vel[:, i], acc[:, i], yaw_i, pieces, tolerance)
+            entry, written, states = _drone(i, t, pos[:, i], vel[:, i], acc[:, i], yaw_i, pieces, tolerance)
             if entry["max_position_error_m"] > tolerance:
                 raise ExportError(
-                    f"{run_dir}: drone {i} cannot be fitted within --tolerance {tolerance} m "
-                    f"(error reached {entry['max_position_error_m']:.4f} m over {entry['duration_s']:.1f} s "
+                    f"{run_dir}: drone {i} cannot be fitted within --tolerance {tolerance:g} m "
+                    f"(error reached {entry['max_position_error_m']:.3g} m over {entry['duration_s']:.1f} s "
                     f"with {entry['pieces']} pieces); raise --tolerance or stream setpoints instead"
                 )
             drones.append(entry)
             texts.update(written)
+            flown.append(states)
+        ts, states = flown[0][0], [np.stack([f[1][k] for f in flown], axis=1) for k in range(3)]
+        found["written"] = curve_violations(mission, t[0] + ts, *states)
+        record = verdict(found, allow_infeasible, f"export of {run_dir}") | curve_peaks(*states[1:])
+        record |= flight_files(texts, states[0], tolerance)
         result = {
             "format": "crazyswarm2",
             "mission": mission.name,
@@ -306,6 +324,8 @@ def export_crazyswarm2(
             "chunk_pieces_max": CHUNK_PIECES,
             "yaw": yaw,
             "altitude_m": altitude if mission.d == 2 else None,
+            "tolerance_m": tolerance,
+            **record,
             "drones": drones,
             "max_position_error_m": max(r["max_position_error_m"] for r in drones),
             "max_velocity_error_mps": max(r["max_velocity_error_mps"] for r in drones),
@@ -315,18 +335,22 @@ def export_crazyswarm2(
             for name, text in texts.items():
                 atomic_write_text(out / name, text)
             atomic_write_text(out / "crazyflies.yaml", _yaml_fragment(mission.name, [r["start"] for r in drones]))
-            atomic_write_text(out / FLY_SCRIPT, resources.files(__package__).joinpath(FLY_SCRIPT).read_text("utf-8"))
+            for script in (FLY_SCRIPT, CHECKS_SCRIPT):
+                atomic_write_text(out / script, resources.files(__package__).joinpath(script).read_text("utf-8"))
             write_json(out / "export.json", result)
     return result
 
 
-def _drone(i, t, pos, vel, acc, yaw, pieces, tolerance) -> tuple[dict, dict[str, str]]:
+def _drone(i, t, pos, vel, acc, yaw, pieces, tolerance) -> tuple[dict, dict[str, str], tuple]:
     """One drone's export.json entry and files: one load if ``pieces`` meet the tolerance, else
-    chunks of a fit with the pieces a degree-7 error (~ h^8) needs, one more chunk at a time."""
+    chunks of a fit with the pieces a degree-7 error (~ h^8) needs, one more chunk at a time; and
+    its flight as the written files fly it (:func:`_flown`): times (S,) and states (S, 3)."""
     tt = t - t[0]
+    ts = np.sort(np.concatenate([tt, (tt[1:] + tt[:-1]) / 2]))  # the samples and their midpoints
     poly = fit_trajectory(t, pos, vel, acc, yaw, pieces)
     text = csv_text(poly)
-    p_err, v_err = _errors([(0.0, read_csv(text))], tt, pos, vel)
+    states = _flown([(0.0, read_csv(text))], ts)
+    p_err, v_err = _errors(states, pos, vel)
     entry = {"agent": i, "file": f"drone_{i}.csv", "pieces": int(len(poly.durations))}
     files, chunks = {entry["file"]: text}, [Chunk(0, 0, len(poly.durations), 0.0, float(tt[-1]))]
     count = _chunks_needed(pieces, p_err.max(), tolerance)
@@ -338,7 +362,8 @@ def _drone(i, t, pos, vel, acc, yaw, pieces, tolerance) -> tuple[dict, dict[str,
         poly = fit_trajectory(t, pos, vel, acc, yaw, min(count * CHUNK_OWN, most))
         chunks = cut(poly.durations)
         files = {f"drone_{i}_{c.index}.csv": csv_text(_piece_range(poly, c.first, c.pieces)) for c in chunks}
-        p_err, v_err = _errors([(c.start_s, read_csv(text)) for c, text in zip(chunks, files.values())], tt, pos, vel)
+        states = _flown([(c.start_s, read_csv(text)) for c, text in zip(chunks, files.values())], ts)
+        p_err, v_err = _errors(states, pos, vel)
         entry = {"agent": i, "file": f"drone_{i}_0.csv", "pieces": int(len(poly.durations))}
         count = max(count + 1, _chunks_needed(len(poly.durations), p_err.max(), tolerance))
     names = list(files)
@@ -349,7 +374,7 @@ def _drone(i, t, pos, vel, acc, yaw, pieces, tolerance) -> tuple[dict, dict[str,
         max_position_error_m=float(p_err.max()),
         max_velocity_error_mps=float(v_err.max()),
     )
-    return entry, files
+    return entry, files, (ts, states)
 
 
 def _chunks_needed(pieces: int, error: float, tolerance: float) -> int:
@@ -361,14 +386,19 @@ def _piece_range(poly: PiecewisePolynomial, first: int, count: int) -> Piecewise
     return PiecewisePolynomial(poly.durations[first : first + count], poly.coefficients[first : first + count])
 
 
-def _errors(loads, tt, pos, vel) -> tuple[np.ndarray, np.ndarray]:
-    """Position and velocity errors (T,) of the loads ``[(start_s, read-back trajectory)]``, each
-    flown from its start until the next one starts, evaluated in float32 on the chunk's own
-    clock (as the firmware does after startTrajectory)."""
-    p, v = np.empty_like(pos), np.empty_like(vel)
+def _flown(loads, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, velocities, accelerations (S, 3) at times ``ts`` (S,) of the loads
+    ``[(start_s, read-back trajectory)]``, each flown from its start until the next one starts,
+    evaluated in float32 on the chunk's own clock (as the firmware does after startTrajectory)."""
+    out = [np.empty((len(ts), 3)) for _ in range(3)]
     bounds = [s for s, _ in loads[1:]] + [np.inf]
     for (start, back), stop in zip(loads, bounds):
-        k = (tt >= start - 1e-9) & (tt < stop - 1e-9) if np.isfinite(stop) else tt >= start - 1e-9
-        p[k] = back.evaluate(tt[k] - start)[:, :3]
-        v[k] = back.evaluate(tt[k] - start, 1)[:, :3]
-    return np.linalg.norm(p - pos, axis=1), np.linalg.norm(v - vel, axis=1)
+        k = (ts >= start - 1e-9) & (ts < stop - 1e-9) if np.isfinite(stop) else ts >= start - 1e-9
+        for derivative, x in enumerate(out):
+            x[k] = back.evaluate(ts[k] - start, derivative)[:, :3]
+    return tuple(out)
+
+
+def _errors(states, pos, vel) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity errors (T,) of flown states at the samples (every other of :func:`_flown`'s)."""
+    return np.linalg.norm(states[0][::2] - pos, axis=1), np.linalg.norm(states[1][::2] - vel, axis=1)

@@ -29,7 +29,7 @@ from ...errors import MissionError
 from ...plan import segment_formations
 from .._output import Output, atomic_write_bytes, write_json
 from .._run_folder import flight_samples, read_run
-from ._crazyswarm2 import check_flight_options
+from ._preflight import check_flight_options, check_record, run_violations, verdict
 
 _TIME = "int32 sec\nuint32 nanosec"
 _HEADER = "builtin_interfaces/Time stamp\nstring frame_id"
@@ -173,7 +173,9 @@ def obstacle_markers(env, d: int, altitude: float, ns: int) -> list[dict]:
     return out
 
 
-def export_mcap(run_dir, out, *, rate: float = 10.0, altitude: float = 1.0, force: bool = False) -> dict:
+def export_mcap(
+    run_dir, out, *, rate: float = 10.0, altitude: float = 1.0, allow_infeasible: bool = False, force: bool = False
+) -> dict:
     """Write ``<mission>.mcap`` and ``export.json`` into ``out`` (see the module's description).
 
     Args:
@@ -181,6 +183,8 @@ def export_mcap(run_dir, out, *, rate: float = 10.0, altitude: float = 1.0, forc
         out: output folder (refused if it already holds an export, unless ``force``).
         rate: poses and markers per second, 10 to 100.
         altitude: flight height (m) of a 2D mission.
+        allow_infeasible: write a log of an infeasible plan (export.json records it); otherwise
+            :class:`rhf_opt.errors.UnsafeExport` names its worst violation and nothing is written.
 
     Returns:
         The content of ``export.json``: the file, its rate, and each topic's message count.
@@ -194,6 +198,10 @@ def export_mcap(run_dir, out, *, rate: float = 10.0, altitude: float = 1.0, forc
     run = read_run(run_dir)
     mission, data = run.mission, run.trajectories
     name = f"{mission.name}.mcap"
+    check_record(run)
+    # a log is not flown: the plan's own check only (a viewer of an infeasible plan passes
+    # allow_infeasible, and the record says so)
+    record = verdict({"plan": run_violations(run)}, allow_infeasible, f"export of {run_dir}")
     with interrupts.stop_requests(), Output(out, (name, "export.json"), force, command="export") as out:
         t = data["t"] - data["t"][0]
         pos, _, _ = flight_samples(mission, data, altitude)
@@ -238,6 +246,7 @@ def export_mcap(run_dir, out, *, rate: float = 10.0, altitude: float = 1.0, forc
             "rate_hz": 1.0 / (step * mission.dt),
             "topics": counts | {"/formation/markers": len(ticks)} | ({"/map/markers": 1} if mission.maps else {}),
             "altitude_m": altitude if mission.d == 2 else None,
+            **record,
             "bytes": buf.tell(),
             "wall_time_s": time.perf_counter() - t0,
         }

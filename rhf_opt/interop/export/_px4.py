@@ -26,7 +26,19 @@ from ... import interrupts
 from ...errors import MissionError
 from .._output import Output, atomic_write_text, write_json
 from .._run_folder import flight_samples, read_run
-from ._crazyswarm2 import check_flight_options, heading_yaw
+from ._crazyswarm2 import heading_yaw
+from ._preflight import (
+    CHECKS_SCRIPT,
+    check_flight_options,
+    check_float32,
+    check_record,
+    curve_peaks,
+    curve_violations,
+    default_tolerance,
+    flight_files,
+    run_violations,
+    verdict,
+)
 
 PX4_HEADER = "t,x,y,z,vx,vy,vz,ax,ay,az,yaw"
 RATE_MIN, RATE_MAX = 20.0, 250.0  # PX4 wants > 2 Hz; above 250 Hz MAVLink links saturate
@@ -83,7 +95,14 @@ def _checked(agent: int, name: str, rows: np.ndarray, t: np.ndarray, pos: np.nda
 
 
 def export_px4(
-    run_dir, out, *, rate: float = 50.0, altitude: float = 1.0, yaw: str = "zero", force: bool = False
+    run_dir,
+    out,
+    *,
+    rate: float = 50.0,
+    altitude: float = 1.0,
+    yaw: str = "zero",
+    allow_infeasible: bool = False,
+    force: bool = False,
 ) -> dict:
     """Write ``px4_<agent>.csv`` per drone, ``export.json`` and ``fly_px4.py`` into ``out``.
 
@@ -93,6 +112,9 @@ def export_px4(
         rate: setpoints per second, 20 to 250.
         altitude: flight height (m) of a 2D mission.
         yaw: "zero" (facing north) or "heading" (the drone's direction of flight).
+        allow_infeasible: write even if the plan, or the setpoints as streamed, break a safety
+            constraint (export.json records it); otherwise :class:`rhf_opt.errors.UnsafeExport`
+            names the worst and nothing is written (see :mod:`._preflight`).
 
     Returns:
         The content of ``export.json``: per drone its file, setpoint count, start and spawn
@@ -106,14 +128,22 @@ def export_px4(
     mission, data = run.mission, run.trajectories
     n = data["positions"].shape[1]
     names = [f"px4_{i}.csv" for i in range(n)]
-    with interrupts.stop_requests(), Output(out, (*names, "export.json", FLY_SCRIPT), force, command="export") as out:
+    files = (*names, "export.json", FLY_SCRIPT, CHECKS_SCRIPT)
+    with interrupts.stop_requests(), Output(out, files, force, command="export") as out:
         t = data["t"]
         pos, vel, acc = flight_samples(mission, data, altitude)
-        texts, drones = [], []
+        check_float32(pos, default_tolerance(mission), f"{run_dir}: export at --altitude {altitude:g}")
+        check_record(run)
+        found = {"plan": run_violations(run)}
+        texts, drones, streamed = [], [], []
         for i in range(n):
             interrupts.check()  # between drones: a signal stops the export, nothing written
             texts.append(csv_text(setpoints(t, pos[:, i], vel[:, i], acc[:, i], float(rate), yaw)))
-            drones.append(_checked(i, names[i], read_setpoints(texts[-1]), t, pos[:, i]))
+            streamed.append(read_setpoints(texts[-1]))
+            drones.append(_checked(i, names[i], streamed[-1], t, pos[:, i]))
+        rows = np.stack(streamed, axis=1)  # (K, n, 11): every drone streams on the same ticks
+        states = [enu_to_ned(rows[..., k : k + 3]) for k in (1, 4, 7)]  # NED <-> ENU is its own inverse
+        found["written"] = curve_violations(mission, t[0] + rows[:, 0, 0], *states)
         result = {
             "format": "px4",
             "frame": "local NED (x north, y east, z down), the mission's world origin",
@@ -121,12 +151,16 @@ def export_px4(
             "rate_hz": float(rate),
             "yaw": yaw,
             "altitude_m": altitude if mission.d == 2 else None,
+            **verdict(found, allow_infeasible, f"export of {run_dir}"),
+            **curve_peaks(*states[1:]),
+            **flight_files(dict(zip(names, texts)), states[0], default_tolerance(mission)),
             "drones": drones,
             "max_position_error_m": max(d["max_position_error_m"] for d in drones),
             "wall_time_s": time.perf_counter() - t0,
         }
         for name, text in zip(names, texts):
             atomic_write_text(out / name, text)
-        atomic_write_text(out / FLY_SCRIPT, resources.files(__package__).joinpath("fly_px4.py").read_text("utf-8"))
+        for script in (FLY_SCRIPT, CHECKS_SCRIPT):
+            atomic_write_text(out / script, resources.files(__package__).joinpath(script).read_text("utf-8"))
         write_json(out / "export.json", result)
     return result

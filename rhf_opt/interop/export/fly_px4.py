@@ -1,6 +1,6 @@
 """Fly an rhf-opt PX4 export with MAVSDK-Python offboard control (written by ``rhf-opt export --format px4``).
 
-    python fly_px4.py --dry-run                   # read the files, print each drone's first and last setpoint
+    python fly_px4.py --dry-run                   # check every file, print each drone's first and last setpoint
     python fly_px4.py [--udp-base 14540] [--grpc-base 50051] [--takeoff 2.5] [--drones 0 1 ...]
 
 Drone ``i`` is reached at ``udp://:<udp-base + i>`` (PX4 SITL's multi-vehicle ports) through its
@@ -12,39 +12,74 @@ starts where it was spawned, ``spawn_ned`` in export.json (the ground point belo
 setpoint): spawn drone i there (PX4 SITL: ``PX4_GZ_MODEL_POSE`` or the multi-vehicle script's
 positions, x east = NED y), or give ``--spawn FILE.json`` with a list of [north, east, down].
 Needs ``pip install 'mavsdk>=2,<4'`` (rhf-opt's ``px4`` extra), except for ``--dry-run``.
+
+Before anything flies (and for ``--dry-run``) every setpoint file is checked (fly_checks.py): the
+bytes the export wrote and checked, whole rows of finite numbers, the setpoint count export.json
+lists, times rising, every position (world NED, as written) inside the export's bounds; a
+``--spawn`` file must hold one finite [north, east, down] per drone. Exit codes: 0 done, 2 a file
+failed its check or MAVSDK is missing.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import csv
 import json
+import math
 import sys
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from fly_checks import FlightFileError, check_position, load_meta, rows  # noqa: E402
+
 HOLD_S = 1.0  # setpoints streamed at the start before offboard begins, and held before landing
+COLUMNS = 11  # t, x, y, z, vx, vy, vz, ax, ay, az, yaw
 
 
 def load(drones):
-    meta = json.loads((HERE / "export.json").read_text(encoding="utf-8"))
+    """export.json and each chosen drone's checked setpoints (see the module doc)."""
+    meta = load_meta(HERE)
     out = []
     for d in meta["drones"]:
         if drones is not None and d["agent"] not in drones:
             continue
-        with open(HERE / d["file"], newline="", encoding="utf-8") as f:
-            rows = [[float(x) for x in r] for r in list(csv.reader(f))[1:]]
-        out.append((d, rows))
+        table = rows(HERE, d["file"], meta, COLUMNS)
+        if len(table) != d["setpoints"]:
+            raise FlightFileError(f"{HERE / d['file']}: {len(table)} setpoints, export.json lists {d['setpoints']}")
+        for k, r in enumerate(table):
+            if k and not r[0] > table[k - 1][0]:
+                raise FlightFileError(f"{HERE / d['file']}: line {k + 2}: t = {r[0]} does not follow {table[k - 1][0]}")
+            # world NED as written: the bounds are the mission's ENU box, so compare (east, north, up)
+            check_position((r[2], r[1], -r[3]), meta, f"{HERE / d['file']}: line {k + 2}")
+        out.append((d, table))
     return meta, out
+
+
+def spawn_points(path: str, n: int) -> list:
+    """A --spawn file: one finite [north, east, down] per drone."""
+    try:
+        spawns = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise FlightFileError(f"--spawn {path}: cannot read ({exc.strerror})") from None
+    except ValueError as exc:
+        raise FlightFileError(f"--spawn {path}: not valid JSON ({exc})") from None
+    ok = isinstance(spawns, list) and len(spawns) >= n
+    ok = ok and all(
+        isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) and math.isfinite(v) for v in p)
+        for p in spawns
+    )
+    if not ok:
+        raise FlightFileError(f"--spawn {path}: expected a list of {n} [north, east, down] points of finite numbers")
+    return spawns
 
 
 def dry_run(meta, drones) -> None:
     print(f"mission {meta['mission']!r}: {len(drones)} drones at {meta['rate_hz']:g} Hz, frame {meta['frame']}")
-    for d, rows in drones:
-        first, last = rows[0], rows[-1]
-        print(f"drone {d['agent']}: {len(rows)} setpoints over {last[0]:.2f} s")
+    for d, table in drones:
+        first, last = table[0], table[-1]
+        print(f"drone {d['agent']}: {len(table)} setpoints over {last[0]:.2f} s")
         print(
             f"  first t={first[0]:.2f} s  ned=({first[1]:.3f}, {first[2]:.3f}, {first[3]:.3f})  yaw={first[10]:.1f} deg"
         )
@@ -90,11 +125,10 @@ async def fly_one(d, rows, spawn, args, t_start):
     print(f"drone {i}: flown {len(rows)} setpoints, landing")
 
 
-async def fly(meta, drones, args):
-    spawns = json.loads(Path(args.spawn).read_text(encoding="utf-8")) if args.spawn else None
+async def fly(meta, drones, spawns, args):
     t_start = time.monotonic() + args.takeoff_wait + args.goto_wait + 5.0
     await asyncio.gather(
-        *(fly_one(d, rows, spawns[d["agent"]] if spawns else d["spawn_ned"], args, t_start) for d, rows in drones)
+        *(fly_one(d, table, spawns[d["agent"]] if spawns else d["spawn_ned"], args, t_start) for d, table in drones)
     )
 
 
@@ -109,16 +143,22 @@ def main() -> int:
     ap.add_argument("--spawn", default=None, help="JSON list of each drone's spawn point [north, east, down] (m)")
     ap.add_argument("--drones", type=int, nargs="+", default=None, help="fly only these agents")
     args = ap.parse_args()
-    meta, drones = load(None if args.drones is None else set(args.drones))
+    try:
+        meta, drones = load(None if args.drones is None else set(args.drones))
+        spawns = spawn_points(args.spawn, len(meta["drones"])) if args.spawn else None
+    except FlightFileError as exc:
+        print(f"fly_px4.py: error: {exc}", file=sys.stderr)
+        return 2
     if args.dry_run:
         dry_run(meta, drones)
+        print(f"every file checked: {len(drones)} setpoint files")
         return 0
     try:
         import mavsdk  # noqa: F401
     except ImportError:
-        print("fly_px4.py: needs MAVSDK-Python: pip install 'mavsdk>=2,<4'", file=sys.stderr)
+        print("fly_px4.py: error: needs MAVSDK-Python: pip install 'mavsdk>=2,<4'", file=sys.stderr)
         return 2
-    asyncio.run(fly(meta, drones, args))
+    asyncio.run(fly(meta, drones, spawns, args))
     return 0
 
 
