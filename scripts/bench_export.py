@@ -25,7 +25,7 @@ runtime.configure()
 
 from rhf_opt.interop import write_run
 from rhf_opt.interop.export import export_crazyswarm2, export_mcap, export_px4
-from rhf_opt.mission import load_mission, to_toml
+from rhf_opt.mission import cruise_durations, load_mission, to_toml
 from rhf_opt.plan import initial_plan
 from rhf_opt.score import metrics
 from rhf_opt.simulation import rollout
@@ -40,12 +40,13 @@ def patrol(seed: int, turns: int, leg: float) -> dict:
         pts.append(
             [round(x + leg * np.cos(heading), 2), round(y + leg * np.sin(heading), 2), round(rng.uniform(1, 2), 2)]
         )
-    length = float(np.sum(np.linalg.norm(np.diff(np.array(pts), axis=0), axis=1)))
+    # the loader's own timing (starting and stopping at rest), with 15% to spare
+    horizon = float(np.sum(cruise_durations(np.array(pts), 1.3))) * 1.15
     return {
         "name": "patrol",
         "formation": {"shape": "pyramid", "size": 1.0, "leaders": 4},
         "vehicle": {"max_speed": 1.9, "max_accel": 3.0, "radius": 0.05},
-        "time": {"dt": 0.05, "horizon": round(length / 1.3 * 1.15, 1)},
+        "time": {"dt": 0.05, "horizon": round(horizon, 1)},
         "route": {"waypoints": pts, "speed": 1.3},
         "maneuver": {"transition": 3.0, "optimize_shape": False},
         "reorganization": {"max": 4},

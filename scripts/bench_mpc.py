@@ -3,9 +3,10 @@
 Flies the plan with each controller (OSQP linear MPC, CasADi converged and real-time-iteration
 NMPC) and reports solver time per drone per control step and tracking errors. The plan is
 optimized first unless ``--plan`` gives a plan.json. ``--quick`` flies the first 300 steps
-(15 s) with the CasADi controllers and the whole mission with OSQP.
+(15 s) with the CasADi controllers and the whole mission with OSQP; ``--steps N`` flies the first
+N steps with every controller.
 
-    python scripts/bench_mpc.py [--quick] [--plan DIR/plan.json]
+    python scripts/bench_mpc.py [--quick] [--plan DIR/plan.json] [--steps N]
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--plan", default=None)
     parser.add_argument("--horizon", type=int, default=20)
+    parser.add_argument("--steps", type=int, default=None, help="fly only the first N steps with every controller")
     args = parser.parse_args()
     mission = load_mission(ROOT / "problems" / "paper_sim3d.toml")
     plan = (
@@ -38,10 +40,11 @@ def main() -> None:
         if args.plan
         else optimize(mission, "optimized", iterations=30 if args.quick else 100).plan
     )
-    casadi_steps = 300 if args.quick else None
+    casadi_steps = args.steps or (300 if args.quick else None)
     runs = {}
     for name in ("osqp", "casadi", "casadi_rti"):
-        _, met = simulate(mission, plan, name, horizon=args.horizon, steps=None if name == "osqp" else casadi_steps)
+        steps = args.steps if name == "osqp" else casadi_steps
+        _, met = simulate(mission, plan, name, horizon=args.horizon, steps=steps)
         runs[name] = met
     o = runs["osqp"]
     out = {

@@ -1,6 +1,6 @@
 """Stability benchmark: the optimized plan of each mission under several seeds and a tiny move.
 
-    python scripts/bench_stability.py [MISSION.toml ...] [--seeds 0 1 2] [--shift 1e-7]
+    python scripts/bench_stability.py [MISSION.toml ...] [--seeds 0 1 2] [--shift 1e-7] [--iterations I]
 
 For every mission (default: every file in ``problems/``) this runs ``solve`` (fixed, heuristic
 and optimized) once per seed, then once more with seed 0 and every waypoint moved by ``--shift``
@@ -54,6 +54,7 @@ def main() -> None:
     ap.add_argument("missions", nargs="*", help="mission files (default: problems/*.toml)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--shift", type=float, default=1e-7, help="metres added to every waypoint coordinate")
+    ap.add_argument("--iterations", type=int, default=None, help="Adam iterations per fit (default: the API's)")
     args = ap.parse_args()
     paths = args.missions or sorted(str(p) for p in Path(__file__).parents[1].glob("problems/*.toml"))
     rows = []
@@ -63,7 +64,7 @@ def main() -> None:
         row = {"mission": Path(path).stem, "optimized": {}}
         for label, d, seed in runs:
             mission = mission_from_dict(d, path)
-            res = solve(mission, seed=seed)
+            res = solve(mission, seed=seed, iterations=args.iterations)
             row.update(n=mission.n, d=mission.d, **{k: _row(res[k].metrics) for k in ("fixed", "heuristic")})
             row["optimized"][label] = _row(res["optimized"].metrics)
         js = [r["objective"] for r in row["optimized"].values()]

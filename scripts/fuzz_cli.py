@@ -1,6 +1,8 @@
 """Throw seeded random mutations of the bundled missions, their plans and the CLI's numbers at
 ``rhf-opt``, and the ways a real user breaks a run: signals at random times, truncated, NaN and
-missing files in run folders, two runs racing into one folder, and misuse of the Python API.
+missing files in run folders, two runs racing into one folder, misuse of the Python API, map
+files of every format with lies and damage, exports of infeasible, edited and damaged run folders,
+and the fly scripts' dry runs over damaged export folders (scripts/_fuzz_files.py).
 
 Usage: ``python scripts/fuzz_cli.py [--cases 500] [--seed 0] [--jobs 2] [--timeout 120]``.
 Each case runs in its own process. It ends as a clean error (exit 2 with a one-line
@@ -16,9 +18,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
-import copy
 import json
-import math
 import os
 import random
 import shutil
@@ -31,109 +31,9 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ODD_VALUES = [
-    0,
-    -1,
-    1e308,
-    -1e308,
-    float("nan"),
-    float("inf"),
-    1e-12,
-    2**40,
-    "x",
-    "",
-    True,
-    [],
-    [1, 2],
-    {},
-    [[1, 2]],
-    {"a": 1},
-    3.5,
-    [0.0, 0.0],
-    [[0.0, 0.0], [0.0, 0.0]],
-]
-ODD_ARGS = ["0", "-1", "1e308", "nan", "inf", "-inf", "x", "", "2.5", "99999999999"]
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        if isinstance(v, float) and math.isnan(v):
-            return "nan"
-        if isinstance(v, float) and math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(type(v))
-
-
-def to_toml(data: dict) -> str:
-    """A TOML document of a mission-shaped dict (tables one level deep, arrays of tables inline)."""
-    lines = [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines.append(f"\n[{json.dumps(k)}]")
-            lines += [f"{json.dumps(kk)} = {_toml_value(vv)}" for kk, vv in v.items()]
-    return "\n".join(lines) + "\n"
-
-
-def _paths(data, prefix=()):
-    for k, v in data.items():
-        yield prefix + (k,)
-        if isinstance(v, dict):
-            yield from _paths(v, prefix + (k,))
-
-
-def mutate_mission(rng: random.Random, data: dict) -> dict:
-    data = copy.deepcopy(data)
-    path = rng.choice(list(_paths(data)))
-    node = data
-    for k in path[:-1]:
-        node = node[k]
-    how = rng.choice(["delete", "replace", "replace", "scale", "unknown", "list"])
-    key = path[-1]
-    if how == "delete":
-        del node[key]
-    elif how == "replace":
-        node[key] = rng.choice(ODD_VALUES)
-    elif how == "scale" and isinstance(node[key], (int, float)) and not isinstance(node[key], bool):
-        node[key] = node[key] * rng.choice([-1, 0, 1e-9, 1e9, 3])
-    elif how == "unknown":
-        node[key + "_x"] = 1
-    elif isinstance(node[key], list) and node[key]:
-        lst = node[key]
-        i = rng.randrange(len(lst))
-        lst[i] = rng.choice(ODD_VALUES) if rng.random() < 0.5 else lst[i]
-        if rng.random() < 0.5:
-            del lst[i]
-    else:
-        node[key] = rng.choice(ODD_VALUES)
-    return data
-
-
-def mutate_plan(rng: random.Random, plan: dict) -> dict:
-    plan = copy.deepcopy(plan)
-    seg = rng.choice(plan["segments"])
-    key = rng.choice(["leaders", "permutation", "start_time", "transition", "waypoint_times", "keyframes", "mission"])
-    if key in ("leaders", "permutation"):
-        vals = seg[key]
-        vals[rng.randrange(len(vals))] = rng.choice([-1, 2**40, 0.5, "1", None, vals[0], 99])
-    elif key in ("start_time", "transition"):
-        seg[key] = rng.choice(ODD_VALUES)
-    elif key == "waypoint_times":
-        wt = plan["waypoint_times"]
-        wt[rng.randrange(len(wt))] = rng.choice(ODD_VALUES)
-    elif key == "keyframes":
-        plan["keyframes"] = rng.choice([[], "x", [{"t": 0.0}], [{"t": 0.0, "A": [[0, 0], [0, 0]]}]])
-    else:
-        plan["mission"] = "another"
-    return plan
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _fuzz_files import damaged_run, dry_run_case, export_case, map_case  # noqa: E402
+from _fuzz_inputs import API_CALLS, API_CODE, ODD_ARGS, mutate_mission, mutate_plan, to_toml  # noqa: E402
 
 
 def classify(proc: subprocess.CompletedProcess | None) -> str:
@@ -174,7 +74,7 @@ def run_case(case: dict, timeout: float) -> tuple[str, str]:
         return _signal_case(case, timeout)
     if kind == "race":
         return _race_case(case, timeout)
-    argv = _cli(case["argv"]) if kind != "api" else [sys.executable, "-c", case["code"]]
+    argv = case.get("cmd") or (_cli(case["argv"]) if kind != "api" else [sys.executable, "-c", case["code"]])
     try:
         proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:
@@ -183,6 +83,11 @@ def run_case(case: dict, timeout: float) -> tuple[str, str]:
     if kind == "api":
         verdict = proc.stdout.strip()
         return ("clean_errors", verdict) if verdict.startswith("clean:") else ("tracebacks", verdict or last)
+    if kind == "dry_run":  # a fly script: one line "fly_<x>.py: error: ..." and exit 2, or a whole check
+        if "Traceback (most recent call last)" in proc.stderr:
+            return "tracebacks", last
+        one_line = proc.stderr.count("\n") == 1 and ".py: error: " in proc.stderr
+        return {0: "successes", 2: "clean_errors" if one_line else "crashes"}.get(proc.returncode, "crashes"), last
     return classify(proc), last
 
 
@@ -242,83 +147,20 @@ def _race_case(case: dict, timeout: float) -> tuple[str, str]:
     return ("crashes", broken) if broken else ("successes", "one wrote, one was refused")
 
 
-def _damaged_run(rng: random.Random, run: Path, dst: Path) -> str:
-    """A copy of a run folder with one file damaged as a killed copy, an editor or a disk leaves it."""
-    shutil.copytree(run, dst)
-    name = rng.choice(["trajectories.csv", "trajectories.csv", "plan.json", "metrics.json", "mission.toml"])
-    path = dst / name
-    how = rng.choice(["truncate", "nan", "empty", "delete", "garbage"])
-    data = path.read_bytes()
-    if how == "truncate":
-        path.write_bytes(data[: rng.randrange(1, max(2, len(data)))])
-    elif how == "nan":
-        text = data.decode()
-        cut = rng.randrange(len(text))
-        i = text.find(".", cut)
-        path.write_text(text if i < 0 else text[: i - 1] + "nan" + text[i + 2 :])
-    elif how == "empty":
-        path.write_bytes(b"")
-    elif how == "delete":
-        path.unlink()
-    else:
-        raw = bytearray(data)
-        for _ in range(rng.randint(1, 8)):
-            raw[rng.randrange(len(raw))] = rng.randrange(256)
-        path.write_bytes(bytes(raw))
-    return f"{name}:{how}"
-
-
-#: Python API calls with arguments of the wrong kind or value; each must raise a TypeError or a
-#: MissionError/FormationError (a ValueError) that names what is wrong.
-API_CALLS = [
-    "rh.optimize({mission!r})",
-    "rh.optimize(42)",
-    "rh.optimize({mission!r}, 'best')",
-    "rh.optimize({mission!r}, iterations=0)",
-    "rh.optimize({mission!r}, options='fast')",
-    "rh.rollout({mission!r}, None)",
-    "rh.rollout({mission!r}, {{'segments': 1}})",
-    "rh.sweep({{'sweep': {{'missions': 3}}}})",
-    "rh.sweep(7)",
-    "rh.random_mission(-1)",
-    "rh.random_mission(1.5)",
-    "rh.montecarlo({mission!r}, runs=-3)",
-    "rh.montecarlo({mission!r}, kind='meteor')",
-    "rh.simulate({mission!r}, rh.initial_plan({mission!r}), controller='lqr')",
-    "rh.simulate({mission!r}, rh.initial_plan({mission!r}), horizon=0)",
-    "rh.evaluate_batch({mission!r}, [])",
-    "rh.initial_plan([1, 2, 3])",
-    "rh.Options(learning_rate=float('nan'))",
-    "rh.export_crazyswarm2('/nonexistent', '/tmp/x')",
-    "rh.Formation.create([[0, 0], [1, 0]], [0, 1])",
-]
-API_CODE = """
-import sys
-from rhf_opt import runtime
-runtime.configure()
-import rhf_opt as rh
-try:
-    {call}
-except TypeError as exc:
-    print("clean: TypeError:", exc)
-except ValueError as exc:  # MissionError and FormationError
-    print("clean:", type(exc).__name__, exc)
-else:
-    print("clean: accepted")
-"""
-
-
 def make_cases(n: int, seed: int, tmp: Path) -> list[dict]:
     rng = random.Random(seed)
     missions = sorted((ROOT / "problems").glob("*.toml"))
     sources = {p: tomllib.loads(p.read_text()) for p in missions}
     cases = []
-    kinds = ["mission", "plan", "args", "bytes", "signal", "run_folder", "race", "api"]
+    kinds = ["mission", "plan", "args", "bytes", "signal", "run_folder", "race", "api", "map", "export", "dry_run"]
+    files = {"map": map_case, "export": export_case, "dry_run": dry_run_case}
     for k in range(n):
         src = rng.choice(missions)
-        kind = rng.choices(kinds, weights=[5, 2, 2, 1, 2, 2, 1, 1])[0]
+        kind = rng.choices(kinds, weights=[5, 2, 2, 1, 2, 2, 1, 1, 5, 3, 3])[0]
         out = str(tmp / f"out{k}")
-        if kind == "mission":
+        if kind in files:
+            cases.append(files[kind](rng, tmp, k))
+        elif kind == "mission":
             path = tmp / f"m{k}.toml"
             path.write_text(to_toml(mutate_mission(rng, sources[src])))
             cases.append({"kind": kind, "argv": ["check", str(path)]})
@@ -352,7 +194,7 @@ def make_cases(n: int, seed: int, tmp: Path) -> list[dict]:
                           "group": rng.random() < 0.5, "delay": rng.uniform(0.5, 12.0)})  # fmt: skip
         elif kind == "run_folder":
             dst = tmp / f"r{k}"
-            what = _damaged_run(rng, tmp / "run", dst)
+            what = damaged_run(rng, tmp / "run", dst)
             cmd = rng.choice(["export", "plot", "animate", "validate"])
             argv = [cmd, str(dst)] + (["--out", out] if cmd in ("export", "validate") else ["--force"])
             cases.append({"kind": kind, "argv": argv, "what": what})
@@ -426,6 +268,15 @@ def _setup(tmp: Path) -> None:
         (tmp / "plans" / f"{p.stem}.json").write_text(json.dumps({"mission": m.name, **fixed_plan(m).to_dict()}))
     subprocess.run(_cli(["optimize", str(tmp / "small.toml"), "--out", str(tmp / "run"), "--method", "fixed",
                          "--iterations", "5", "--quiet"]), check=True, capture_output=True)  # fmt: skip
+    # an infeasible run (a post across a slot's path) and exports of the feasible one, for the file cases
+    post = '\n[[obstacles]]\ntype = "cylinder"\ncenter = [2.0, 0.55]\nradius = 0.2\n'
+    (tmp / "infeasible.toml").write_text(SMALL.replace('name = "small"', 'name = "small_post"') + post)
+    for args in (
+        ["optimize", str(tmp / "infeasible.toml"), "--out", str(tmp / "infeasible"), "--method", "fixed"],
+        ["export", str(tmp / "run"), "--out", str(tmp / "export_cs2"), "--pieces", "2", "--tolerance", "0.002"],
+        ["export", str(tmp / "run"), "--format", "px4", "--out", str(tmp / "export_px4")],
+    ):
+        subprocess.run(_cli([*args, "--quiet"] if args[0] == "optimize" else args), capture_output=True)
     (tmp / "spec.toml").write_text(
         f'[sweep]\nmissions = ["{tmp / "small.toml"}"]\nplan = "fixed"\ncontrollers = ["rollout", "pd"]\n'
         'failures = ["none", "leader"]\nseeds = 4000\nchunk = 4\niterations = 5\n'

@@ -136,13 +136,19 @@ def animate_run(data: dict, out: Path, mission=None, frames: int = 80) -> Path:
         title.set_text(f"t = {t[j]:.1f} s")
         return leaders, followers, title
 
+    interrupts.check()  # before the animation exists: one deleted unrendered warns
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     path = Path(out) / "animation.gif"
     # written beside its place, then renamed: a stop between frames leaves no half GIF
     fd, tmp = tempfile.mkstemp(prefix=".animation.", suffix=".gif", dir=path.parent)
     os.close(fd)
     try:
-        anim.save(tmp, writer=PillowWriter(fps=12), progress_callback=lambda i, n: interrupts.check())
+        try:
+            anim.save(tmp, writer=PillowWriter(fps=12), progress_callback=lambda i, n: interrupts.check())
+        except IndexError:
+            # PillowWriter.finish() on no frames, when a stop came before the first: report the stop
+            interrupts.check()
+            raise
         atomic_write_bytes(path, Path(tmp).read_bytes())
     finally:
         Path(tmp).unlink(missing_ok=True)

@@ -1,0 +1,79 @@
+"""Every script in scripts/ runs on its smallest setting and prints the JSON keys its docs promise,
+so that no benchmark rots unseen. Scripts that compile whole ``compare`` runs even at their
+smallest (bench_scaling, reproduce_paper) are marked slow."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT
+
+SCRIPTS = ROOT / "scripts"
+
+
+def _last_json(args, tmp_path, timeout=600):
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPTS / args[0]), *args[1:]],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=timeout,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+CASES = {
+    "bench_core": (["bench_core.py", "--repeats", "2"], ["reorganization_ms", "role_permutations_ms"]),
+    "bench_export": (
+        ["bench_export.py", "--turns", "1", "--leg", "5"],
+        ["route_m", "flight_s", "crazyswarm2", "px4", "mcap"],
+    ),
+    "bench_rollout": (
+        ["bench_rollout.py", "--quick", "--batch", "8"],
+        ["jax_fwd_s", "jax_value_and_grad_s", "numpy_vs_jax_max_position_gap_m", "vmap_fwd_s"],
+    ),
+    "bench_maps": (["bench_maps.py", "--points", "5000"], ["points", "grid_shape", "build_s", "hard_check_s"]),
+    "fuzz_cli": (["fuzz_cli.py", "--cases", "6", "--jobs", "2"], ["cases", "clean_errors", "tracebacks", "by_kind"]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_a_script_runs_on_its_smallest_setting(name, tmp_path):
+    args, keys = CASES[name]
+    out = _last_json(args, tmp_path)
+    missing = [k for k in keys if k not in out]
+    assert not missing, f"{name} lacks {missing} in {sorted(out)}"
+    if name == "fuzz_cli":
+        assert out["tracebacks"] == 0 and out["crashes"] == 0 and out["hangs"] == 0, out["examples"]
+
+
+def test_the_mpc_benchmark_flies_a_given_plan(tmp_path):
+    plan = tmp_path / "sim3d"
+    cli = [sys.executable, "-m", "rhf_opt.cli", "optimize", str(ROOT / "problems" / "paper_sim3d.toml")]
+    subprocess.run([*cli, "--method", "fixed", "--out", str(plan), "--quiet", "--no-figures"], check=True)
+    out = _last_json(["bench_mpc.py", "--plan", str(plan / "plan.json"), "--steps", "10"], tmp_path)
+    for key in ("osqp_ms_per_drone_median", "casadi_rti_ms_per_drone_median", "solver_failures", "casadi_steps"):
+        assert key in out, key
+    assert out["casadi_steps"] == 10
+
+
+@pytest.mark.slow
+def test_the_scaling_benchmark_runs_on_its_smallest_size(tmp_path):
+    out = _last_json(["bench_scaling.py", "--sizes", "10", "--steps", "5", "--budget", "2"], tmp_path)
+    for key in ("optimize_s", "compare_s", "peak_rss_gb", "feasible", "objective_ratio_vs_fixed", "osqp_ms_per_drone"):
+        assert len(out[key]) == 1, key
+
+
+@pytest.mark.slow
+def test_the_paper_reproduction_writes_its_report(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPTS / "reproduce_paper.py"), "--out", str(tmp_path / "r"), "--runs", "4"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Table I" in (tmp_path / "r" / "reproduction.md").read_text()

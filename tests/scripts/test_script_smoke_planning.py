@@ -1,0 +1,32 @@
+"""The optimizing scripts of scripts/ on their smallest setting (beside test_script_smoke.py, in a
+file of their own so that the two run on both test workers)."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import ROOT
+from test_script_smoke import _last_json
+
+CASES = {
+    "bench_generalization": (
+        ["bench_generalization.py", "--missions", "1", "--iterations", "2"],
+        ["missions", "optimized_not_worse", "median_objective_ratio_vs_fixed", "per_mission"],
+    ),
+    "bench_stability": (
+        ["bench_stability.py", str(ROOT / "problems" / "exp4_pentagon.toml"), "--seeds", "0", "--iterations", "2"],
+        ["missions", "worst_max_over_min"],
+    ),
+    "bench_flights": (
+        ["bench_flights.py", "--missions", str(ROOT / "problems" / "exp4_pentagon.toml"), "--controllers", "pd"]
+        + ["--steps", "20", "--iterations", "2"],
+        ["flights", "failed", "undetected_divergences"],
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_an_optimizing_script_runs_on_its_smallest_setting(name, tmp_path):
+    args, keys = CASES[name]
+    out = _last_json(args, tmp_path)
+    missing = [k for k in keys if k not in out]
+    assert not missing, f"{name} lacks {missing} in {sorted(out)}"
