@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import MissionError
 from ._map_files import MapData
-from ._triangles import TriangleSet, split_edge
+from ._triangles import TriangleSet, split_edges
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -52,13 +52,16 @@ class ObstacleMap:
         return self.capped_distance(p, np.inf)
 
     def capped_distance(self, p, cap: float) -> np.ndarray:
-        """:meth:`distance` where it is below ``cap``, a lower bound of at least ``cap`` elsewhere
-        (cheaper far from the map: the distance grid reads no farther)."""
+        """:meth:`distance` (``cap`` infinite), or a cheaper lower bound of it for the distance
+        grid: within ``cap`` of the map exact for clouds and grids, within a resolution of it for a
+        mesh (its fine bound, see :mod:`._triangles`); beyond ``cap`` at least ``cap``."""
         p = np.asarray(p, dtype=np.float64)
         flat = p.reshape(-1, p.shape[-1])
         if self.surface is not None:
             q = flat if flat.shape[1] == 3 else np.column_stack([flat, np.zeros(len(flat))])
-            dist = self.surface.distance(q, min(self.exact_within, cap + self.inflate))
+            # exact for the hard check; the grid (a finite cap) reads the fine bounds only
+            exact = self.exact_within if np.isinf(cap) else -np.inf
+            dist = self.surface.distance(q, exact, cap + self.inflate)
         else:
             bound = cap + self.slack + self.inflate if np.isfinite(cap) else np.inf
             dist = self.tree.query(flat, distance_upper_bound=bound, workers=-1)[0] - self.slack
@@ -115,9 +118,9 @@ def obstacle_map(
     if triangles is not None:
         flat = triangles.reshape(-1, 3)
         faces = np.arange(len(flat)).reshape(-1, 3)
-        surface = TriangleSet.create(flat, faces, split_edge(flat, faces, resolution), solid)
+        surface = TriangleSet.create(flat, faces, *split_edges(flat, faces, resolution, exact_within), solid)
         d = points.shape[1]
-        points = np.ascontiguousarray(np.concatenate([points, surface.triangles.mean(axis=1)[:, :d]]))
+        points = np.ascontiguousarray(np.concatenate([points, surface.fine_tree.data[:, :d]]))
     # sliding-midpoint splits: a scan's points cluster on surfaces, where median splits make
     # nearest-neighbour queries several times slower (measured: 0.9 s against 6.1 s for 1e5
     # queries into 1e6 trunk-surface points)

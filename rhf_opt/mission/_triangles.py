@@ -1,16 +1,17 @@
-"""Exact distances from points to a triangle mesh: the hard clearance of a mesh map.
+"""Distances from points to a triangle mesh: the hard clearance of a mesh map, exact and fast.
 
-A mesh's triangles are split (exactly: midpoint subdivision changes no point of the surface) until
-no edge is longer than ``edge``, so every triangle lies within ``reach`` (its largest centroid to
-vertex distance) of its centroid. A point's distance to the surface is then bounded below by its
-distance to the nearest centroid less ``reach``; where that bound is below ``exact_below`` the
-distance is computed exactly, as the smallest point-triangle distance over every triangle whose
-centroid lies within the nearest centroid's triangle distance plus ``reach`` (no other triangle
-can be closer). Above ``exact_below`` the lower bound is returned: a clearance there is reported
-at most ``2 * reach`` short, never long.
+A mesh's triangles are split (exactly: midpoint subdivision changes no point of the surface) at
+two levels. The *fine* split (edges up to twice the map's resolution) keeps only its centroids: a
+point's distance to the nearest one is an upper bound of its distance to the surface (a centroid
+lies on it) and, less ``fine_reach`` (the largest centroid-to-corner distance), a lower bound:
+what the distance grid reads. The *coarse* split (edges up to half the exact range) is searched
+exactly: the nearest centroid's triangle gives an upper bound U, and every triangle whose
+centroid lies within U + ``reach`` is measured (no other can be closer), from the k nearest
+centroids or, where they do not reach that far, a ball query. Exact below ``exact_below``; above
+it the fine lower bound, within a resolution of the truth.
 
-A closed (watertight) mesh is a solid: a point inside it has a negative distance (minus its
-distance to the surface), found by the parity of a ray's crossings.
+A closed (watertight) mesh is a solid: a point inside it has a negative distance, found by the
+parity of a ray's crossings (points outside the mesh's bounding box are outside).
 """
 
 from __future__ import annotations
@@ -75,79 +76,124 @@ def _subdivide(vertices: np.ndarray, faces: np.ndarray, edge: float) -> np.ndarr
         tri = np.concatenate([tri[~long], split], axis=0)
 
 
-def split_edge(vertices: np.ndarray, faces: np.ndarray, resolution: float) -> float:
-    """The edge length a mesh is split to: ``resolution``, or longer where that would pass
-    :data:`MAX_TRIANGLES` (each split quarters a triangle's area)."""
+def split_edges(vertices: np.ndarray, faces: np.ndarray, resolution: float, exact_within: float) -> tuple[float, float]:
+    """The coarse and fine edge lengths a mesh is split to (see the module doc): half the exact
+    range and twice the resolution, each longer where the split would pass :data:`MAX_TRIANGLES` (each
+    halving of the edges quarters a triangle's area)."""
     tri = vertices[faces]
     area = float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() / 2)
     # a split triangle of longest edge h has area at least about h^2 / 16 (halving keeps the shape)
-    budget = max(MAX_TRIANGLES - len(faces), 1)
-    return max(resolution, 4.0 * math.sqrt(area / budget))
+    least = 4.0 * math.sqrt(area / max(MAX_TRIANGLES - len(faces), 1))
+    # twice the resolution: centroids about a resolution apart (denser ones only slow the grid's
+    # queries, by 10x for 4x the points on a warehouse's planar walls, measured)
+    fine = max(2 * resolution, least)
+    return max(exact_within / 2, fine), fine
+
+
+#: Nearest centroids measured per point before a ball query is needed.
+_K = 16
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class TriangleSet:
-    """A mesh as split triangles, with a KD-tree of their centroids (see the module doc)."""
+    """A mesh as split triangles, with KD-trees of their centroids (see the module doc)."""
 
-    triangles: np.ndarray  # (F, 3, 3) split triangles in the mission frame (z = 0 in a 2D mission)
-    reach: float  # m: the largest centroid-to-corner distance of any triangle
+    triangles: np.ndarray  # (F, 3, 3) coarse split triangles in the mission frame (z = 0 in 2D)
+    reach: float  # m: the largest centroid-to-corner distance of a coarse triangle
     solid: bool  # watertight: points inside have negative distance
-    tree: cKDTree = dataclasses.field(repr=False)
-    ray_tree: cKDTree | None = dataclasses.field(repr=False)  # centroids projected along the ray (solids)
+    tree: cKDTree = dataclasses.field(repr=False)  # coarse centroids
+    fine_tree: cKDTree = dataclasses.field(repr=False)  # fine centroids
+    fine_reach: float = 0.0
+    ray_tree: cKDTree | None = dataclasses.field(default=None, repr=False)  # coarse centroids along the ray
     ray_reach: float = 0.0
+    box: np.ndarray | None = None  # (2, 3): the mesh's bounding box
 
     @staticmethod
-    def create(vertices: np.ndarray, faces: np.ndarray, edge: float, solid: bool) -> TriangleSet:
-        """The split triangles of a mesh of ``vertices`` (V, 3) and ``faces`` (F, 3)."""
-        tri = _subdivide(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), edge)
+    def create(vertices: np.ndarray, faces: np.ndarray, coarse: float, fine: float, solid: bool) -> TriangleSet:
+        """The split triangles of a mesh of ``vertices`` (V, 3) and ``faces`` (F, 3), split to
+        edges of at most ``coarse`` and ``fine`` m."""
+        vertices, faces = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+        tri = _subdivide(vertices, faces, coarse)
         centroids = tri.mean(axis=1)
-        reach = float(np.linalg.norm(tri - centroids[:, None], axis=2).max()) if len(tri) else 0.0
-        tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
+        reach = float(np.linalg.norm(tri - centroids[:, None], axis=2).max())
+        small = _subdivide(vertices, faces, fine) if fine < coarse else tri
+        fine_centroids = small.mean(axis=1)
+        fine_reach = float(np.linalg.norm(small - fine_centroids[:, None], axis=2).max())
+        kd = lambda x: cKDTree(x, balanced_tree=False, compact_nodes=False)  # noqa: E731
         ray_tree, ray_reach = None, 0.0
         if solid:
             flat = _project(tri)
-            ray_tree = cKDTree(flat.mean(axis=1), balanced_tree=False, compact_nodes=False)
+            ray_tree = kd(flat.mean(axis=1))
             ray_reach = float(np.linalg.norm(flat - flat.mean(axis=1)[:, None], axis=2).max())
-        return TriangleSet(tri, reach, solid, tree, ray_tree, ray_reach)
+        box = np.stack([vertices.min(axis=0), vertices.max(axis=0)])
+        return TriangleSet(tri, reach, solid, kd(centroids), kd(fine_centroids), fine_reach, ray_tree, ray_reach, box)
 
-    def distance(self, p: np.ndarray, exact_below: float) -> np.ndarray:
-        """Distance (K,) from points p (K, 3) to the surface: exact where it is below
-        ``exact_below`` (m), a lower bound above; negative inside a solid."""
-        near, idx = self.tree.query(p, workers=-1)
-        out = near - self.reach
-        # a point inside a solid is measured exactly: a lower bound of its distance to the surface,
-        # negated, would read above its true (negative) distance
+    def bounds(self, p: np.ndarray, cap: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (K,) of the distance from points p (K, 3) to the surface
+        (unsigned); beyond ``cap`` both read infinite (a KD-tree search that may stop there is
+        many times faster far from a dense surface)."""
+        lower, upper = np.full(len(p), np.inf), np.full(len(p), np.inf)
+        k = np.arange(len(p))
+        if np.isfinite(cap):  # the few coarse centroids first: a point beyond cap + reach of them is beyond cap
+            k = np.flatnonzero(np.isfinite(self.tree.query(p, distance_upper_bound=cap + self.reach, workers=-1)[0]))
+        near = self.fine_tree.query(p[k], distance_upper_bound=cap + self.fine_reach, workers=-1)[0]
+        lower[k], upper[k] = np.maximum(near - self.fine_reach, 0.0), near
+        return lower, upper
+
+    def distance(self, p: np.ndarray, exact_below: float, cap: float = np.inf) -> np.ndarray:
+        """Distance (K,) from points p (K, 3) to the surface, negative inside a solid: exact where
+        its lower bound is below ``exact_below`` (m), else a bound that never reads above it
+        (infinite beyond ``cap``)."""
         inside = self._inside(p) if self.solid else np.zeros(len(p), dtype=bool)
-        todo = np.flatnonzero((out < exact_below) | inside)
+        lower, upper = self.bounds(p, cap)
+        deep = np.flatnonzero(inside & np.isinf(upper))
+        if len(deep):  # inside, farther than cap from the surface: its depth needs a finite bound
+            upper[deep] = self.bounds(p[deep])[1]
+        out = np.where(inside, -upper, lower)  # inside: minus an upper bound of the depth
+        todo = np.flatnonzero(lower < exact_below)
         for s in range(0, len(todo), _BLOCK):
             k = todo[s : s + _BLOCK]
-            bound = point_triangle_distance(p[k], self.triangles[idx[k]])
-            out[k] = self._nearest(p[k], bound)
-        out[inside] = -out[inside]
+            exact = self._exact(p[k])
+            out[k] = np.where(inside[k], -exact, exact)
         return out
 
+    def _exact(self, p: np.ndarray) -> np.ndarray:
+        """The exact distance of each point to the coarse triangles (see the module doc)."""
+        k = min(_K, len(self.triangles))
+        near, idx = self.tree.query(p, k=k, workers=-1)
+        near, idx = near.reshape(len(p), k), idx.reshape(len(p), k)
+        best = point_triangle_distance(p, self.triangles[idx[:, 0]])  # U: an upper bound
+        limit = best + self.reach
+        d = point_triangle_distance(np.repeat(p, k, axis=0), self.triangles[idx.reshape(-1)]).reshape(len(p), k)
+        best = np.minimum(best, np.where(near <= limit[:, None], d, np.inf).min(axis=1))
+        # where the k-th centroid is still within reach of a closer triangle, look farther
+        more = np.flatnonzero(near[:, -1] <= limit) if k < len(self.triangles) else np.zeros(0, int)
+        if len(more):
+            best[more] = self._nearest(p[more], best[more])
+        return best
+
     def _nearest(self, p: np.ndarray, bound: np.ndarray) -> np.ndarray:
-        """The exact distance of each point, given an upper bound (the nearest centroid's triangle)."""
+        """The exact distance of each point, given an upper bound, by a ball query of centroids."""
         lists = self.tree.query_ball_point(p, bound + self.reach + 1e-12, workers=-1)
         counts = np.fromiter((len(c) for c in lists), np.int64, len(lists))
         owner = np.repeat(np.arange(len(p)), counts)
         cand = np.fromiter((j for c in lists for j in c), np.int64, int(counts.sum()))
-        d = point_triangle_distance(p[owner], self.triangles[cand])
         best = bound.copy()
-        np.minimum.at(best, owner, d)
+        np.minimum.at(best, owner, point_triangle_distance(p[owner], self.triangles[cand]))
         return best
 
     def _inside(self, p: np.ndarray) -> np.ndarray:
         """Whether each point lies inside the solid: an odd number of crossings of a ray from it."""
-        q = _project(p[:, None])[:, 0]
         inside = np.zeros(len(p), dtype=bool)
-        for s in range(0, len(p), _BLOCK):
+        boxed = np.flatnonzero(np.all((p >= self.box[0]) & (p <= self.box[1]), axis=1))
+        q = _project(p[boxed][:, None])[:, 0]
+        for s in range(0, len(boxed), _BLOCK):
             lists = self.ray_tree.query_ball_point(q[s : s + _BLOCK], self.ray_reach + 1e-12, workers=-1)
             counts = np.fromiter((len(c) for c in lists), np.int64, len(lists))
-            owner = np.repeat(np.arange(len(lists)), counts) + s
+            owner = np.repeat(np.arange(len(lists)), counts)
             cand = np.fromiter((j for c in lists for j in c), np.int64, int(counts.sum()))
-            hits = _crosses(p[owner], self.triangles[cand])
-            inside[s : s + len(lists)] = np.bincount(owner[hits] - s, minlength=len(lists)) % 2 == 1
+            hits = _crosses(p[boxed[s + owner]], self.triangles[cand])
+            inside[boxed[s : s + len(lists)]] = np.bincount(owner[hits], minlength=len(lists)) % 2 == 1
         return inside
 
 

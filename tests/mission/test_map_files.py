@@ -12,7 +12,7 @@ import trimesh
 from rhf_opt.errors import MissionError
 from rhf_opt.mission import _triangles as triangles
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.mission._triangles import TriangleSet, split_edge
+from rhf_opt.mission._triangles import TriangleSet, split_edges
 
 EXTENT2 = [[-1.0, -2.0], [7.0, 3.0]]
 EXTENT3 = [[-1.0, -2.0, 0.0], [7.0, 3.0, 3.0]]
@@ -116,9 +116,10 @@ def test_a_fine_mesh_resolution_is_a_one_line_refusal_and_the_split_stays_within
     # a 100 x 100 m floor split at 5 mm would be 10^9 triangles: the edge grows to keep the cap
     monkeypatch.setattr(triangles, "MAX_TRIANGLES", 100_000)
     floor = trimesh.creation.box(extents=(100.0, 100.0, 0.1))
-    edge = split_edge(np.asarray(floor.vertices), np.asarray(floor.faces), 0.005)
-    tri = TriangleSet.create(np.asarray(floor.vertices), np.asarray(floor.faces), edge, True)
-    assert len(tri.triangles) <= 100_000
+    coarse, fine = split_edges(np.asarray(floor.vertices), np.asarray(floor.faces), 0.005, 2.0)
+    assert fine > 0.005 and coarse >= fine
+    tri = TriangleSet.create(np.asarray(floor.vertices), np.asarray(floor.faces), coarse, fine, True)
+    assert len(tri.fine_tree.data) <= 100_000
     p = np.array([[0.0, 0.0, 0.3], [10.0, -20.0, -0.45], [0.0, 0.0, 0.0]])
     assert tri.distance(p, 2.0) == pytest.approx([0.25, 0.4, -0.05], abs=1e-9)
 
