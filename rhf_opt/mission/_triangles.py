@@ -92,6 +92,8 @@ def split_edges(vertices: np.ndarray, faces: np.ndarray, resolution: float, exac
 
 #: Nearest centroids measured per point before a ball query is needed.
 _K = 16
+#: m: the fine centroids' deterministic jitter (see TriangleSet.create).
+_JITTER = 1e-6
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -119,6 +121,10 @@ class TriangleSet:
         small = _subdivide(vertices, faces, fine) if fine < coarse else tri
         fine_centroids = small.mean(axis=1)
         fine_reach = float(np.linalg.norm(small - fine_centroids[:, None], axis=2).max())
+        # centroids on planar faces share coordinates, which slows a sliding-midpoint KD-tree
+        # 8x (measured); moved by at most _JITTER per axis, the bounds widen by sqrt(3) of it
+        fine_centroids += np.random.default_rng(0).uniform(-_JITTER, _JITTER, fine_centroids.shape)
+        fine_reach += math.sqrt(3) * _JITTER
         kd = lambda x: cKDTree(x, balanced_tree=False, compact_nodes=False)  # noqa: E731
         ray_tree, ray_reach = None, 0.0
         if solid:
@@ -137,7 +143,7 @@ class TriangleSet:
         if np.isfinite(cap):  # the few coarse centroids first: a point beyond cap + reach of them is beyond cap
             k = np.flatnonzero(np.isfinite(self.tree.query(p, distance_upper_bound=cap + self.reach, workers=-1)[0]))
         near = self.fine_tree.query(p[k], distance_upper_bound=cap + self.fine_reach, workers=-1)[0]
-        lower[k], upper[k] = np.maximum(near - self.fine_reach, 0.0), near
+        lower[k], upper[k] = np.maximum(near - self.fine_reach, 0.0), near + math.sqrt(3) * _JITTER
         return lower, upper
 
     def distance(self, p: np.ndarray, exact_below: float, cap: float = np.inf) -> np.ndarray:

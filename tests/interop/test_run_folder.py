@@ -119,3 +119,21 @@ def test_a_run_folder_records_the_inputs_as_loaded_not_as_they_are_at_the_end(tm
     np.save(out / "maps" / "posts.npy", np.array([[3.0, 0.0], [3.0, 0.1]]))
     with pytest.raises(MissionError, match=r"posts.npy: not the file this run was made with"):
         read_run(out)
+
+
+def test_check_warns_when_a_plan_was_made_with_other_inputs(run_folder, tmp_path, capsys):
+    import json
+
+    from rhf_opt.cli import main
+
+    copy = _copy(run_folder, tmp_path)
+    text = (copy / "mission.toml").read_text()
+    assert main(["check", str(copy / "mission.toml"), "--plan", str(copy / "plan.json")]) == 0
+    assert "warning" not in capsys.readouterr().err
+    (copy / "mission.toml").write_text(text.replace("horizon = 12.0", "horizon = 13.0"))
+    assert main(["check", str(copy / "mission.toml"), "--plan", str(copy / "plan.json")]) == 0
+    out, err = capsys.readouterr()
+    assert "mission.toml is not the file" in err and "plan.json was made with" in err
+    assert json.loads(out)["changed_inputs"] == [str(copy / "mission.toml")]
+    with pytest.raises(MissionError, match=r"mission.toml: not the file this run was made with"):
+        read_run(copy)

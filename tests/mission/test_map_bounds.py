@@ -144,3 +144,19 @@ def test_a_meshs_triangles_crossing_z_range_are_kept_whole_and_a_cropped_solid_i
     assert not solid and len(tri) == 8  # the four walls' triangles reach across z in [1, 1.5]
     with pytest.raises(MissionError, match=r"m: no triangle reaches into z_range = \[5.0, 6.0\]"):
         place(data, 3, np.zeros(3), 0.0, [5.0, 6.0], "m")
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0.1, 0.3]))
+def test_the_grid_never_reads_a_point_farther_from_a_mesh_than_it_is(seed, resolution):
+    from rhf_opt.mission._grid import distance_grid, grid_distance
+
+    rng = np.random.default_rng(seed)
+    size = rng.uniform(0.1, 1.5, 3)
+    mesh = trimesh.creation.box(extents=size)
+    mesh.apply_translation(rng.uniform(0.5, 1.5, 3))
+    m = _mesh_map(mesh, resolution)
+    grid, origin, step = distance_grid([m], np.zeros(3) - 0.5, np.full(3, 2.5), cap=1.0)
+    probe = rng.uniform(-0.4, 2.4, (500, 3))
+    exact, read = m.distance(probe), np.asarray(grid_distance(grid, origin, step, probe))
+    assert np.all(read <= exact + 1e-9)
