@@ -20,10 +20,12 @@ import time
 import numpy as np
 
 from .. import interrupts
-from .._arguments import as_mission, as_plan, choice, integer
+from .._arguments import choice, integer
 from ..mission import Disturbance, Mission, initial_offsets
 from ..mission import gusts as ou_gusts
+from ..mission._load import as_mission
 from ..plan import Plan, plan_references, segment_formations
+from ..plan._check import as_plan
 from ..score import distance
 from ..score import metrics as hard_metrics
 from ..simulation import Trajectory, dynamics

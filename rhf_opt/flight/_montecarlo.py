@@ -24,11 +24,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import interrupts
-from .._arguments import as_mission, as_plan, choice, integer
+from .._arguments import choice, integer
 from ..errors import FormationError, MissionError
 from ..geometry import Formation
 from ..mission import FAILURE_KINDS, Disturbance, Failure, Mission, gusts, initial_offsets
+from ..mission._load import as_mission
 from ..plan import Plan, planned_start, segment_at
+from ..plan._check import as_plan
 from ..planning import optimize
 from ._closed_loop import fly
 from ._failures import (

@@ -4,8 +4,17 @@ Pure NumPy (the barycentric weights also trace under JAX); knows nothing of miss
 rollouts.
 """
 
-from ._affine import SPAN_RTOL, affine_rank, affinely_spans, fit_affine, heading_aligned, in_affine_image, rotation
-from ._formation import MAX_FOLLOWER_GAIN, Formation
+from ._affine import (
+    MAX_FOLLOWER_GAIN,
+    SPAN_RTOL,
+    affine_rank,
+    affinely_spans,
+    fit_affine,
+    heading_aligned,
+    in_affine_image,
+    rotation,
+)
+from ._formation import Formation
 from ._linalg import least_squares, spd_solve
 from ._shapes import SHAPES, named_shape, regular_polygon
 from ._stress import barycentric_weights, follower_map, stability_margin, stress_matrix

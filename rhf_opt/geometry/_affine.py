@@ -11,6 +11,10 @@ import numpy as np
 from ..errors import FormationError
 from . import _checks
 
+#: Largest follower-map gain accepted (the affine localization of followers from leaders, used by
+#: Formation and by the greedy leader choice): a leader error of 1 mm may move a follower by at most 1 m.
+MAX_FOLLOWER_GAIN = 1e3
+
 #: Relative singular-value threshold under which a direction counts as collapsed.
 SPAN_RTOL = 1e-9
 

@@ -19,12 +19,9 @@ import numpy as np
 
 from ..errors import FormationError
 from . import _checks
-from ._affine import affine_rank, fit_affine
+from ._affine import MAX_FOLLOWER_GAIN, affine_rank, fit_affine
 from ._stress import localization_map, stress_on_edges
 from ._topology import SYMMETRY_RTOL, best_leader_set, greedy_leaders
-
-#: Largest follower-map gain accepted: a leader error of 1 mm may move a follower by at most 1 m.
-MAX_FOLLOWER_GAIN = 1e3
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import FormationError
 from . import _checks
-from ._affine import affine_rank, fit_affine
+from ._affine import MAX_FOLLOWER_GAIN, affine_rank, fit_affine
 
 #: Relative distance under which two transformed slots count as the same slot.
 SYMMETRY_RTOL = 1e-7
@@ -112,15 +112,13 @@ def _greedy(r: np.ndarray, k: int, order: list[int], tol: float) -> tuple[int, .
 
 #: The greedy leader set asks each new leader for a new direction of at least this fraction of
 #: the shape's extent; while the set would localize followers with a gain above
-#: formation.MAX_FOLLOWER_GAIN, the next larger fraction is tried (a shape whose front is thin,
+#: MAX_FOLLOWER_GAIN, the next larger fraction is tried (a shape whose front is thin,
 #: such as a ring's arc over a few layers, needs leaders further back).
 DIRECTION_FRACTIONS = (1e-3, 1e-2, 0.05, 0.1, 0.2, 0.3)
 
 
 def greedy_leaders(r: np.ndarray, k: int, score: np.ndarray) -> tuple[int, ...]:
     """:func:`best_leader_set` on validated input (r (n, d), d+1 <= k <= n, finite score (n,))."""
-    from ._formation import MAX_FOLLOWER_GAIN
-
     n, d = r.shape
     # near-ties (floating noise in a symmetric shape) go to the lower index, not to the noise
     order = [int(i) for i in np.argsort(-(score - TIE * np.arange(n)), kind="stable")]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -407,3 +408,15 @@ def load_mission(path) -> Mission:
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(f"{p}: not valid TOML ({exc})") from None
     return dataclasses.replace(mission_from_dict(data, str(p)), text=raw)
+
+
+def as_mission(value, name: str = "mission"):
+    """A :class:`rhf_opt.Mission` from a Mission, a mission file's path or a mission document (the
+    dict a TOML file parses to); anything else is a ``TypeError`` naming the argument."""
+    if isinstance(value, Mission):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        return load_mission(value)
+    if isinstance(value, Mapping):
+        return mission_from_dict(value)
+    raise TypeError(f"{name}: expected a Mission, a mission file's path or a mission dict, got {type(value).__name__}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from ..errors import MissionError
@@ -169,3 +171,17 @@ def segment_formations(mission: Mission, plan: Plan) -> list[Formation]:
         Formation.create(mission.nominal, np.asarray(lead).tolist(), np.asarray(q).tolist())
         for lead, q in zip(plan.leaders, plan.perms)
     ]
+
+
+def as_plan(value, mission, name: str = "plan"):
+    """A :class:`rhf_opt.Plan` checked against ``mission``, from a Plan or a plan.json's content (a
+    dict); anything else is a ``TypeError`` naming the argument (read a file with
+    :func:`rhf_opt.interop.read_plan`)."""
+    if isinstance(value, Mapping):
+        value = Plan.from_dict(dict(value), mission.transition)
+    if not isinstance(value, Plan):
+        raise TypeError(
+            f"{name}: expected a Plan or a plan.json's content (rhf_opt.interop.read_plan reads a file), "
+            f"got {type(value).__name__}"
+        )
+    return check_plan(mission, value)

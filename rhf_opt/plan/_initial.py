@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._arguments import as_mission
 from ..geometry import greedy_leaders
 from ..mission import Mission, cruise_durations
+from ..mission._load import as_mission
 from ._plan import Plan, capped_blends
 
 

@@ -40,11 +40,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .. import interrupts
-from .._arguments import as_mission, as_plan, number
+from .._arguments import number
 from ..errors import MissionError
 from ..geometry import Formation, viable_role_permutations
 from ..mission import Mission
+from ..mission._load import as_mission
 from ..plan import Plan, as_arrays, check_plan, with_noop_switches
+from ..plan._check import as_plan
 from ..score import PlanScorer, det_omega_ff
 from ..score import metrics as hard_metrics
 from ._beam import beam_search

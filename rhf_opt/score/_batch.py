@@ -11,10 +11,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._arguments import as_mission
 from .._persistent_jit import persistent_jit
 from ..errors import MissionError
 from ..mission import Environment, Mission, signed_distance
+from ..mission._load import as_mission
 from ..plan import Plan, check_plan, initial_plan, with_noop_switches
 from ._context import Context, context, penalty_environment
 from ._measures import distance, pair_distances

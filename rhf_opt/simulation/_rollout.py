@@ -9,11 +9,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._arguments import as_mission, as_plan
 from .._persistent_jit import persistent_jit
 from ..errors import MissionError
 from ..mission import Config, Mission, Scene, config, scene
+from ..mission._load import as_mission
 from ..plan import Plan, References, as_arrays, references
+from ..plan._check import as_plan
 from ._loop import Events
 from ._stored import integrate
 from ._trajectory import Trajectory
