@@ -14,6 +14,14 @@ class MissionError(ValueError):
     """A mission file or mission field that is missing, malformed or physically impossible."""
 
 
+class ExportError(MissionError):
+    """A plan that cannot be exported within the tolerance (exit code 2 on the command line)."""
+
+
+class SimulatorError(MissionError):
+    """The independent simulator is missing or its run failed (exit code 2 on the command line)."""
+
+
 class UnsafeExport(RuntimeError):
     """An export refused because what it would write is not safe to fly: the plan is infeasible,
     or the written curves, sampled as the vehicle evaluates them, break a safety constraint

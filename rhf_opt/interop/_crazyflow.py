@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import interrupts
-from ..errors import MissionError
+from .._arguments import integer
+from ..errors import MissionError, SimulatorError
 from ..mission import exact_distances, gusts, initial_offsets
 from ..score import distance, pair_distances
 from ._output import Output, atomic_write_text, write_json
@@ -40,10 +41,6 @@ GROUND_CLEARANCE_M = 0.1  # an initial error never starts a drone lower than thi
 FLOOR_M = 0.02  # a drone this close to the ground while its plan is in the air has crashed
 FLOWN_COLUMNS = ["t", "agent", "x", "y", "z", "vx", "vy", "vz"]
 _WORKER = Path(__file__).with_name("_crazyflow_worker.py")
-
-
-class SimulatorError(MissionError):
-    """The simulator is missing or its run failed (exit code 2 on the command line)."""
 
 
 def _references(t: np.ndarray, pos, vel, acc) -> tuple[np.ndarray, np.ndarray]:
@@ -147,15 +144,13 @@ def validate(
         raise MissionError(f"sim = {sim!r}: expected one of {', '.join(SIMULATORS)}")
     if drone not in DRONES:
         raise MissionError(f"drone = {drone!r}: expected one of {', '.join(DRONES)}")
-    if isinstance(worlds, bool) or not isinstance(worlds, (int, np.integer)) or not 1 <= worlds <= 4096:
-        raise MissionError(f"worlds = {worlds!r}: must be an integer from 1 to 4096")
+    integer("worlds", worlds, 1, 4096)
     for name, value, top in (("wind", wind, 20.0), ("initial_error", initial_error, 1.0)):
         if not (np.isfinite(value) and 0 <= value <= top):
             raise MissionError(f"{name} = {value!r}: must be a number from 0 to {top}")
     if not (np.isfinite(altitude) and altitude > 0):
         raise MissionError(f"altitude = {altitude!r}: must be a positive height in metres")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise MissionError(f"seed = {seed!r}: must be a non-negative integer")
+    integer("seed", seed, 0)
     t0 = time.perf_counter()
     run = read_run(run_dir)
     with interrupts.stop_requests():

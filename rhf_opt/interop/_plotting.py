@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from .. import interrupts
-from ..errors import MissionError
+from .._arguments import integer
 from ._output import atomic_write_bytes
 
 
@@ -114,8 +114,7 @@ def animate_run(data: dict, out: Path, mission=None, frames: int = 80) -> Path:
     """animation.gif: the formation flying, leaders as triangles."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 2:
-        raise MissionError(f"frames = {frames!r} must be an integer of at least 2")
+    integer("frames", frames, 2)
     t, pos, lead = data["t"], data["positions"], data["leader"]
     idx = np.linspace(0, len(t) - 1, frames).astype(int)
     fig = figure(figsize=(5, 5))

@@ -295,7 +295,7 @@ def _failure(rd: TableReader, n: int, horizon: float) -> Failure | None:
     agent = fa.number("agent", -1, integer=True)
     if not -1 <= agent < n:
         raise fa.fail("agent", f"= {agent}: expected an agent index in 0..{n - 1} (or omit it)")
-    failure = Failure(kind, agent, t_f, fa.number("duration", 2.0, positive=True))
+    failure = Failure(kind, agent, t_f, fa.number("duration", Failure.duration, positive=True))
     fa.check_unknown({"kind", "time", "agent", "duration"})
     return failure
 

@@ -51,7 +51,7 @@ class Failure:
     kind: str
     agent: int
     time: float
-    duration: float = 0.0  # dropout length (s)
+    duration: float = 2.0  # s: a dropout's length (the loader's default too: Failure.duration)
 
     @property
     def loses_agent(self) -> bool:

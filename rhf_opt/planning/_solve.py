@@ -40,7 +40,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .. import interrupts
-from .._arguments import number
+from .._arguments import integer, number
 from ..errors import MissionError
 from ..geometry import Formation, viable_role_permutations
 from ..mission import Mission
@@ -156,8 +156,7 @@ def _check_args(methods, seed) -> None:
     for method in methods:
         if method not in METHODS:
             raise MissionError(f"method = {method!r}: expected one of {', '.join(METHODS)}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise MissionError(f"seed = {seed!r} must be a non-negative integer")
+    integer("seed", seed, 0)
 
 
 def solve(

@@ -3,6 +3,7 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.distance import pdist
 
 from rhf_opt import Formation, named_shape
 from rhf_opt.errors import MissionError
@@ -10,6 +11,7 @@ from rhf_opt.flight import follower_references, observe_gust, simulate
 from rhf_opt.flight.control import LinearMPC
 from rhf_opt.mission import Disturbance, initial_offsets, mission_from_dict
 from rhf_opt.plan import initial_plan, planned_start
+from rhf_opt.simulation import rollout
 
 
 def test_qp_step_matches_dense_kkt_solution():
@@ -136,10 +138,20 @@ def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatc
     assert [f["to"] for f in met["fallbacks"]] == ["pd"]
 
 
-def test_osqp_separation_stays_feasible_from_a_bad_start(small_mission):
-    plan = initial_plan(small_mission)
-    # drones start 1 m off their slots (closer than the separation to each other in places)
-    _, met = simulate(small_mission, plan, "osqp", Disturbance(initial_error=1.0), seed=3, steps=150)
+def test_osqp_separation_is_restored_from_a_start_inside_the_margin(small_mission):
+    """Drone 1 starts 0.3 m from drone 0, inside two radii and the margin: the MPC's separation
+    rows push them apart within a few steps, no body touches, and no solve fails."""
+    m, plan = small_mission, initial_plan(small_mission)
+    start = np.asarray(rollout(m, plan).positions)[0]
+    away = start[0] - start[1]
+    offset = np.zeros((m.n, m.d))
+    offset[1] = away - 0.3 * away / np.linalg.norm(away)
+    traj, met = simulate(m, plan, "osqp", initial_offset=offset, steps=150)
+    pos = np.asarray(traj.positions) * m.separation_metric
+    gap = np.array([pdist(p).min() for p in pos]) - 2 * m.vehicle.radius
+    assert gap[0] < m.vehicle.safety_margin  # the start breaks the margin
+    assert gap.min() > 0 and met["collisions"] == 0  # bodies never touch
+    assert np.all(gap[20:] >= m.vehicle.safety_margin)  # restored within 20 steps (0.4 s)
     assert met["solver_failures"] == 0 and not met["diverged"]
 
 

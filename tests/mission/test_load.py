@@ -125,17 +125,19 @@ def test_fuzz_mission_fields_fail_cleanly(path, value):
 
 # found by the fuzzer: kept as regressions
 @pytest.mark.parametrize(
-    "path, value",
+    "path, value, names",
     [
-        (("formation", "leaders"), True),
-        (("route", "waypoints"), [1.0, 2.0]),
-        (("time", "horizon"), float("inf")),
-        (("formation", "shape"), 3),
+        (("formation", "leaders"), True, r"fuzz.toml: formation\.leaders"),
+        (("route", "waypoints"), [1.0, 2.0], r"fuzz.toml: route\.waypoints"),
+        (("time", "horizon"), float("inf"), r"fuzz.toml: time\.horizon"),
+        (("formation", "shape"), 3, r"fuzz.toml: formation\.shape"),
     ],
 )
-def test_fuzz_regressions(path, value):
-    with pytest.raises((MissionError, FormationError)):
+def test_fuzz_regressions(path, value, names):
+    """Each is one line naming the file and the key."""
+    with pytest.raises((MissionError, FormationError), match=names) as err:
         mission_from_dict(with_(path, value), "fuzz.toml")
+    assert "\n" not in str(err.value)
 
 
 FOREST = {"seed": 1, "count": 3, "region": [[1.0, -3.0], [4.0, 3.0]], "radius": [0.1, 0.2]}
@@ -244,3 +246,14 @@ def test_a_formation_that_cannot_fly_its_route_is_refused_with_the_reason():
         mission_from_dict(doc)
     doc["bounds"] = {"floor": 0.0, "ceiling": 3.0}
     assert mission_from_dict(doc).d == 3
+
+
+def test_a_dropouts_default_length_is_one_number_for_the_api_and_the_file(small_mission):
+    import copy
+
+    from conftest import SMALL_MISSION
+
+    from rhf_opt.mission import Failure, mission_from_dict
+
+    doc = copy.deepcopy(SMALL_MISSION) | {"failure": {"kind": "dropout", "time": 3.0, "agent": 1}}
+    assert mission_from_dict(doc).failure.duration == Failure("dropout", 1, 3.0).duration == 2.0

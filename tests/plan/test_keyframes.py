@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -27,7 +28,25 @@ def test_keyframes_stay_within_the_scale(d, seed):
     np.testing.assert_allclose(np.asarray(back), keys, atol=1e-6)  # params() inverts keys()
 
 
-def test_keyframe_gradient_is_finite_at_identity():
-    p = jax.tree_util.tree_map(jnp.asarray, shape_keys.keyframe_params(np.eye(3)[None], (0.5, 1.5)))
-    g = jax.grad(lambda p: jnp.sum(shape_keys.keyframe_matrices(p, jnp.array([0.5, 1.5])) ** 2))(p)
-    assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g))
+def test_keyframe_gradient_matches_finite_differences_at_identity_and_away():
+    """At the identity (where the polar parametrization is degenerate) and at a random keyframe:
+    the gradient is finite and agrees with central differences of the same function."""
+    scale = jnp.array([0.5, 1.5])
+    weights = jnp.asarray(np.random.default_rng(3).normal(size=(1, 3, 3)))
+    f = lambda p: jnp.sum(weights * shape_keys.keyframe_matrices(p, scale) ** 2)  # noqa: E731
+    rng = np.random.default_rng(0)
+    turned = np.linalg.qr(rng.normal(size=(3, 3)))[0] @ np.diag([0.7, 1.1, 1.3])
+    turned *= np.sign(np.linalg.det(turned))
+    for start in (np.eye(3), turned):
+        p = jax.tree_util.tree_map(jnp.asarray, shape_keys.keyframe_params(start[None], (0.5, 1.5)))
+        g = jax.grad(f)(p)
+        for name in p:
+            flat, grad = np.asarray(p[name]).ravel(), np.asarray(g[name]).ravel()
+            assert np.all(np.isfinite(grad)), name
+            for i in range(len(flat)):
+                h = 1e-6
+                up, down = flat.copy(), flat.copy()
+                up[i] += h
+                down[i] -= h
+                at = lambda x: f({**p, name: jnp.asarray(x.reshape(np.shape(p[name])))})  # noqa: E731, B023
+                assert float(grad[i]) == pytest.approx(float(at(up) - at(down)) / (2 * h), abs=1e-6), (name, i)

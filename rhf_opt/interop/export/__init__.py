@@ -1,12 +1,12 @@
 """Exporters: a run folder as files that flight stacks and viewers load (Crazyswarm2, PX4 offboard
 setpoints, ROS 2 MCAP logs)."""
 
+from ...errors import ExportError
 from ._crazyswarm2 import (
     DEGREE,
     HEADER,
     PIECES_MAX,
     PIECES_MIN,
-    ExportError,
     PiecewisePolynomial,
     export_crazyswarm2,
     fit_trajectory,

@@ -30,7 +30,8 @@ import scipy.linalg
 import scipy.sparse
 
 from ... import interrupts
-from ...errors import MissionError
+from ..._arguments import integer
+from ...errors import ExportError, MissionError
 from .._output import Output, atomic_write_text, check_output, write_json
 from .._run_folder import flight_samples, read_run
 from ._chunks import CHUNK_OWN, CHUNK_PIECES, CHUNKS_MAX, Chunk, chunk_count, chunk_entries, cut
@@ -54,10 +55,6 @@ HEADER = "duration," + ",".join(f"{a}^{k}" for a in AXES for k in range(DEGREE +
 _KNOT_PASSES = 6  # refinements of the knot placement; the best of them is kept
 FLY_SCRIPT = "fly_crazyswarm2.py"
 _CHUNK_TRIES = 4  # chunked fits tried per drone, each with more pieces, before giving up
-
-
-class ExportError(MissionError):
-    """The plan cannot be exported within the tolerance (exit code 2 on the command line)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -275,11 +272,7 @@ def export_crazyswarm2(
     Returns:
         The content of ``export.json``.
     """
-    if isinstance(pieces, bool) or not isinstance(pieces, (int, np.integer)) or not PIECES_MIN <= pieces <= PIECES_MAX:
-        raise MissionError(
-            f"pieces = {pieces!r}: must be an integer from {PIECES_MIN} to {PIECES_MAX} "
-            "(Crazyswarm2 reads at least 2 rows; the firmware holds 31 pieces)"
-        )
+    integer("pieces", pieces, PIECES_MIN, PIECES_MAX)  # Crazyswarm2 reads 2 rows or more; the firmware holds 31
     if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
         raise MissionError(f"tolerance = {tolerance!r}: must be a positive number of metres")
     check_flight_options(altitude, yaw)
