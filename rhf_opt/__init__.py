@@ -76,55 +76,9 @@ _EXPORTS = {
 }
 _HOME = {name: package for package, names in _EXPORTS.items() for name in names}
 
-__all__ = [
-    "FormationError",
-    "MissionError",
-    "__version__",
-    "Disturbance",
-    "Environment",
-    "Failure",
-    "Formation",
-    "Mission",
-    "Options",
-    "Plan",
-    "Result",
-    "SHAPES",
-    "SweepSpec",
-    "Trajectory",
-    "affinely_spans",
-    "best_leader_set",
-    "evaluate_batch",
-    "export_crazyswarm2",
-    "export_mcap",
-    "export_px4",
-    "fit_affine",
-    "follower_map",
-    "heading_aligned",
-    "in_affine_image",
-    "initial_plan",
-    "load_mission",
-    "load_sweep",
-    "metrics",
-    "mission_from_dict",
-    "montecarlo",
-    "named_shape",
-    "optimize",
-    "power_centric_edges",
-    "random_forest",
-    "random_mission",
-    "reexpress",
-    "regular_polygon",
-    "rollout",
-    "simulate",
-    "solve",
-    "stability_margin",
-    "stress_matrix",
-    "sweep",
-    "validate",
-    "viable_leader_sets",
-    "viable_role_permutations",
-    "violations",
-]
+#: The package's names, from the one list above (the TYPE_CHECKING imports below repeat it for
+#: type checkers; tests/test_api.py checks that the two agree).
+__all__ = ["FormationError", "MissionError", "__version__", *sorted(_HOME)]
 
 
 def __getattr__(name: str):

@@ -55,3 +55,21 @@ def test_arguments_of_the_wrong_kind_are_type_errors_naming_them(call, message):
 def test_bad_values_are_mission_errors_naming_them(call, message):
     with pytest.raises(MissionError, match=message):
         call()
+
+
+def test_the_top_level_names_are_one_list():
+    """__all__ comes from _EXPORTS; the TYPE_CHECKING imports name the same names from the same
+    subpackages; every name resolves to the object its subpackage exports."""
+    import ast
+    import importlib
+
+    from conftest import ROOT
+
+    tree = ast.parse((ROOT / "rhf_opt" / "__init__.py").read_text(encoding="utf-8"))
+    block = next(n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING")
+    typed = {(imp.module, a.name) for imp in block.body for a in imp.names}
+    listed = {(package, name) for package, names in rh._EXPORTS.items() for name in names}
+    assert typed == listed
+    assert sorted(rh.__all__) == sorted(["FormationError", "MissionError", "__version__", *rh._HOME])
+    for package, name in listed:
+        assert getattr(rh, name) is getattr(importlib.import_module(f"rhf_opt.{package}"), name), name
