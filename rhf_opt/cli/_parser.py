@@ -33,26 +33,25 @@ def _count(minimum: int, maximum: int = 2**31 - 1):
     return parse
 
 
-def _amount(text: str) -> float:
-    """argparse type: a finite number >= 0."""
+def _bounded(text: str, low: float, strict: bool) -> float:
+    """argparse type's core: a finite number >= ``low`` (> ``low`` when ``strict``)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (np.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"{text} must be a finite number >= 0")
+    if not (np.isfinite(value) and (value > low if strict else value >= low)):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number {'>' if strict else '>='} {low:g}")
     return value
+
+
+def _amount(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    return _bounded(text, 0.0, strict=False)
 
 
 def _positive(text: str) -> float:
     """argparse type: a finite number > 0 (one message for zero and negatives alike)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text} must be a finite number > 0")
-    return value
+    return _bounded(text, 0.0, strict=True)
 
 
 def build_parser() -> argparse.ArgumentParser:
