@@ -94,38 +94,48 @@ def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__) | set(_EXPORTS))
 
 
-if TYPE_CHECKING:
-    from .flight import SweepSpec, load_sweep, montecarlo, simulate, sweep
-    from .geometry import (
-        SHAPES,
-        Formation,
-        affinely_spans,
-        best_leader_set,
-        fit_affine,
-        follower_map,
-        heading_aligned,
-        in_affine_image,
-        named_shape,
-        power_centric_edges,
-        reexpress,
-        regular_polygon,
-        stability_margin,
-        stress_matrix,
-        viable_leader_sets,
-        viable_role_permutations,
-    )
-    from .interop import export_crazyswarm2, export_mcap, export_px4, validate
-    from .mission import (
-        Disturbance,
-        Environment,
-        Failure,
-        Mission,
-        load_mission,
-        mission_from_dict,
-        random_forest,
-        random_mission,
-    )
-    from .plan import Plan, initial_plan
-    from .planning import Options, Result, optimize, solve
-    from .score import evaluate_batch, metrics, violations
-    from .simulation import Trajectory, rollout
+if TYPE_CHECKING:  # the names again, for type checkers: `name as name` marks each a re-export
+    from .flight import SweepSpec as SweepSpec
+    from .flight import load_sweep as load_sweep
+    from .flight import montecarlo as montecarlo
+    from .flight import simulate as simulate
+    from .flight import sweep as sweep
+    from .geometry import SHAPES as SHAPES
+    from .geometry import Formation as Formation
+    from .geometry import affinely_spans as affinely_spans
+    from .geometry import best_leader_set as best_leader_set
+    from .geometry import fit_affine as fit_affine
+    from .geometry import follower_map as follower_map
+    from .geometry import heading_aligned as heading_aligned
+    from .geometry import in_affine_image as in_affine_image
+    from .geometry import named_shape as named_shape
+    from .geometry import power_centric_edges as power_centric_edges
+    from .geometry import reexpress as reexpress
+    from .geometry import regular_polygon as regular_polygon
+    from .geometry import stability_margin as stability_margin
+    from .geometry import stress_matrix as stress_matrix
+    from .geometry import viable_leader_sets as viable_leader_sets
+    from .geometry import viable_role_permutations as viable_role_permutations
+    from .interop import export_crazyswarm2 as export_crazyswarm2
+    from .interop import export_mcap as export_mcap
+    from .interop import export_px4 as export_px4
+    from .interop import validate as validate
+    from .mission import Disturbance as Disturbance
+    from .mission import Environment as Environment
+    from .mission import Failure as Failure
+    from .mission import Mission as Mission
+    from .mission import load_mission as load_mission
+    from .mission import mission_from_dict as mission_from_dict
+    from .mission import random_forest as random_forest
+    from .mission import random_mission as random_mission
+    from .plan import Plan as Plan
+    from .plan import initial_plan as initial_plan
+    from .planning import Options as Options
+    from .planning import Result as Result
+    from .planning import optimize as optimize
+    from .planning import solve as solve
+    from .score import evaluate_batch as evaluate_batch
+    from .score import metrics as metrics
+    from .score import violations as violations
+    from .simulation import Trajectory as Trajectory
+    from .simulation import rollout as rollout
