@@ -4,7 +4,8 @@ missing files in run folders, two runs racing into one folder, misuse of the Pyt
 files of every format with lies and damage, exports of infeasible, edited and damaged run folders,
 and the fly scripts' dry runs over damaged export folders (scripts/_fuzz_files.py).
 
-Usage: ``python scripts/fuzz_cli.py [--cases 500] [--seed 0] [--jobs 2] [--timeout 120]``.
+Usage: ``python scripts/fuzz_cli.py [--cases 500] [--seed 0] [--jobs 2] [--timeout 120] [--kinds K ...]``
+(running counts go to stderr every 50 cases).
 Each case runs in its own process. It ends as a clean error (exit 2 with a one-line
 ``rhf-opt: error:`` or a usage message; for the API, a TypeError or MissionError naming the
 argument), a success (exit 0, 3 for an infeasible or failed flight, 130 or 143 for a signal, with
@@ -147,16 +148,20 @@ def _race_case(case: dict, timeout: float) -> tuple[str, str]:
     return ("crashes", broken) if broken else ("successes", "one wrote, one was refused")
 
 
-def make_cases(n: int, seed: int, tmp: Path) -> list[dict]:
+#: Every kind of case, with its weight in a mixed run.
+KINDS = {"mission": 5, "plan": 2, "args": 2, "bytes": 1, "signal": 2, "run_folder": 2, "race": 1, "api": 1, "map": 5,
+         "export": 3, "dry_run": 3}  # fmt: skip
+
+
+def make_cases(n: int, seed: int, tmp: Path, kinds=tuple(KINDS)) -> list[dict]:
     rng = random.Random(seed)
     missions = sorted((ROOT / "problems").glob("*.toml"))
     sources = {p: tomllib.loads(p.read_text()) for p in missions}
     cases = []
-    kinds = ["mission", "plan", "args", "bytes", "signal", "run_folder", "race", "api", "map", "export", "dry_run"]
     files = {"map": map_case, "export": export_case, "dry_run": dry_run_case}
     for k in range(n):
         src = rng.choice(missions)
-        kind = rng.choices(kinds, weights=[5, 2, 2, 1, 2, 2, 1, 1, 5, 3, 3])[0]
+        kind = rng.choices(kinds, weights=[KINDS[k] for k in kinds])[0]
         out = str(tmp / f"out{k}")
         if kind in files:
             cases.append(files[kind](rng, tmp, k))
@@ -289,6 +294,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=120.0)
+    ap.add_argument("--kinds", nargs="+", choices=list(KINDS), default=list(KINDS), help="only these kinds of case")
     args = ap.parse_args()
     from rhf_opt import runtime
 
@@ -299,10 +305,14 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="rhf-fuzz-") as tmp:
         tmp = Path(tmp)
         _setup(tmp)
-        cases = make_cases(args.cases, args.seed, tmp)
+        cases = make_cases(args.cases, args.seed, tmp, tuple(args.kinds))
         with cf.ThreadPoolExecutor(args.jobs) as pool:
-            for case, (verdict, last) in zip(cases, pool.map(lambda c: run_case(c, args.timeout), cases)):
+            for done, (case, (verdict, last)) in enumerate(
+                zip(cases, pool.map(lambda c: run_case(c, args.timeout), cases))
+            ):
                 counts[verdict] += 1
+                if (done + 1) % 50 == 0:  # running counts: a run cut short still says what it found
+                    print(json.dumps({"done": done + 1, **counts}), file=sys.stderr, flush=True)
                 by_kind.setdefault(case["kind"], dict.fromkeys(counts, 0))[verdict] += 1
                 if verdict not in ("clean_errors", "successes") and len(examples[verdict]) < 5:
                     what = case.get("call") or [Path(a).name if "/" in a else a for a in case.get("argv", [])]
