@@ -260,15 +260,16 @@ max = 2
 """
 
 
-def _setup(tmp: Path) -> None:
-    """The fuzz's fixtures: the bundled missions' fixed plans, a small mission with a run folder and
-    a plan, a sweep spec."""
+def _setup(tmp: Path, kinds) -> None:
+    """The fuzz's fixtures: the bundled missions' fixed plans (for the kinds that mutate or fly
+    them), a small mission with a run folder and a plan, a sweep spec."""
     from rhf_opt.mission import load_mission
     from rhf_opt.planning import fixed_plan
 
     (tmp / "plans").mkdir()
     (tmp / "small.toml").write_text(SMALL)
-    for p in [*sorted((ROOT / "problems").glob("*.toml")), tmp / "small.toml"]:
+    bundled = sorted((ROOT / "problems").glob("*.toml")) if {"plan", "args"} & set(kinds) else []
+    for p in [*bundled, tmp / "small.toml"]:
         m = load_mission(p)
         (tmp / "plans" / f"{p.stem}.json").write_text(json.dumps({"mission": m.name, **fixed_plan(m).to_dict()}))
     subprocess.run(_cli(["optimize", str(tmp / "small.toml"), "--out", str(tmp / "run"), "--method", "fixed",
@@ -304,7 +305,7 @@ def main() -> int:
     examples: dict[str, list] = {k: [] for k in counts}
     with tempfile.TemporaryDirectory(prefix="rhf-fuzz-") as tmp:
         tmp = Path(tmp)
-        _setup(tmp)
+        _setup(tmp, args.kinds)
         cases = make_cases(args.cases, args.seed, tmp, tuple(args.kinds))
         with cf.ThreadPoolExecutor(args.jobs) as pool:
             for done, (case, (verdict, last)) in enumerate(

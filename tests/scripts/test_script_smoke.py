@@ -37,7 +37,10 @@ CASES = {
         ["jax_fwd_s", "jax_value_and_grad_s", "numpy_vs_jax_max_position_gap_m", "vmap_fwd_s"],
     ),
     "bench_maps": (["bench_maps.py", "--points", "5000"], ["points", "grid_shape", "build_s", "hard_check_s"]),
-    "fuzz_cli": (["fuzz_cli.py", "--cases", "6", "--jobs", "2"], ["cases", "clean_errors", "tracebacks", "by_kind"]),
+    "fuzz_cli": (
+        ["fuzz_cli.py", "--cases", "6", "--jobs", "2", "--kinds", "mission", "map", "export", "dry_run", "api"],
+        ["cases", "clean_errors", "tracebacks", "by_kind"],
+    ),
 }
 
 
