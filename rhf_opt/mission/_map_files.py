@@ -13,6 +13,7 @@ import io
 import math
 import re
 import warnings
+import zipfile
 from pathlib import PurePath
 
 import numpy as np
@@ -158,7 +159,7 @@ def _occupancy(data: bytes, name: str, label: str) -> MapData:
                     label, f"{name} lacks {', '.join(missing)} (an occupancy grid has occupancy, origin, resolution)"
                 )
             occ, origin, res = (np.asarray(npz[k]) for k in ("occupancy", "origin", "resolution"))
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # an npz is a zip: a damaged one
         raise _fail(label, f"cannot read {name} as an occupancy grid ({exc})") from None
     if res.size != 1 or not (np.issubdtype(res.dtype, np.integer) or np.issubdtype(res.dtype, np.floating)):
         raise _fail(label, f"{name}: resolution = {res.tolist()!r}, expected one positive number of metres")

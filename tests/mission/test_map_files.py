@@ -168,3 +168,17 @@ def test_a_scan_too_fine_to_hold_is_refused_before_sampling_with_the_spacing_tha
     ):
         scan_points(m, spacing=0.001)
     assert len(scan_points(m, spacing=0.5)) > 1000
+
+
+def test_a_damaged_npz_is_one_line(tmp_path):
+    """Found by fuzz_cli: an npz is a zip, and a cut or garbled one raised zipfile's own errors."""
+    occ = np.zeros((20, 20), bool)
+    occ[10, 10] = True
+    np.savez(tmp_path / "g.npz", occupancy=occ, origin=np.zeros(2), resolution=0.2)
+    data = (tmp_path / "g.npz").read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    _refused({"file": str(tmp_path / "cut.npz")}, r"cut.npz as an occupancy grid")
+    raw = bytearray(data)
+    raw[len(raw) // 3] ^= 0xFF  # inside occupancy.npy: its CRC no longer matches
+    (tmp_path / "crc.npz").write_bytes(bytes(raw))
+    _refused({"file": str(tmp_path / "crc.npz")}, r"crc.npz")
