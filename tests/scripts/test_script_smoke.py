@@ -44,12 +44,18 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_a_script_runs_on_its_smallest_setting(name, tmp_path):
-    args, keys = CASES[name]
+def run_case(cases, name, tmp_path) -> dict:
+    """Run ``cases[name]`` and check its JSON keys; returns the JSON."""
+    args, keys = cases[name]
     out = _last_json(args, tmp_path)
     missing = [k for k in keys if k not in out]
     assert not missing, f"{name} lacks {missing} in {sorted(out)}"
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_a_script_runs_on_its_smallest_setting(name, tmp_path):
+    out = run_case(CASES, name, tmp_path)
     if name == "fuzz_cli":
         assert out["tracebacks"] == 0 and out["crashes"] == 0 and out["hangs"] == 0, out["examples"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 from conftest import ROOT
-from test_script_smoke import _last_json
+from test_script_smoke import run_case
 
 CASES = {
     "bench_generalization": (
@@ -26,7 +26,4 @@ CASES = {
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_an_optimizing_script_runs_on_its_smallest_setting(name, tmp_path):
-    args, keys = CASES[name]
-    out = _last_json(args, tmp_path)
-    missing = [k for k in keys if k not in out]
-    assert not missing, f"{name} lacks {missing} in {sorted(out)}"
+    run_case(CASES, name, tmp_path)
