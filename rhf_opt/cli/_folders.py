@@ -1,4 +1,4 @@
-"""The commands that read a run folder or a sweep spec: sweep, export, validate, plot, animate."""
+"""The commands that read a run folder or a sweep spec: sweep, export, validate, plot, report, animate."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from ..interop import (
     read_run,
     validate,
 )
+from ..interop.report import report
 from ..score import describe
 from ._planning import interrupted_exit
 
@@ -114,6 +115,11 @@ def cmd_plot(args) -> int:
     with Output(run.path, FIGURES, args.force, command="rhf-opt plot") as out:
         files = plot_run(run.trajectories, out, run.mission, np.asarray(run.plan.switch_times).tolist())
     print("\n".join(str(f) for f in files))
+    return 0
+
+
+def cmd_report(args) -> int:
+    print(json.dumps(report(args.dir, args.out, force=args.force)))
     return 0
 
 

@@ -20,6 +20,7 @@ from ..interop import (
     FIGURES,
     RUN_FILES,
     Output,
+    RunFolder,
     atomic_write_text,
     changed_inputs,
     clean_metrics,
@@ -31,6 +32,7 @@ from ..interop import (
     write_json,
     write_run,
 )
+from ..interop.report import REPORT, write_report
 from ..mission import Disturbance, crossing_legs, load_mission, scan_points, write_cloud
 from ..planning import METHODS, evaluate, optimize, solve
 from ..score import compare_table, report_violations
@@ -136,21 +138,28 @@ def interrupted_exit() -> int:
     return interrupts.EXIT_CODES.get(interrupts.received(), 130)
 
 
-def run_folder(args, command: str, mission) -> Output:
+def run_folder(args, command: str, mission, report: bool = True) -> Output:
     """The hold on a run-writing command's ``--out``: every file of a run folder (the mission's
     map files included) is checked (and with ``--force`` the ones this run will not write, the
-    figures of ``--no-figures`` and a stale animation, are removed)."""
-    files = (*RUN_FILES, *map_files(mission))
-    writes = files if not args.no_figures else tuple(f for f in files if f not in FIGURES)
+    figures and report of ``--no-figures``, a compare method's report, a stale animation, are
+    removed)."""
+    files = (*RUN_FILES, *map_files(mission), REPORT)
+    skipped = (*FIGURES, REPORT) if args.no_figures else () if report else (REPORT,)
+    writes = tuple(f for f in files if f not in skipped)
     return Output(args.out, (*files, ANIMATION), args.force, writes=writes, command=command)
 
 
-def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True) -> None:
+def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True, report: bool = True) -> RunFolder:
+    """The run folder's files (and its figures and report.html with ``figures``); returns the run
+    as :func:`rhf_opt.interop.read_run` would read it back."""
     write_run(out, mission, plan, traj, met)
+    run = RunFolder(out, mission, plan, read_trajectories(out / "trajectories.csv", mission), clean_metrics(met))
     if figures:
-        plot_run(
-            read_trajectories(out / "trajectories.csv", mission), out, mission, np.asarray(plan.switch_times).tolist()
-        )
+        plot_run(run.trajectories, out, mission, np.asarray(plan.switch_times).tolist())
+        if report:
+            label = str(met.get("method") or met.get("controller"))
+            write_report(out / REPORT, f"{mission.name}: {label}", mission.description, [(label, run)], force=True)
+    return run
 
 
 def _summary(met: dict) -> str:
@@ -192,23 +201,30 @@ def cmd_compare(args) -> int:
     root = Path(args.out)
     with contextlib.ExitStack() as stack:
         # every folder is checked, and held, before the first optimization
-        out = stack.enter_context(Output(root, ("compare.json", "compare.md"), args.force, command="rhf-opt compare"))
+        files = ("compare.json", "compare.md", REPORT)
+        writes = files[:2] if args.no_figures else files
+        out = stack.enter_context(Output(root, files, args.force, writes=writes, command="rhf-opt compare"))
         subs = {}
         for m in METHODS:
             sub = argparse.Namespace(**{**vars(args), "out": root / m})
-            subs[m] = stack.enter_context(run_folder(sub, "rhf-opt compare", mission))
+            subs[m] = stack.enter_context(run_folder(sub, "rhf-opt compare", mission, report=False))
         solved = solve(
             mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet, budget=args.budget
         )
-        results, stopped = {}, False
+        results, runs, stopped = {}, [], False
         for method, res in solved.items():
-            _write_outputs(subs[method], mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
-            results[method] = clean_metrics(res.metrics)
+            run = _write_outputs(subs[method], mission, res.plan, res.trajectory, res.metrics, not args.no_figures,
+                                 report=False)  # fmt: skip
+            runs.append((method, run))
+            results[method] = run.metrics
             print(_summary(res.metrics))
             stopped = stopped or res.interrupted
         write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
         table = compare_table(results)
         atomic_write_text(out / "compare.md", f"# {mission.name}: fixed vs heuristic vs optimized\n\n{table}")
+        if not args.no_figures:
+            title = f"{mission.name}: {', '.join(METHODS)}"
+            write_report(out / REPORT, title, mission.description, runs, force=True)
     if stopped or interrupts.requested():
         print("rhf-opt: interrupted; the results are the best found so far", file=sys.stderr)
         return interrupted_exit()

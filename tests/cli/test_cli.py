@@ -75,6 +75,10 @@ def test_every_file_a_command_writes_is_checked_first(exp4_plan, tmp_path, capsy
     rc, err = run(["compare", EXP4, "--out", str(cmp_out), "--quiet"], capsys)
     assert rc == 2 and "optimized: already holds plan.json" in err
     assert not (cmp_out / "fixed").exists() and time.perf_counter() - t0 < 30  # refused before any optimization
+    (cmp_out / "optimized" / "plan.json").unlink()
+    (cmp_out / "report.html").write_text("mine")  # the methods' page is checked as well
+    rc, err = run(["compare", EXP4, "--out", str(cmp_out), "--quiet"], capsys)
+    assert rc == 2 and "already holds report.html" in err and (cmp_out / "report.html").read_text() == "mine"
 
 
 def test_bad_plans_are_refused_with_the_file_named(exp4_plan, tmp_path):

@@ -102,6 +102,7 @@ def test_cli_optimize_writes_files_and_refuses_overwrite(tmp_path):
     traj = read_trajectories(out / "trajectories.csv")
     assert traj["positions"].shape[1:] == (4, 3) and np.all(traj["positions"][..., 2] == 0)
     assert (out / "trajectories.png").exists() and (out / "speeds.png").exists()
+    assert '"label":"heuristic"' in (out / "report.html").read_text()
     again = run_cli("optimize", str(mission), "--out", str(out), "--iterations", "3", "--quiet")
     assert again.returncode == 2 and "--force" in again.stderr
     bad = run_cli("optimize", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "x"))
@@ -112,6 +113,10 @@ def test_cli_optimize_writes_files_and_refuses_overwrite(tmp_path):
     plot = run_cli("plot", str(out), "--force")
     assert plot.returncode == 0, plot.stderr[-2000:]
     assert (out / "speeds.png").stat().st_mtime_ns > before
+    bare = run_cli("optimize", str(mission), "--out", str(out), "--iterations", "3", "--quiet", "--method", "fixed",
+                   "--no-figures", "--force")  # fmt: skip
+    assert bare.returncode == 0, bare.stderr[-2000:]
+    assert not (out / "report.html").exists() and not (out / "speeds.png").exists()  # nothing stale beside it
 
 
 @pytest.mark.slow
