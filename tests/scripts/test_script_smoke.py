@@ -5,9 +5,11 @@ smallest (bench_scaling, reproduce_paper) are marked slow."""
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
+import _browser
 import pytest
 from conftest import ROOT
 
@@ -68,6 +70,15 @@ def test_the_mpc_benchmark_flies_a_given_plan(tmp_path):
     for key in ("osqp_ms_per_drone_median", "casadi_rti_ms_per_drone_median", "solver_failures", "casadi_steps"):
         assert key in out, key
     assert out["casadi_steps"] == 10
+
+
+@pytest.mark.skipif(_browser.available() is not None, reason=str(_browser.available()))
+def test_the_report_benchmark_opens_a_page(run_folder, tmp_path):
+    shutil.copytree(run_folder, tmp_path / "run")
+    out = _last_json(["bench_report.py", str(tmp_path / "run"), "--repeats", "1", "--screenshot", "shot.png"], tmp_path)
+    (page,) = out["pages"]
+    assert page["console_errors"] == [] and page["requests"] == [] and page["load_s"] > 0 and page["drones"] == 5
+    assert (tmp_path / "shot.png").stat().st_size > 10_000
 
 
 @pytest.mark.slow

@@ -28,7 +28,7 @@ LISTED_VIOLATIONS = 200
 _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 1.2em; color: #222; }
 h1 { font-size: 1.4em; margin: 0 0 .2em; } h2 { font-size: 1.15em; margin: .3em 0; }
-.panels { display: grid; grid-template-columns: repeat(auto-fit, minmax(520px, 1fr)); gap: 1em; }
+.panels { display: grid; grid-template-columns: repeat(auto-fit, minmax(460px, 1fr)); gap: 1em; }
 .panel { border: 1px solid #ddd; border-radius: 6px; padding: .6em; }
 .badge { font-size: .8em; padding: .1em .5em; border-radius: 4px; color: white; }
 .ok { background: #2ca02c; } .bad { background: #d62728; }

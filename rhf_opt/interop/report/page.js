@@ -45,7 +45,7 @@
     const color = [], size = [], symbol = [], text = [];
     for (let i = 0; i < n; i++) {
       color.push(hl.has(i) ? COLORS.highlight : lead[i] ? COLORS.leader : COLORS.follower);
-      size.push(hl.has(i) ? 14 : lead[i] ? 10 : 6);
+      size.push(hl.has(i) ? 16 : lead[i] ? 12 : 8);
       symbol.push(lead[i] ? "diamond" : "circle");
       text.push(`drone ${i}: ${lead[i] ? "leader" : "follower"}, slot ${r.slots[i]}`);
     }
@@ -128,11 +128,22 @@
     return [traces, layout];
   }
 
+  // 3D: x and y to scale, height stretched to a quarter of the longer side at least (a flat
+  // route stays readable); the legend top left, clear of the mode bar
   function plotLayout(panel) {
-    const legend = { itemsizing: "constant", font: { size: 10 } };
+    const legend = { itemsizing: "constant", font: { size: 10 }, x: 0, y: 1, bgcolor: "rgba(255,255,255,0.7)" };
     if (panel.d === 3) {
+      const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
+      for (const frame of panel.positions) {
+        for (const q of frame) {
+          for (let a = 0; a < 3; a++) { lo[a] = Math.min(lo[a], q[a]); hi[a] = Math.max(hi[a], q[a]); }
+        }
+      }
+      const span = [0, 1, 2].map((a) => Math.max(hi[a] - lo[a], 1e-6)), m = Math.max(...span);
       return { height: 560, margin: { l: 0, r: 0, t: 0, b: 0 }, legend: legend, uirevision: "keep",
-        scene: { aspectmode: "data", xaxis: { title: { text: "x (m)" } }, yaxis: { title: { text: "y (m)" } },
+        scene: { aspectmode: "manual", aspectratio: { x: span[0] / m, y: span[1] / m, z: Math.max(span[2] / m, 0.25) },
+                 camera: { eye: { x: 0.35, y: -1.35, z: 0.95 } },
+                 xaxis: { title: { text: "x (m)" } }, yaxis: { title: { text: "y (m)" } },
                  zaxis: { title: { text: "z (m)" } } } };
     }
     return { height: 560, margin: { l: 50, r: 10, t: 10, b: 40 }, legend: legend, uirevision: "keep",
