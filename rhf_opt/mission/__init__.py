@@ -11,7 +11,6 @@ from ._environment import Environment, obstacle_distances, random_forest, signed
 from ._load import load_mission, mission_from_dict
 from ._map import ObstacleMap
 from ._mission import (
-    DEFAULT_WEIGHTS,
     FAILURE_KINDS,
     MAX_COORDINATE,
     Failure,
@@ -25,6 +24,7 @@ from ._random import random_mission, to_toml
 from ._route_checks import crossing_legs
 from ._scan import scan_points, write_cloud
 from ._scene import AgentParams, Config, Scene, config, scene
+from ._schema import DEFAULT_WEIGHTS
 from ._shape_checks import blend_issue, keyframe_issue
 from ._tables import TableReader
 

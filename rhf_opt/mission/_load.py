@@ -17,7 +17,6 @@ from ..errors import FormationError, MissionError
 from ..geometry import affine_rank, named_shape, rotation
 from ._environment import obstacle_distances
 from ._mission import (
-    DEFAULT_WEIGHTS,
     FAILURE_KINDS,
     MAX_COORDINATE,
     Failure,
@@ -26,9 +25,11 @@ from ._mission import (
     Mission,
     Vehicle,
     cruise_durations,
+    separation_metric,
 )
 from ._obstacles import read_obstacles
 from ._route_checks import check_height, check_turns
+from ._schema import DEFAULT_WEIGHTS, TABLE_NAMES, TABLES, default, keys
 from ._shape_checks import blend_issue, keyframe_issue
 from ._tables import TableReader
 
@@ -59,7 +60,7 @@ def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
     sep = float(pdist(nominal).min())
     if sep < 1e-9:
         raise f.fail("nominal", "two slots coincide")
-    n_l = f.number("leaders", d + 1, integer=True)
+    n_l = f.number("leaders", d + 1, integer=True)  # the schema's "d + 1"
     if not d + 1 <= n_l <= n:
         raise f.fail("leaders", f"= {n_l}: needs between d+1 = {d + 1} and n = {n}")
     init = f.get("initial_leaders", ())
@@ -68,37 +69,25 @@ def _formation(rd: TableReader) -> tuple[np.ndarray, int, tuple[int, ...]]:
             raise f.fail("initial_leaders", f"= {init!r}: expected {n_l} distinct agent indices in 0..{n - 1}")
         if len(set(init)) != n_l or affine_rank(nominal[init]) < d + 1:
             raise f.fail("initial_leaders", f"= {init!r}: the leaders' slots must be distinct and affinely span R^{d}")
-    f.check_unknown({"shape", "size", "nominal", "rotate_deg", "leaders", "initial_leaders"})
+    f.check_unknown(keys("formation"))
     return nominal, n_l, tuple(init)
 
 
 def _vehicle(rd: TableReader, nominal: np.ndarray) -> Vehicle:
     v = rd.table("vehicle")
-    vehicle = Vehicle(
-        v.number("max_speed", Vehicle.max_speed, positive=True),
-        v.number("max_accel", Vehicle.max_accel, positive=True),
-        v.number("radius", Vehicle.radius, positive=True),
-        v.number("safety_margin", Vehicle.safety_margin, nonneg=True),
-        v.number("downwash", Vehicle.downwash, positive=True),
-    )
-    v.check_unknown({"max_speed", "max_accel", "radius", "safety_margin", "downwash"})
-    physical = {
-        "max_speed": (0.01, 100.0),
-        "max_accel": (0.01, 100.0),
-        "radius": (0.005, 10.0),
-        "safety_margin": (0.0, 10.0),
-        "downwash": (1.0, 10.0),
-    }
-    for key, (lo, hi) in physical.items():
+    fields = [f.name for f in dataclasses.fields(Vehicle)]
+    spec = TABLES["vehicle"]
+    vehicle = Vehicle(*(v.number(k, spec[k].default, nonneg=True, positive=spec[k].bounds[0] > 0) for k in fields))
+    v.check_unknown(keys("vehicle"))
+    for key in fields:
+        lo, hi = spec[key].bounds
         value = getattr(vehicle, key)
         if not lo <= value <= hi:
             raise v.fail(key, f"= {value} is not a physical value (expected {lo} to {hi})")
     if vehicle.downwash != 1.0 and nominal.shape[1] == 2:
         raise v.fail("downwash", f"= {vehicle.downwash}: a 2D mission has no vertical axis; leave it at 1")
     # in the metric separation is measured in (the vertical scaled down by the downwash ratio)
-    metric = np.ones(nominal.shape[1])
-    metric[-1] = 1.0 / vehicle.downwash
-    spacing = float(pdist(nominal * metric).min())
+    spacing = float(pdist(nominal * separation_metric(nominal.shape[1], vehicle.downwash)).min())
     if 2 * vehicle.radius >= spacing:
         raise v.fail(
             "radius",
@@ -125,14 +114,14 @@ def _vehicle(rd: TableReader, nominal: np.ndarray) -> Vehicle:
 
 def _gains(rd: TableReader) -> Gains:
     c = rd.table("control")
-    gains = Gains(*(c.number(f.name, f.default, positive=True) for f in dataclasses.fields(Gains)))
-    c.check_unknown({f.name for f in dataclasses.fields(Gains)})
+    gains = Gains(*(c.number(f.name, default("control", f.name), positive=True) for f in dataclasses.fields(Gains)))
+    c.check_unknown(keys("control"))
     return gains
 
 
 def _time(rd: TableReader) -> tuple[float, float]:
     t = rd.table("time")
-    dt, horizon = t.number("dt", 0.02, positive=True), t.number("horizon", positive=True)
+    dt, horizon = t.number("dt", default("time", "dt"), positive=True), t.number("horizon", positive=True)
     if dt > 0.1:
         raise t.fail("dt", f"= {dt} s is too coarse for the drones' dynamics (at most 0.1 s)")
     if horizon / dt < 10:
@@ -141,7 +130,7 @@ def _time(rd: TableReader) -> tuple[float, float]:
         raise t.fail("dt", f"= {dt} s gives {horizon / dt:.0f} steps over {horizon} s; keep it under 200000")
     if abs(horizon / dt - round(horizon / dt)) > 1e-6:
         raise t.fail("horizon", f"= {horizon} s is not a whole number of dt = {dt} s steps")
-    t.check_unknown({"dt", "horizon"})
+    t.check_unknown(keys("time"))
     return dt, horizon
 
 
@@ -161,7 +150,7 @@ def _route(rd: TableReader, d: int, vehicle: Vehicle, horizon: float) -> tuple[n
     if np.any(legs < 1e-6):
         k = int(np.argmax(legs < 1e-6))
         raise route.fail("waypoints", f"waypoints {k} and {k + 1} coincide at {wps[k].tolist()}")
-    cruise = route.number("speed", 0.8 * vehicle.max_speed, positive=True)
+    cruise = route.number("speed", 0.8 * vehicle.max_speed, positive=True)  # the schema's "0.8 max_speed"
     if cruise > vehicle.max_speed:
         raise route.fail("speed", f"= {cruise} m/s exceeds vehicle.max_speed = {vehicle.max_speed} m/s")
     needed = float(cruise_durations(wps, cruise).sum())
@@ -171,8 +160,8 @@ def _route(rd: TableReader, d: int, vehicle: Vehicle, horizon: float) -> tuple[n
             f"the route is {legs.sum():.1f} m long: at {cruise} m/s, starting and stopping at rest, it takes "
             f"{needed:.1f} s, more than time.horizon = {horizon} s",
         )
-    tolerance = route.number("tolerance", 1.0, positive=True)
-    route.check_unknown({"waypoints", "speed", "tolerance"})
+    tolerance = route.number("tolerance", default("route", "tolerance"), positive=True)
+    route.check_unknown(keys("route"))
     return wps, cruise, tolerance
 
 
@@ -201,10 +190,10 @@ def _keyframes(m: TableReader, d: int, horizon: float) -> list[Keyframe]:
 
 def _maneuver(rd: TableReader, d: int, horizon: float) -> dict:
     m = rd.table("maneuver")
-    kind = m.get("kind", "heading")
+    kind = m.get("kind", default("maneuver", "kind"))
     if kind not in ("heading", "free"):
         raise m.fail("kind", f"= {kind!r}: expected 'heading' (A = R(psi) S) or 'free'")
-    transition = m.number("transition", 1.0, positive=True)
+    transition = m.number("transition", default("maneuver", "transition"), positive=True)
     if transition > horizon / 2:
         raise m.fail(
             "transition",
@@ -214,7 +203,7 @@ def _maneuver(rd: TableReader, d: int, horizon: float) -> dict:
     optimize_shape = m.get("optimize_shape", not keyframes)
     if not isinstance(optimize_shape, bool):
         raise m.fail("optimize_shape", f"= {optimize_shape!r}: expected true or false")
-    scale = m.array("scale", "[min, max] singular values of a shape keyframe", default=[0.5, 1.5], ndim=1)
+    scale = m.array("scale", "[min, max] singular values of a shape keyframe", default("maneuver", "scale"), ndim=1)
     if scale.shape != (2,) or not 0 < scale[0] <= 1 <= scale[1] <= 10:
         raise m.fail("scale", f"= {scale.tolist()}: expected [min, max] with 0 < min <= 1 <= max <= 10")
     if optimize_shape:
@@ -228,7 +217,7 @@ def _maneuver(rd: TableReader, d: int, horizon: float) -> dict:
                     f"{scale.tolist()}; the optimizer keeps each keyframe a rotation-scaling within the scale "
                     "(or set optimize_shape = false)",
                 )
-    m.check_unknown({"kind", "transition", "keyframes", "optimize_shape", "scale"})
+    m.check_unknown(keys("maneuver"))
     return dict(
         maneuver=kind,
         transition=transition,
@@ -241,7 +230,7 @@ def _maneuver(rd: TableReader, d: int, horizon: float) -> dict:
 def _reorganization(rd: TableReader, nominal: np.ndarray, n_l: int, horizon: float) -> dict:
     n, d = nominal.shape
     ro = rd.table("reorganization")
-    max_reorg = ro.number("max", 5, integer=True, nonneg=True)
+    max_reorg = ro.number("max", default("reorganization", "max"), integer=True, nonneg=True)
     switch = ro.get("switch_times", [])
     if not isinstance(switch, list) or not all(isinstance(s, (int, float)) and not isinstance(s, bool) for s in switch):
         raise ro.fail("switch_times", f"expected a list of times, got {switch!r}")
@@ -264,11 +253,10 @@ def _reorganization(rd: TableReader, nominal: np.ndarray, n_l: int, horizon: flo
         max_reorganizations=max_reorg,
         switch_times=tuple(float(s) for s in switch),
         leader_schedule=tuple(tuple(s) for s in schedule),
-        comm_range=ro.number("comm_range", 1e9, positive=True),
-        formation_error_threshold=ro.number("formation_error_threshold", 0.3, positive=True),
-        heartbeat_timeout=ro.number("heartbeat_timeout", 0.2, positive=True),
-    )
-    ro.check_unknown({"max", "switch_times", "leaders", "comm_range", "formation_error_threshold", "heartbeat_timeout"})
+        **{k: ro.number(k, default("reorganization", k), positive=True)
+           for k in ("comm_range", "formation_error_threshold", "heartbeat_timeout")},
+    )  # fmt: skip
+    ro.check_unknown(keys("reorganization"))
     return out
 
 
@@ -278,7 +266,7 @@ def _weights(rd: TableReader) -> Mapping[str, float]:
     for k in ob.data:
         if k in DEFAULT_WEIGHTS:
             weights[k] = ob.number(k, nonneg=True)
-    ob.check_unknown(set(DEFAULT_WEIGHTS))
+    ob.check_unknown(keys("objective"))
     return MappingProxyType(weights)
 
 
@@ -292,37 +280,19 @@ def _failure(rd: TableReader, n: int, horizon: float) -> Failure | None:
     t_f = fa.number("time", positive=True)
     if t_f >= horizon:
         raise fa.fail("time", f"= {t_f} s is not before the horizon {horizon} s")
-    agent = fa.number("agent", -1, integer=True)
+    agent = fa.number("agent", default("failure", "agent"), integer=True)
     if not -1 <= agent < n:
         raise fa.fail("agent", f"= {agent}: expected an agent index in 0..{n - 1} (or omit it)")
-    failure = Failure(kind, agent, t_f, fa.number("duration", Failure.duration, positive=True))
-    fa.check_unknown({"kind", "time", "agent", "duration"})
+    failure = Failure(kind, agent, t_f, fa.number("duration", default("failure", "duration"), positive=True))
+    fa.check_unknown(keys("failure"))
     return failure
-
-
-_TABLES = {
-    "name",
-    "description",
-    "formation",
-    "vehicle",
-    "control",
-    "time",
-    "route",
-    "maneuver",
-    "reorganization",
-    "objective",
-    "obstacles",
-    "forest",
-    "bounds",
-    "failure",
-}
 
 
 def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     """Validate a parsed mission (the TOML document as a dict) and build a :class:`Mission`."""
     rd = TableReader(data, source)
     name = rd.get("name", Path(source).stem)
-    description = rd.get("description", "")
+    description = rd.get("description", default("", "description"))
     if not isinstance(name, str) or not isinstance(description, str):
         raise rd.fail("name", "name and description must be strings")
     nominal, n_l, init = _formation(rd)
@@ -365,7 +335,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         raise rd.fail(
             "route.waypoints", f"waypoint {k} at {waypoints[k].tolist()} is inside an obstacle or out of bounds"
         )
-    rd.check_unknown(_TABLES)
+    rd.check_unknown({*keys(""), *TABLE_NAMES})
     return Mission(
         name=name,
         description=description,

@@ -13,26 +13,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ._environment import Environment
-
-#: Objective terms and their default weights (:mod:`rhf_opt.score` defines each term).
-DEFAULT_WEIGHTS: Mapping[str, float] = MappingProxyType(
-    {
-        "mission_time": 0.0,
-        "path_length_spread": 1.0,
-        "path_length_std": 0.0,
-        "speed_spread": 0.0,
-        "waypoints": 10.0,
-        "clearance": 100.0,
-        "separation": 100.0,
-        "front": 0.0,
-        "communication": 0.0,
-        "distortion": 1.0,
-        "effort": 0.001,
-        "limits": 10.0,
-        "formation_error": 10.0,
-    }
-)
-
+from ._schema import default
 
 #: Largest coordinate (m) a mission may use: far beyond any flying field, well inside float range.
 MAX_COORDINATE = 1e6
@@ -51,7 +32,7 @@ class Failure:
     kind: str
     agent: int
     time: float
-    duration: float = 2.0  # s: a dropout's length (the loader's default too: Failure.duration)
+    duration: float = default("failure", "duration")  # s: a dropout's length
 
     @property
     def loses_agent(self) -> bool:
@@ -60,23 +41,23 @@ class Failure:
 
 @dataclasses.dataclass(frozen=True)
 class Vehicle:
-    max_speed: float = 1.9  # m/s, the paper's drones
-    max_accel: float = 4.0  # m/s^2
-    radius: float = 0.12  # m, half the 23 cm frame
-    safety_margin: float = 0.1  # m: required gap body to body and body to obstacle
+    max_speed: float = default("vehicle", "max_speed")  # m/s, the paper's drones
+    max_accel: float = default("vehicle", "max_accel")  # m/s^2
+    radius: float = default("vehicle", "radius")  # m, half the 23 cm frame
+    safety_margin: float = default("vehicle", "safety_margin")  # m: required gap body to body and body to obstacle
     # the separation ellipsoid's vertical over its horizontal extent: a drone's downwash makes
     # flying under another unsafe at distances that are safe side by side (Crazyflie: 0.3 / 0.12)
-    downwash: float = 1.0
+    downwash: float = default("vehicle", "downwash")
 
 
 @dataclasses.dataclass(frozen=True)
 class Gains:
     """Leader tracking PD gains and the follower law's (Zhao 2018 eq. 25) kp, kv."""
 
-    kp_leader: float = 4.0
-    kv_leader: float = 4.0
-    kp_follower: float = 4.0
-    kv_follower: float = 4.0
+    kp_leader: float = default("control", "kp_leader")
+    kv_leader: float = default("control", "kv_leader")
+    kp_follower: float = default("control", "kp_follower")
+    kv_follower: float = default("control", "kv_follower")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,12 +90,12 @@ class Mission:
     switch_times: tuple[float, ...] = ()  # fixed switch times, if prescribed
     leader_schedule: tuple[tuple[int, ...], ...] = ()  # fixed leader sets per segment
     initial_leaders: tuple[int, ...] = ()
-    formation_error_threshold: float = 0.3
-    heartbeat_timeout: float = 0.2
-    waypoint_tolerance: float = 1.0  # m: the formation's centroid "reaches" a waypoint within it
+    formation_error_threshold: float = default("reorganization", "formation_error_threshold")
+    heartbeat_timeout: float = default("reorganization", "heartbeat_timeout")
+    waypoint_tolerance: float = default("route", "tolerance")  # m: the centroid "reaches" a waypoint within it
     optimize_shape: bool = True  # may the optimizer change the shape keyframes?
     failure: Failure | None = None  # the mission's scripted failure
-    scale: tuple[float, float] = (0.5, 1.5)  # bounds on the singular values of optimized keyframes
+    scale: tuple[float, float] = default("maneuver", "scale")  # bounds on the singular values of optimized keyframes
     # one per obstacle, in Environment order (spheres, cylinders, boxes, hoops), then one per map
     obstacle_names: tuple[str, ...] = ()
     gates: tuple[tuple[float, ...], ...] = ()  # centres of the gates and hoops (shape keyframes may sit there)
@@ -142,9 +123,15 @@ class Mission:
         """(d,) scales of the coordinates in which two drones' separation is measured: the
         vertical one divided by ``vehicle.downwash`` (3D), so the separation ellipsoid becomes a
         ball of the vehicles' radius."""
-        metric = np.ones(self.d)
-        metric[-1] = 1.0 / self.vehicle.downwash if self.d == 3 else 1.0
-        return metric
+        return separation_metric(self.d, self.vehicle.downwash)
+
+
+def separation_metric(d: int, downwash: float) -> np.ndarray:
+    """(d,) scales of the coordinates separation is measured in: the vertical one divided by the
+    downwash ratio in 3D (a 2D mission has none)."""
+    metric = np.ones(d)
+    metric[-1] = 1.0 / downwash if d == 3 else 1.0
+    return metric
 
 
 def cruise_durations(waypoints: np.ndarray, speed: float) -> np.ndarray:

@@ -16,6 +16,7 @@ from ._grid import check_size, distance_grid
 from ._map import ObstacleMap, obstacle_map, place
 from ._map_files import SUFFIXES, read_map
 from ._mission import MAX_COORDINATE
+from ._schema import default, keys
 from ._tables import TableReader
 
 
@@ -188,12 +189,12 @@ def _forest(fo: TableReader, waypoints: np.ndarray, out: _Collected) -> None:
         raise fo.fail("region", "expected [[xmin, ymin], [xmax, ymax]] with max > min")
     if np.abs(region).max() > MAX_COORDINATE:
         raise fo.fail("region", f"= {region.tolist()} reaches beyond {MAX_COORDINATE:g} m")
-    rad = fo.array("radius", "[rmin, rmax]", default=[0.2, 0.4], ndim=1)
+    rad = fo.array("radius", "[rmin, rmax]", default=default("forest", "radius"), ndim=1)
     if rad.shape != (2,) or not 0 < rad[0] <= rad[1]:
         raise fo.fail("radius", f"= {rad.tolist()}: expected [rmin, rmax] with 0 < rmin <= rmax")
     count = fo.number("count", integer=True, positive=True)
     # trees need their own disc plus the gap: more than the region can hold is refused, not searched for
-    gap = fo.number("min_gap", 1.0, nonneg=True)
+    gap = fo.number("min_gap", default("forest", "min_gap"), nonneg=True)
     area = float(np.prod(region[1] - region[0]))
     room = area / (math.pi * (rad[0] + gap / 2) ** 2) + 1  # float: a huge region is not an overflow
     if count > room:
@@ -202,7 +203,7 @@ def _forest(fo: TableReader, waypoints: np.ndarray, out: _Collected) -> None:
             f"= {count} trees of radius >= {rad[0]} m with min_gap {gap} m cannot fit in the "
             f"{area:.1f} m^2 region (at most about {room:.0f})",
         )
-    corridor = fo.number("corridor", 0.0, nonneg=True)
+    corridor = fo.number("corridor", default("forest", "corridor"), nonneg=True)
     keep = waypoints
     if corridor > 0:  # keep trees off the route itself: sample its legs every 0.25 m
         keep = np.concatenate(
@@ -211,13 +212,14 @@ def _forest(fo: TableReader, waypoints: np.ndarray, out: _Collected) -> None:
                 for a, b in zip(waypoints[:-1], waypoints[1:])
             ]
         )
-    seed = fo.number("seed", 0, integer=True, nonneg=True)
-    clear = max(corridor, fo.number("clear_radius", 2.0, nonneg=True)) if corridor == 0 else corridor
+    seed = fo.number("seed", default("forest", "seed"), integer=True, nonneg=True)
+    clear_radius = fo.number("clear_radius", default("forest", "clear_radius"), nonneg=True)
+    clear = clear_radius if corridor == 0 else corridor
     try:
         trees = random_forest(seed, count, region, tuple(rad), gap, keep, clear)
     except MissionError as exc:
         raise fo.fail("count", str(exc).removeprefix("forest: ")) from None
-    fo.check_unknown({"seed", "count", "region", "radius", "min_gap", "clear_radius", "corridor"})
+    fo.check_unknown(keys("forest"))
     out.rows["cylinders"].extend(trees.tolist())
     out.names["cylinders"].extend(f"forest tree {k}" for k in range(len(trees)))
 
@@ -226,7 +228,7 @@ def _bounds(rd: TableReader) -> np.ndarray:
     b = rd.table("bounds")
     floor = -np.inf if b.data.get("floor") is None else b.number("floor")
     ceiling = np.inf if b.data.get("ceiling") is None else b.number("ceiling")
-    b.check_unknown({"floor", "ceiling"})
+    b.check_unknown(keys("bounds"))
     if floor >= ceiling:
         raise b.fail("ceiling", f"= {ceiling} must be above the floor {floor}")
     return np.array([floor, ceiling])
