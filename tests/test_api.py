@@ -73,3 +73,24 @@ def test_the_top_level_names_are_one_list():
     assert sorted(rh.__all__) == sorted(["FormationError", "MissionError", "__version__", *rh._HOME])
     for package, name in listed:
         assert getattr(rh, name) is getattr(importlib.import_module(f"rhf_opt.{package}"), name), name
+
+
+def test_library_edge_cases_are_clean_errors():
+    from rhf_opt import Formation, FormationError, named_shape, rollout
+    from rhf_opt.mission import load_mission, mission_from_dict
+
+    f = Formation.create(named_shape("pentagon"), [0, 1, 4])
+    with pytest.raises(FormationError, match="one loss at a time"):
+        f.reorganize(lost=[0, 1])
+    with pytest.raises(TypeError, match="expected a Plan"):
+        rollout(load_mission(ROOT / "problems" / "exp4_pentagon.toml"), None)
+    dense = {
+        "name": "t",
+        "formation": {"shape": "pentagon", "size": 1.2, "leaders": 3},
+        "time": {"dt": 0.05, "horizon": 20.0},
+        "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], "speed": 1.0},
+        "forest": {"seed": 1, "count": 12, "region": [[1, -3], [4, 3]], "radius": [0.1, 0.2]},
+    }
+    with pytest.raises(MissionError) as exc:
+        mission_from_dict(dense, "f.toml")
+    assert str(exc.value).startswith("f.toml: forest.count:") and "\n" not in str(exc.value)

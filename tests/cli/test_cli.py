@@ -11,7 +11,6 @@ import pytest
 from conftest import ROOT
 
 from rhf_opt.cli import main
-from rhf_opt.errors import MissionError
 from rhf_opt.interop import read_plan
 
 EXP4 = str(ROOT / "problems" / "exp4_pentagon.toml")
@@ -81,56 +80,6 @@ def test_every_file_a_command_writes_is_checked_first(exp4_plan, tmp_path, capsy
     assert rc == 2 and "already holds report.html" in err and (cmp_out / "report.html").read_text() == "mine"
 
 
-def test_bad_plans_are_refused_with_the_file_named(exp4_plan, tmp_path):
-    from rhf_opt.mission import load_mission
-
-    m = load_mission(EXP4)
-    data = json.loads(exp4_plan.read_text())
-    cases = {
-        "float": (
-            lambda d: d["segments"][0].__setitem__("leaders", [0.5, 1, 2]),
-            r"leaders\[0\] = 0.5 is not an agent index",
-        ),
-        "string": (
-            lambda d: d["segments"][0].__setitem__("leaders", ["0", 1, 2]),
-            r"leaders\[0\] = '0' is not an agent index",
-        ),
-        "huge": (lambda d: d["segments"][0].__setitem__("leaders", [0, 1, 2**40]), r"leaders\[2\] = 1099511627776"),
-        "mission": (lambda d: d.__setitem__("mission", "other"), "a plan for mission 'other', not for 'exp4_pentagon'"),
-    }
-    for name, (mutate, match) in cases.items():
-        d = json.loads(json.dumps(data))
-        mutate(d)
-        path = tmp_path / f"{name}.json"
-        path.write_text(json.dumps(d))
-        with pytest.raises(MissionError, match=f"{name}.json: .*{match}"):
-            read_plan(path, m)
-
-
-def test_a_reflection_between_segments_is_refused():
-    from rhf_opt.geometry import viable_role_permutations
-    from rhf_opt.mission import mission_from_dict
-    from rhf_opt.plan import check_plan, initial_plan
-
-    m = mission_from_dict(
-        {
-            "name": "sq",
-            "formation": {"shape": "square", "size": 1.2, "leaders": 3},
-            "time": {"dt": 0.05, "horizon": 20.0},
-            "route": {"waypoints": [[0.0, 0.0], [6.0, 0.0]], "speed": 1.0},
-        }
-    )
-    perms = viable_role_permutations(m.nominal)
-    reflection = next(
-        p
-        for p in perms
-        if np.linalg.det(np.linalg.lstsq(np.c_[m.nominal, np.ones(4)], m.nominal[list(p)], rcond=None)[0][:2]) < 0
-    )
-    plan = initial_plan(m, switch_times=[5.0], perms=[list(range(4)), list(reflection)])
-    with pytest.raises(MissionError, match="plan segment 1: the relabelling .* is a reflection"):
-        check_plan(m, plan)
-
-
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_in_optimize_writes_the_best_plan_and_exits_with_its_code(tmp_path, signum, code):
     out = tmp_path / "run"
@@ -161,63 +110,6 @@ def test_a_signal_in_optimize_writes_the_best_plan_and_exits_with_its_code(tmp_p
 
     read_plan(out / "plan.json", load_mission(EXP4))  # a valid plan for the mission
     assert (out / "trajectories.csv").stat().st_size > 0 and not (out / ".rhf-opt.lock").exists()
-
-
-def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
-    import importlib
-
-    from rhf_opt.mission import mission_from_dict
-    from rhf_opt.planning import fixed_plan
-
-    m = mission_from_dict(
-        {
-            "name": "s",
-            "formation": {"shape": "triangle", "size": 1.2},
-            "time": {"dt": 0.05, "horizon": 10.0},
-            "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0]], "speed": 1.0},
-        }
-    )
-    sim = importlib.import_module("rhf_opt.flight._closed_loop")
-    real = sim.make_controller
-
-    def interrupting(*args, **kwargs):
-        ctrl, calls = real(*args, **kwargs), []
-
-        def step(*a):
-            calls.append(1)
-            if len(calls) == 40:
-                raise KeyboardInterrupt
-            return ctrl(*a)
-
-        step.name = ctrl.name
-        return step
-
-    monkeypatch.setattr(sim, "make_controller", interrupting)
-    traj, met = sim.simulate(m, fixed_plan(m), "pd")
-    assert met["interrupted"] is True and np.asarray(traj.positions).shape[0] == 40
-    with pytest.raises(MissionError, match="steps = 0"):
-        sim.simulate(m, fixed_plan(m), "pd", steps=0)
-
-
-def test_library_edge_cases_are_clean_errors():
-    from rhf_opt import Formation, FormationError, named_shape, rollout
-    from rhf_opt.mission import load_mission, mission_from_dict
-
-    f = Formation.create(named_shape("pentagon"), [0, 1, 4])
-    with pytest.raises(FormationError, match="one loss at a time"):
-        f.reorganize(lost=[0, 1])
-    with pytest.raises(TypeError, match="expected a Plan"):
-        rollout(load_mission(EXP4), None)
-    dense = {
-        "name": "t",
-        "formation": {"shape": "pentagon", "size": 1.2, "leaders": 3},
-        "time": {"dt": 0.05, "horizon": 20.0},
-        "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], "speed": 1.0},
-        "forest": {"seed": 1, "count": 12, "region": [[1, -3], [4, 3]], "radius": [0.1, 0.2]},
-    }
-    with pytest.raises(MissionError) as exc:
-        mission_from_dict(dense, "f.toml")
-    assert str(exc.value).startswith("f.toml: forest.count:") and "\n" not in str(exc.value)
 
 
 def test_simulate_fails_a_flight_that_left_its_plan_even_when_a_fallback_brought_it_back(

@@ -288,3 +288,39 @@ def test_a_swarms_mpc_holds_rows_for_near_pairs_only_and_adds_pairs_as_they_come
     assert ok and mpc.pairs == [(0, 1)]
     x = mpc.prev[: (mpc.N + 1) * mpc.nx].reshape(mpc.N + 1, n, 4)[1 : mpc.n_sep + 1, :, :2]
     assert np.linalg.norm(x[-1, 0] - x[-1, 1]) > 0.3 + 1e-3  # pushed apart towards 0.4
+
+
+def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
+    import importlib
+
+    from rhf_opt.mission import mission_from_dict
+    from rhf_opt.planning import fixed_plan
+
+    m = mission_from_dict(
+        {
+            "name": "s",
+            "formation": {"shape": "triangle", "size": 1.2},
+            "time": {"dt": 0.05, "horizon": 10.0},
+            "route": {"waypoints": [[0.0, 0.0], [5.0, 0.0]], "speed": 1.0},
+        }
+    )
+    sim = importlib.import_module("rhf_opt.flight._closed_loop")
+    real = sim.make_controller
+
+    def interrupting(*args, **kwargs):
+        ctrl, calls = real(*args, **kwargs), []
+
+        def step(*a):
+            calls.append(1)
+            if len(calls) == 40:
+                raise KeyboardInterrupt
+            return ctrl(*a)
+
+        step.name = ctrl.name
+        return step
+
+    monkeypatch.setattr(sim, "make_controller", interrupting)
+    traj, met = sim.simulate(m, fixed_plan(m), "pd")
+    assert met["interrupted"] is True and np.asarray(traj.positions).shape[0] == 40
+    with pytest.raises(MissionError, match="steps = 0"):
+        sim.simulate(m, fixed_plan(m), "pd", steps=0)

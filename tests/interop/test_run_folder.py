@@ -4,9 +4,10 @@ import json
 import shutil
 
 import pytest
+from conftest import ROOT
 
 from rhf_opt.errors import MissionError
-from rhf_opt.interop import read_run
+from rhf_opt.interop import read_plan, read_run
 
 
 def _copy(run_folder, tmp_path):
@@ -137,3 +138,30 @@ def test_check_warns_when_a_plan_was_made_with_other_inputs(run_folder, tmp_path
     assert json.loads(out)["changed_inputs"] == [str(copy / "mission.toml")]
     with pytest.raises(MissionError, match=r"mission.toml: not the file this run was made with"):
         read_run(copy)
+
+
+def test_bad_plans_are_refused_with_the_file_named(tmp_path):
+    from rhf_opt.mission import load_mission
+    from rhf_opt.planning import fixed_plan
+
+    m = load_mission(ROOT / "problems" / "exp4_pentagon.toml")
+    data = {"mission": m.name, **fixed_plan(m).to_dict()}
+    cases = {
+        "float": (
+            lambda d: d["segments"][0].__setitem__("leaders", [0.5, 1, 2]),
+            r"leaders\[0\] = 0.5 is not an agent index",
+        ),
+        "string": (
+            lambda d: d["segments"][0].__setitem__("leaders", ["0", 1, 2]),
+            r"leaders\[0\] = '0' is not an agent index",
+        ),
+        "huge": (lambda d: d["segments"][0].__setitem__("leaders", [0, 1, 2**40]), r"leaders\[2\] = 1099511627776"),
+        "mission": (lambda d: d.__setitem__("mission", "other"), "a plan for mission 'other', not for 'exp4_pentagon'"),
+    }
+    for name, (mutate, match) in cases.items():
+        d = json.loads(json.dumps(data))
+        mutate(d)
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps(d))
+        with pytest.raises(MissionError, match=f"{name}.json: .*{match}"):
+            read_plan(path, m)

@@ -98,3 +98,27 @@ def test_a_plan_arriving_late_is_a_horizon_violation_not_a_refusal():
     assert not met["feasible"] and "horizon" in {v["constraint"] for v in met["violations"]}
     with pytest.raises(MissionError, match="keyframes' times .* must lie within"):
         check_plan(m, dataclasses.replace(late, shape_times=np.asarray(late.shape_times) + 1.0))
+
+
+def test_a_reflection_between_segments_is_refused():
+    from rhf_opt.geometry import viable_role_permutations
+    from rhf_opt.mission import mission_from_dict
+    from rhf_opt.plan import check_plan, initial_plan
+
+    m = mission_from_dict(
+        {
+            "name": "sq",
+            "formation": {"shape": "square", "size": 1.2, "leaders": 3},
+            "time": {"dt": 0.05, "horizon": 20.0},
+            "route": {"waypoints": [[0.0, 0.0], [6.0, 0.0]], "speed": 1.0},
+        }
+    )
+    perms = viable_role_permutations(m.nominal)
+    reflection = next(
+        p
+        for p in perms
+        if np.linalg.det(np.linalg.lstsq(np.c_[m.nominal, np.ones(4)], m.nominal[list(p)], rcond=None)[0][:2]) < 0
+    )
+    plan = initial_plan(m, switch_times=[5.0], perms=[list(range(4)), list(reflection)])
+    with pytest.raises(MissionError, match="plan segment 1: the relabelling .* is a reflection"):
+        check_plan(m, plan)
