@@ -44,10 +44,10 @@ def cached_mission(path: str):
 def plan_task(path: str, method: str, iterations: int, seed: int) -> dict:
     """Plan one mission; returns ``plan.json``'s content."""
     setup()
-    from .planning import optimize
+    from .planning import Options, optimize
 
     mission = cached_mission(path)
-    res = optimize(mission, method, seed=seed, iterations=iterations)
+    res = optimize(mission, method, seed=seed, options=Options(iterations=iterations))
     return {"mission": mission.name, **res.plan.to_dict()}
 
 

@@ -119,7 +119,7 @@ API_CALLS = [
     "rh.optimize({mission!r})",
     "rh.optimize(42)",
     "rh.optimize({mission!r}, 'best')",
-    "rh.optimize({mission!r}, iterations=0)",
+    "rh.optimize({mission!r}, options=rh.Options(iterations=0))",
     "rh.optimize({mission!r}, options='fast')",
     "rh.rollout({mission!r}, None)",
     "rh.rollout({mission!r}, {{'segments': 1}})",

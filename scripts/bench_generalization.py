@@ -33,7 +33,7 @@ runtime.configure()
 import jax
 
 from rhf_opt.mission import load_mission, mission_from_dict, random_mission, to_toml
-from rhf_opt.planning import solve
+from rhf_opt.planning import Options, solve
 
 
 def _missions(args):
@@ -60,8 +60,7 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for mission in _missions(args):
-        kw = {} if args.iterations is None else {"iterations": args.iterations}
-        res = solve(mission, **kw)
+        res = solve(mission, options=Options() if args.iterations is None else Options(iterations=args.iterations))
         fixed, heur, opt = (res[k].metrics for k in ("fixed", "heuristic", "optimized"))
         row = {
             "mission": mission.name,

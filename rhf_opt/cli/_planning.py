@@ -34,7 +34,7 @@ from ..interop import (
 )
 from ..interop.report import REPORT, write_report
 from ..mission import Disturbance, crossing_legs, load_mission, scan_points, write_cloud
-from ..planning import METHODS, evaluate, optimize, solve
+from ..planning import METHODS, Options, evaluate, optimize, solve
 from ..score import compare_table, report_violations
 
 
@@ -177,7 +177,7 @@ def cmd_optimize(args) -> int:
             mission,
             args.method,
             seed=args.seed,
-            iterations=args.iterations,
+            options=Options(iterations=args.iterations),
             progress=not args.quiet,
             budget=args.budget,
         )
@@ -209,7 +209,12 @@ def cmd_compare(args) -> int:
             sub = argparse.Namespace(**{**vars(args), "out": root / m})
             subs[m] = stack.enter_context(run_folder(sub, "rhf-opt compare", mission, report=False))
         solved = solve(
-            mission, METHODS, seed=args.seed, iterations=args.iterations, progress=not args.quiet, budget=args.budget
+            mission,
+            METHODS,
+            seed=args.seed,
+            options=Options(iterations=args.iterations),
+            progress=not args.quiet,
+            budget=args.budget,
         )
         results, runs, stopped = {}, [], False
         for method, res in solved.items():

@@ -31,7 +31,7 @@ from ..mission import FAILURE_KINDS, Disturbance, Failure, Mission, gusts, initi
 from ..mission._load import as_mission
 from ..plan import Plan, planned_start, segment_at
 from ..plan._check import as_plan
-from ..planning import optimize
+from ..planning import Options, optimize
 from ._closed_loop import fly
 from ._failures import (
     best_survivor_set,
@@ -246,7 +246,7 @@ TIMING_ITERATIONS = 30
 def default_plan(mission: Mission) -> Plan:
     """The plan :func:`montecarlo` flies when given none: the fixed baseline with its timing fitted
     (the unfitted schedule may not even reach the route's end)."""
-    return optimize(mission, "fixed", iterations=TIMING_ITERATIONS).plan
+    return optimize(mission, "fixed", options=Options(iterations=TIMING_ITERATIONS)).plan
 
 
 def montecarlo(

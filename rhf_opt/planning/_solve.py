@@ -143,13 +143,12 @@ def _best_form(mission: Mission, full: Candidate, options: Options) -> Candidate
     return lean if _rank(lean.metrics) <= _rank(full.metrics) else full
 
 
-def _options(options: Options | None, iterations, beam) -> Options:
-    """``options`` (default :class:`Options`) with the ``iterations`` and ``beam`` shorthands."""
+def _options(options: Options | None) -> Options:
+    """``options``, default :class:`Options`."""
     options = Options() if options is None else options
     if not isinstance(options, Options):
         raise TypeError(f"options: expected rhf_opt.planning.Options, got {type(options).__name__}")
-    changes = {k: v for k, v in (("iterations", iterations), ("beam", beam)) if v is not None}
-    return dataclasses.replace(options, **changes) if changes else options
+    return options
 
 
 def _check_args(methods, seed) -> None:
@@ -165,8 +164,6 @@ def solve(
     *,
     seed: int = 0,
     options: Options | None = None,
-    iterations: int | None = None,
-    beam: int | None = None,
     progress: bool = False,
     budget: float | None = None,
 ) -> dict[str, Result]:
@@ -180,7 +177,7 @@ def solve(
     if budget is not None:
         budget = number("budget", budget, positive=True)
     with interrupts.stop_requests():
-        return _solve(mission, tuple(methods), seed, _options(options, iterations, beam), progress, budget)
+        return _solve(mission, tuple(methods), seed, _options(options), progress, budget)
 
 
 class _Run:
@@ -376,30 +373,34 @@ def optimize(
     *,
     seed: int = 0,
     options: Options | None = None,
-    iterations: int | None = None,
-    beam: int | None = None,
     progress: bool = False,
     budget: float | None = None,
 ) -> Result:
     """Plan a mission with one of ``fixed``, ``heuristic`` or ``optimized`` (see the module doc).
 
     Deterministic for a given ``seed``; ``optimized`` fits both baselines too and never returns a
-    plan ranked below them (feasible first, then the hard-switch objective). ``progress`` shows a
-    tqdm bar on stderr. ``options`` holds every setting of the search and the fits (``iterations``
-    and ``beam`` are shorthands for two of them). Ctrl-C or SIGTERM stops the search and returns
-    the best plan found so far (``Result.interrupted``). ``budget`` (s of wall time) ends the fits
-    and the search early with the best plan so far (the search otherwise runs its set number of
-    generations: the same mission and seed give the same plan, bit for bit). A plan that
+    plan ranked below them (feasible first, then the hard-switch objective). Ctrl-C or SIGTERM
+    stops the search and returns the best plan found so far (``Result.interrupted``). A plan that
     breaks a safety constraint is still returned, with ``Result.feasible`` False and the
     violations in its metrics.
+
+    Arguments:
+        mission: a :class:`~rhf_opt.Mission`, a mission file's path or a mission dict.
+        method: ``"fixed"``, ``"heuristic"`` or ``"optimized"``.
+        seed: the search's seed (the same mission and seed give the same plan, bit for bit).
+        options: every setting of the beam, the search and the fits (default :class:`Options`).
+        progress: show a tqdm bar on stderr.
+        budget: seconds of wall time: the fits and the search end there with the best plan so far
+            (without it the search runs its set number of generations).
+
+    Returns:
+        A :class:`Result`: the plan, its hard-switch trajectory, its metrics and the history.
     """
     return solve(
         mission,
         (method,),
         seed=seed,
         options=options,
-        iterations=iterations,
-        beam=beam,
         progress=progress,
         budget=budget,
     )[method]

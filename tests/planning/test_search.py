@@ -97,7 +97,7 @@ def test_flat_variables_round_trip(mission):
 
 
 def test_optimized_reports_its_search_and_never_loses_to_it(mission):
-    res = solve(mission, ("optimized",), iterations=8, options=dataclasses.replace(SMALL, iterations=8))
+    res = solve(mission, ("optimized",), options=dataclasses.replace(SMALL, iterations=8))
     met = res["optimized"].metrics
     assert met["search"]["generations"] == SMALL.search_generations
     assert met["search"]["evaluations"] > 0
