@@ -8,7 +8,7 @@ from scipy.spatial.distance import pdist
 from rhf_opt import Formation, named_shape
 from rhf_opt.errors import MissionError
 from rhf_opt.flight import follower_references, observe_gust, simulate
-from rhf_opt.flight.control import LinearMPC
+from rhf_opt.flight.control import LinearMPC, OSQPSettings
 from rhf_opt.mission import Disturbance, initial_offsets, mission_from_dict
 from rhf_opt.plan import initial_plan, planned_start
 from rhf_opt.simulation import rollout
@@ -252,7 +252,7 @@ def test_osqp_keeps_predicted_altitudes_above_the_floor():
 
 @pytest.mark.parametrize("split", [False, True])
 def test_osqp_leaves_far_pairs_unbounded_and_keeps_near_ones(split):
-    mpc = LinearMPC(3, 2, 0.05, 10, 1.9, 3.0, separation=0.4, separation_steps=3)
+    mpc = LinearMPC(3, 2, 0.05, 10, 1.9, 3.0, separation=0.4, settings=OSQPSettings(separation_steps=3))
     if split:  # a swarm's rows: one per drone of each pair
         mpc._split = True
         mpc._build(mpc.pairs)
@@ -274,7 +274,7 @@ def test_osqp_leaves_far_pairs_unbounded_and_keeps_near_ones(split):
 def test_a_swarms_mpc_holds_rows_for_near_pairs_only_and_adds_pairs_as_they_come_near():
     # 30 drones (435 pairs) on a line 2 m apart: rows only for neighbours within watching distance
     n, dt = 30, 0.05
-    mpc = LinearMPC(n, 2, dt, 10, 1.9, 3.0, separation=0.4, separation_steps=3)
+    mpc = LinearMPC(n, 2, dt, 10, 1.9, 3.0, separation=0.4, settings=OSQPSettings(separation_steps=3))
     p = np.stack([2.0 * np.arange(n), np.zeros(n)], -1)
     ref = np.repeat(p[None], 11, axis=0)
     zeros = np.zeros_like(ref)

@@ -73,7 +73,7 @@ def test_the_mpc_pushes_a_stacked_pair_apart_only_under_downwash():
     ref = np.repeat(p[None], 11, axis=0)
     gaps = []
     for metric in (None, [1.0, 1.0, 0.4]):
-        mpc = LinearMPC(2, 3, 0.05, 10, 1.9, 3.0, separation=0.2, separation_steps=5, metric=metric)
+        mpc = LinearMPC(2, 3, 0.05, 10, 1.9, 3.0, separation=0.2, metric=metric)
         _, ok = mpc(p, np.zeros_like(p), ref, np.zeros_like(ref), np.zeros_like(ref))
         assert ok
         x = mpc.prev[: (mpc.N + 1) * mpc.nx].reshape(mpc.N + 1, 2, 6)

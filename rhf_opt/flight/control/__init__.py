@@ -12,5 +12,15 @@ from ._make import CONTROLLERS, floor_altitude, make_controller
 from ._osqp import LinearMPC
 from ._pd import PDTracker
 from ._protocol import Controller
+from ._settings import CasadiSettings, OSQPSettings
 
-__all__ = ["CONTROLLERS", "Controller", "LinearMPC", "PDTracker", "floor_altitude", "make_controller"]
+__all__ = [
+    "CONTROLLERS",
+    "CasadiSettings",
+    "Controller",
+    "LinearMPC",
+    "OSQPSettings",
+    "PDTracker",
+    "floor_altitude",
+    "make_controller",
+]

@@ -20,6 +20,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ._settings import CasadiSettings
+
 G = 9.81
 K_OBSTACLES = 4
 #: Active-set iterations of the real-time iteration's one QP: a bounded cost per step (the
@@ -70,6 +72,22 @@ class GaussNewtonRTI:
 
 
 class QuadrotorMPC:
+    """Nonlinear MPC of each drone's translational quadrotor dynamics (thrust, roll, pitch) with
+    CasADi, one NLP per drone with the others' predicted positions as parameters; a
+    :class:`~rhf_opt.flight.control.Controller`.
+
+    Arguments:
+        n, d: drones and dimension (2D missions fly at a fixed height).
+        dt: the control step (s); horizon: steps predicted.
+        max_speed, max_accel: the limits (m/s, m/s^2; the thrust's bound follows).
+        separation: the least distance between two drones' centres, in ``metric``.
+        cylinders: (C, 5) the mission's cylinders (rows for the nearest few).
+        radius, margin: the body radius and the safety margin kept from the cylinders (m).
+        metric: (d,) scales of the separation's coordinates (default ones).
+        clearance: the other obstacles, as :class:`~rhf_opt.flight.control.LinearMPC` takes them.
+        settings: mode, solver (``"ipopt"`` or ``"fatrop"``) and weights (:class:`CasadiSettings`).
+    """
+
     def __init__(
         self,
         n: int,
@@ -78,22 +96,18 @@ class QuadrotorMPC:
         horizon: int,
         max_speed: float,
         max_accel: float,
-        mode: str = "converged",
-        solver: str = "ipopt",
+        *,
         separation: float = 0.3,
         cylinders: np.ndarray | None = None,
         radius: float = 0.12,
         margin: float = 0.1,
         metric=None,
         clearance=None,
-        separation_steps: int = 5,
-        tilt_max: float = 0.6,
-        q_pos: float = 100.0,
-        q_vel: float = 10.0,
-        r_u: float = 0.5,
+        settings: CasadiSettings | None = None,
     ):
-        if mode not in ("converged", "rti"):
-            raise ValueError(f"mode = {mode!r}: expected 'converged' or 'rti'")
+        settings = CasadiSettings() if settings is None else settings
+        mode, separation_steps, tilt_max = settings.mode, settings.separation_steps, settings.tilt_max
+        q_pos, q_vel, r_u = settings.q_pos, settings.q_vel, settings.r_u
         self.n, self.d, self.dt, self.N, self.mode = n, d, dt, horizon, mode
         self.name = "casadi" if mode == "converged" else "casadi_rti"
         self.cylinders = np.zeros((0, 5)) if cylinders is None else np.asarray(cylinders)
@@ -147,7 +161,7 @@ class QuadrotorMPC:
         nlp = {"x": w, "f": cost, "g": ca.vertcat(*g), "p": params}
         if mode == "rti":
             self.solver = GaussNewtonRTI(nlp, RTI_QP_ITERATIONS)
-        elif solver == "fatrop":
+        elif settings.solver == "fatrop":
             self.solver = ca.nlpsol(
                 "mpc",
                 "fatrop",

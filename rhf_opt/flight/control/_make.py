@@ -12,6 +12,7 @@ from ...mission import Mission, signed_distance
 from ._osqp import LinearMPC
 from ._pd import PDTracker
 from ._protocol import Controller
+from ._settings import CasadiSettings
 
 #: The controllers :func:`make_controller` builds (``rhf-opt simulate --controller``).
 CONTROLLERS = ("osqp", "casadi", "casadi_rti", "pd")
@@ -64,7 +65,7 @@ def make_controller(name: str, mission: Mission, horizon: int = 20) -> Controlle
         mode = "converged" if name == "casadi" else "rti"
         return QuadrotorMPC(
             *limits,
-            mode=mode,
+            settings=CasadiSettings(mode=mode),
             cylinders=mission.environment.cylinders,
             radius=v.radius,
             margin=v.safety_margin,

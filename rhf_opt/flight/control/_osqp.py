@@ -36,6 +36,8 @@ import osqp
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from ._settings import OSQPSettings
+
 #: The separation rows' normals are renewed (A refactored) when a near pair's direction has
 #: turned by more than about 2.6 degrees (the cosine) since they were set.
 REFRESH_COS = 0.999
@@ -49,6 +51,22 @@ ALL_PAIRS_MAX, WATCH_STEPS = 300, 3
 
 
 class LinearMPC:
+    """Linear MPC of ``n`` double-integrator drones as one sparse QP (see the module doc); a
+    :class:`~rhf_opt.flight.control.Controller`.
+
+    Arguments:
+        n, d: drones and dimension.
+        dt: the control step (s); horizon: steps predicted.
+        max_speed, max_accel: the per-axis boxes (m/s, m/s^2).
+        separation: the least distance between two drones' centres (two radii and the margin),
+            measured in ``metric`` (the vertical scaled by 1 / downwash); None: no separation rows.
+        floor: in 3D, the lowest altitude a centre may plan for (None: no floor rows).
+        metric: (d,) scales of the separation's coordinates (default ones).
+        clearance: the obstacles: a function of points (m, d) returning their distance less the
+            required gap (m,) and its gradient (m, d); None: no obstacle rows.
+        settings: weights and solver settings (:class:`OSQPSettings`; default its defaults).
+    """
+
     name = "osqp"
 
     def __init__(
@@ -59,16 +77,14 @@ class LinearMPC:
         horizon: int,
         max_speed: float,
         max_accel: float,
-        q_pos: float = 100.0,
-        q_vel: float = 10.0,
-        r_acc: float = 0.1,
+        *,
         separation: float | None = None,
-        separation_steps: int = 5,
-        slack_cost: tuple[float, float] = (1e3, 1e4),
         floor: float | None = None,
         metric=None,
         clearance=None,
+        settings: OSQPSettings | None = None,
     ):
+        settings = OSQPSettings() if settings is None else settings
         self.n, self.d, self.dt, self.N = n, d, dt, horizon
         self.separation = separation
         # separation is measured with the vertical scaled by 1 / downwash (the mission's metric)
@@ -78,8 +94,9 @@ class LinearMPC:
         nx, nu = 2 * d * n, d * n
         self.nx, self.nu = nx, nu
         self.clearance = clearance
-        self._weights, self._slack_cost, self._limits = (q_pos, q_vel, r_acc), slack_cost, (max_speed, max_accel)
-        self.n_sep = min(horizon, separation_steps)
+        self.settings, self._limits = settings, (max_speed, max_accel)
+        self.prev = None  # the last solution, which the next step starts from
+        self.n_sep = min(horizon, settings.separation_steps)
         # how far two drones can close in on each other over those steps (per-axis speed boxes)
         self.reach = 2 * np.sqrt(d) * (max_speed * dt + 0.5 * max_accel * dt**2) * self.n_sep
         # a swarm's rows cover the pairs near meeting, grown as pairs come near (ALL_PAIRS_MAX)
@@ -94,7 +111,13 @@ class LinearMPC:
         """Set the QP up with separation rows for ``pairs`` (and solve it warm from the previous
         solution's states and inputs, if any)."""
         n, d, dt, horizon, nx, nu = self.n, self.d, self.dt, self.N, self.nx, self.nu
-        (q_pos, q_vel, r_acc), slack_cost, (max_speed, max_accel) = self._weights, self._slack_cost, self._limits
+        q_pos, q_vel, r_acc, slack_cost = (
+            self.settings.q_pos,
+            self.settings.q_vel,
+            self.settings.r_acc,
+            self.settings.slack_cost,
+        )
+        max_speed, max_accel = self._limits
         clearance = self.clearance
         # per-drone double integrator, exact for piecewise-constant acceleration
         a1 = np.block([[np.eye(d), dt * np.eye(d)], [np.zeros((d, d)), np.eye(d)]])
@@ -198,13 +221,12 @@ class LinearMPC:
             self.u,
             warm_starting=True,
             verbose=False,
-            eps_abs=1e-4,
-            eps_rel=1e-4,
-            max_iter=4000,
+            eps_abs=self.settings.eps_abs,
+            eps_rel=self.settings.eps_rel,
+            max_iter=self.settings.max_iter,
             polishing=False,
         )
-        previous = getattr(self, "prev", None)
-        self.prev = None
+        previous, self.prev = self.prev, None
         if previous is not None:  # the same states and inputs, new slacks at 0
             self.prev = np.concatenate([previous[:n_core], np.zeros(self.n_z - n_core)])
             self.solver.warm_start(x=self.prev)
