@@ -13,6 +13,7 @@ a field of :class:`Options`.
 """
 
 from ._beam import beam_search
+from ._context import RunContext
 from ._fit import fit_continuous
 from ._options import Options
 from ._problem import AL_CONSTRAINTS, FitProblem, fit_problem, hard_score, measures, scored_terms
@@ -35,6 +36,7 @@ __all__ = [
     "Found",
     "Options",
     "Result",
+    "RunContext",
     "beam_search",
     "blend_fits",
     "check_result",

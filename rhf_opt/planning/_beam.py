@@ -11,6 +11,7 @@ from ..geometry import viable_role_permutations
 from ..mission import Mission
 from ..plan import Plan, blend_keeps_shape, check_plan
 from ..score import PlanScorer, stack
+from ._context import UNBOUNDED, RunContext
 from ._schedules import (
     blend_fits,
     candidates,
@@ -26,18 +27,18 @@ from ._schedules import (
 def beam_search(
     mission: Mission,
     seeds: list[Plan],
+    *,
     beam: int = 4,
-    progress=None,
     keep: int = 1,
-    stop=None,
     scorer: PlanScorer | None = None,
+    context: RunContext = UNBOUNDED,
 ) -> tuple[list[Plan], list]:
     """Choose (permutation, leaders) at each turn, or no change, by beam search over batched hard
     rollouts; returns the ``keep`` best schedules (best first) and a log per stage.
 
     Candidates per stage: max(``beam``, ``keep``) x (options + 1), options being at most two leader sets per
     symmetry of the shape (linear in n), filtered by :func:`blend_fits`; ``seeds`` (plans with one
-    segment per turn) join every stage. ``stop()`` turning True raises KeyboardInterrupt between
+    segment per turn) join every stage. ``context.stop()`` turning True raises KeyboardInterrupt between
     stages."""
     turns = turn_waypoints(mission)
     base = per_turn(mission, fixed_plan(mission))
@@ -69,7 +70,7 @@ def beam_search(
     width = max(beam, keep)
     scorer = scorer or PlanScorer(mission, width * (len(options) + 1) + len(seed_scheds))
     for stage in range(1, k_count):
-        if stop is not None and stop():
+        if context.stop():
             raise KeyboardInterrupt
         grown = [b + [opt] for b in beams for opt in [b[-1]] + options if fits(b[-1][0], opt[0], stage)]
         cands = list({tuple(c): c for c in grown + [s[: stage + 1] for s in seed_scheds]}.values())
@@ -77,6 +78,5 @@ def beam_search(
         order = np.argsort(scores, kind="stable")
         beams = [cands[i] for i in order[:width]]
         log.append({"stage": stage, "candidates": len(cands), "best_objective": float(scores[order[0]])})
-        if progress is not None:
-            progress(f"beam stage {stage}/{k_count - 1}: {len(cands)} candidates, best {scores[order[0]]:.4f}")
+        context.say(f"beam stage {stage}/{k_count - 1}: {len(cands)} candidates, best {scores[order[0]]:.4f}")
     return [make(b) for b in beams[:keep]], log

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +23,7 @@ from .._persistent_jit import persistent_jit
 from ..mission import Mission
 from ..plan import Plan, as_numpy
 from ..simulation import run_rollout
+from ._context import UNBOUNDED, RunContext
 from ._options import Options
 from ._problem import FitProblem, fit_problem, hard_rank, trajectory_measures
 from ._variables import initial_variables, plan_of
@@ -57,10 +57,8 @@ def fit_continuous(
     free_shape: bool = True,
     free_switches: bool = True,
     jitter: bool = True,
-    progress=None,
     history=None,
-    deadline=None,
-    stop=None,
+    context: RunContext = UNBOUNDED,
 ) -> tuple[Plan, bool]:
     """Adam on the augmented Lagrangian (``options.al_phases`` multiplier updates), then L-BFGS,
     on the leg durations and, where free, the shape keyframes (if the mission lets them change)
@@ -69,11 +67,11 @@ def fit_continuous(
     of a point already found starts on it exactly, so it never returns a worse plan than its start.
 
     Returns the best plan seen (a met constraint set first, then the hard-switch objective) and
-    whether the run was interrupted (Ctrl-C, or ``stop()`` turning True, polled each iteration).
+    whether the run was interrupted (Ctrl-C, or ``context.stop()`` turning True, polled each
+    iteration); past ``context.deadline`` it returns the best plan so far, not interrupted.
     """
     options = options or Options()
     iterations = options.iterations
-    stop = stop or (lambda: False)
     history = [] if history is None else history
     free_shape = free_shape and mission.optimize_shape
     problem = fit_problem(mission, plan, options, free_shape, free_switches)
@@ -89,9 +87,9 @@ def fit_continuous(
     per_phase = max(1, math.ceil(iterations / options.al_phases))
     try:
         for it in range(iterations):
-            if deadline is not None and time.perf_counter() > deadline:
+            if context.past_deadline():
                 break
-            if stop():
+            if context.stop():
                 raise KeyboardInterrupt
             (value, (_, g)), grad = _value_and_grad(theta, problem)
             if not math.isfinite(float(value)):
@@ -119,8 +117,7 @@ def fit_continuous(
                         "constraints_met": not k[0],
                     }
                 )
-                if progress is not None:
-                    progress(f"adam {it + 1}/{iterations}: objective {k[1]:.4f}")
+                context.say(f"adam {it + 1}/{iterations}: objective {k[1]:.4f}")
                 if not best[0][0] and it - last_gain >= options.stall_iterations:
                     break  # constraints met and no gain for a while: on to the polish
         # L-BFGS polish of the final Lagrangian from the best point so far: SciPy's L-BFGS-B on the
@@ -147,9 +144,9 @@ def fit_continuous(
                     "constraints_met": not k[0],
                 }
             )
-            if stop():
+            if context.stop():
                 raise KeyboardInterrupt
-            if deadline is not None and time.perf_counter() > deadline:
+            if context.past_deadline():
                 raise StopIteration
 
         polish = {"maxiter": options.polish_iterations, "maxfun": 2 * options.polish_iterations}

@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import time
 from typing import NamedTuple
 
 import cma
@@ -31,6 +30,7 @@ from .._persistent_jit import persistent_jit
 from ..mission import Mission
 from ..plan import Plan, as_arrays, as_numpy
 from ..score import LIMIT_TOLERANCE, MARGIN_BUFFER, PlanScorer, stack
+from ._context import UNBOUNDED, RunContext
 from ._options import Options
 from ._problem import FitProblem, fit_problem
 from ._variables import initial_variables, plan_of
@@ -161,11 +161,10 @@ def population_search(
     mission: Mission,
     starts: dict[str, Plan],
     options: Options,
+    *,
     seed: int = 0,
-    stop=None,
-    deadline: float | None = None,
-    progress=None,
     scorer: PlanScorer | None = None,
+    context: RunContext = UNBOUNDED,
 ) -> tuple[dict[str, Found], dict]:
     """CMA-ES over the continuous variables of each start plan (one schedule each, all with as
     many segments and keyframes), in rounds of successive halving (see the module doc).
@@ -173,10 +172,9 @@ def population_search(
     Returns the surviving schedules' best points (label -> :class:`Found`, best first) and the
     search's log: ``generations``, ``evaluations`` and ``best`` (the best feasible objective
     after each generation, None while nothing is feasible). Stops early, with what it found, when
-    ``stop()`` turns true or the wall clock passes ``deadline`` (``time.perf_counter``).
+    ``context.stop()`` turns true or the wall clock passes ``context.deadline``.
     ``scorer`` scores the generations (default: one sized for a generation).
     """
-    stop = stop or (lambda: False)
     labels, plans = list(starts), list(starts.values())
     problem = fit_problem(mission, plans[0], options, mission.optimize_shape, True)
     thetas = [initial_variables(p, problem, mission.scale, None, False) for p in plans]
@@ -205,7 +203,7 @@ def population_search(
     restarts = 0
     for r, generations in enumerate(per_round):
         for _ in range(generations):
-            if stop() or (deadline is not None and time.perf_counter() > deadline):
+            if context.stop() or context.past_deadline():
                 return _found(flat, problem, plans, labels, alive, best), log
             asked = [es.ask() for _, es in lanes]
             x = np.concatenate([np.asarray(a) for a in asked])
@@ -223,9 +221,8 @@ def population_search(
             log["evaluations"] += len(keys)
             top = min(best[k][0] for k in alive)
             log["best"].append(None if top[0] else top[1])
-            if progress is not None:
-                state = "violation" if top[0] else "objective"
-                progress(f"search {log['generations']}/{options.search_generations}: best {state} {top[1]:.4f}")
+            state = "violation" if top[0] else "objective"
+            context.say(f"search {log['generations']}/{options.search_generations}: best {state} {top[1]:.4f}")
         if r == rounds - 1 or len(alive) == 1:
             continue
         alive = sorted(alive, key=lambda k: best[k][0])[: max(1, len(alive) // 2)]

@@ -50,6 +50,7 @@ from ..plan._check import as_plan
 from ..score import PlanScorer, det_omega_ff
 from ..score import metrics as hard_metrics
 from ._beam import beam_search
+from ._context import RunContext
 from ._fit import fit_continuous
 from ._options import Options
 from ._problem import fit_problem, hard_rank, hard_score
@@ -184,8 +185,8 @@ class _Run:
     """The optimizer's working state: the plans fitted or found so far, by label, and what each
     phase logged (a Ctrl-C keeps everything recorded so far)."""
 
-    def __init__(self, mission: Mission, options: Options, seed: int, deadline, say):
-        self.mission, self.options, self.seed, self.deadline, self.say = mission, options, seed, deadline, say
+    def __init__(self, mission: Mission, options: Options, seed: int, context: RunContext):
+        self.mission, self.options, self.seed, self.context = mission, options, seed, context
         self.plans: dict[str, Plan] = {}
         self.histories: dict[str, list] = {}
         self.elapsed: dict[str, float] = {}
@@ -202,16 +203,13 @@ class _Run:
 
         def one(label, start):
             t, hist = time.perf_counter(), []
-            tagged = None if self.say is None else (lambda msg: self.say(f"{label}: {msg}"))
             plan, cut = fit_continuous(
                 self.mission,
                 start,
                 options=self.options,
                 seed=self.seed,
-                deadline=self.deadline,
-                stop=interrupts.requested,
                 history=hist,
-                progress=tagged,
+                context=self.context.tagged(label),
                 **free,
             )
             return plan, hist, cut, time.perf_counter() - t
@@ -232,7 +230,7 @@ class _Run:
         """The population search from ``starts``; records its best points (``search <label>``)
         and returns their labels, best first."""
         found, self.search_log = population_search(
-            self.mission, starts, self.options, self.seed, interrupts.requested, self.deadline, self.say, scorer
+            self.mission, starts, self.options, seed=self.seed, scorer=scorer, context=self.context
         )
         for label, f in found.items():
             self.plans[f"search {label}"] = f.plan
@@ -266,7 +264,8 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
 
         bar = tqdm(total=None, desc=f"{mission.name} [{', '.join(methods)}]", leave=False)
     say = (lambda msg: (bar.set_postfix_str(msg), bar.update(1))) if bar is not None else None
-    run = _Run(mission, options, seed, None if budget is None else t0 + budget, say)
+    context = RunContext(interrupts.requested, None if budget is None else t0 + budget, say)
+    run = _Run(mission, options, seed, context)
     need = set(methods) | ({"fixed", "heuristic"} if "optimized" in methods else set())
     stopped = None
     schedules = {"fixed": per_turn(mission, fixed_plan(mission))}
@@ -286,11 +285,10 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                     beams, run.beam_log = beam_search(
                         mission,
                         list(schedules.values()),
-                        options.beam,
-                        say,
+                        beam=options.beam,
                         keep=options.search_schedules,
-                        stop=interrupts.requested,
                         scorer=scorer,
+                        context=context,
                     )
                 finally:
                     run.collect(fits)

@@ -11,6 +11,7 @@ from rhf_opt.mission import mission_from_dict
 from rhf_opt.plan import as_arrays
 from rhf_opt.planning import (
     Options,
+    RunContext,
     fit_continuous,
     fit_problem,
     fixed_plan,
@@ -63,7 +64,7 @@ def test_search_is_deterministic_and_never_worse_than_its_starts(mission):
 
 
 def test_search_stops_at_its_deadline(mission):
-    found, log = population_search(mission, _starts(mission), SMALL, deadline=0.0)
+    found, log = population_search(mission, _starts(mission), SMALL, context=RunContext(deadline=0.0))
     assert log["generations"] == 0 and found  # the starts themselves, scored
 
 
@@ -114,7 +115,7 @@ def test_a_refinement_starts_on_its_plan_and_never_ends_worse():
     start = as_arrays(heuristic_plan(mission))
 
     def first(jitter):  # stopped before its first step: the fit's start
-        return fit_continuous(mission, start, options=options, jitter=jitter, stop=lambda: True)[0]
+        return fit_continuous(mission, start, options=options, jitter=jitter, context=RunContext(stop=lambda: True))[0]
 
     def moved(plan):
         return np.max(np.abs(np.asarray(plan.shape_keys) - np.asarray(start.shape_keys)))
