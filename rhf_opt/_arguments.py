@@ -22,7 +22,7 @@ def integer(name: str, value, lo: int | None = None, hi: int | None = None) -> i
     return int(value)
 
 
-def number(name: str, value, lo: float | None = None, hi: float | None = None, positive: bool = False) -> float:
+def number(name: str, value, lo: float | None = None, hi: float | None = None, *, positive: bool = False) -> float:
     """``value`` as a finite float within [lo, hi] (and above 0 with ``positive``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise MissionError(f"{name} = {value!r} must be a number")

@@ -52,7 +52,7 @@ _open: list[_Requests] = []
 
 
 @contextlib.contextmanager
-def stop_requests(redeliver_sigterm: bool = True):
+def stop_requests(*, redeliver_sigterm: bool = True):
     """Within the block, SIGINT and SIGTERM are recorded instead of acting (see the module doc).
 
     Yields :func:`requested`. Nested blocks share the outermost one's requests. When the

@@ -141,7 +141,7 @@ def tune_malloc() -> bool:
     return all([mallopt(option, value) == 1 for option, value in settings])
 
 
-def configure(x64: bool = True, threads: int | None = None) -> None:
+def configure(*, x64: bool = True, threads: int | None = None) -> None:
     """Set XLA_FLAGS (unless the user already chose a ynn setting, backend options or a host
     device count), JAX's float64 mode and its persistent compilation cache (unless
     ``JAX_COMPILATION_CACHE_DIR`` already names one; see :func:`compilation_cache_dir`); warn

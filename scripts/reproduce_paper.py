@@ -59,13 +59,13 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()
-    out = prepare_output(args.out, args.force, files=("reproduction.md",))
+    out = prepare_output(args.out, force=args.force, files=("reproduction.md",))
 
     sim = load_mission(ROOT / "problems" / "paper_sim3d.toml")
     results = {}
     for method in METHODS:
         res = optimize(sim, method)
-        write_run(prepare_output(out / f"sim3d_{method}", True), sim, res.plan, res.trajectory, res.metrics)
+        write_run(prepare_output(out / f"sim3d_{method}", force=True), sim, res.plan, res.trajectory, res.metrics)
         results[method] = clean_metrics(res.metrics)
     write_json(out / "compare.json", {"mission": sim.name, "methods": results})
 

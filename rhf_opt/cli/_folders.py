@@ -112,7 +112,7 @@ def cmd_validate(args) -> int:
 
 def cmd_plot(args) -> int:
     run = read_run(args.dir)
-    with Output(run.path, FIGURES, args.force, command="rhf-opt plot") as out:
+    with Output(run.path, FIGURES, force=args.force, command="rhf-opt plot") as out:
         files = plot_run(run.trajectories, out, run.mission, np.asarray(run.plan.switch_times).tolist())
     print("\n".join(str(f) for f in files))
     return 0
@@ -125,6 +125,6 @@ def cmd_report(args) -> int:
 
 def cmd_animate(args) -> int:
     run = read_run(args.dir)
-    with Output(run.path, (ANIMATION,), args.force, command="rhf-opt animate") as out:
+    with Output(run.path, (ANIMATION,), force=args.force, command="rhf-opt animate") as out:
         print(animate_run(run.trajectories, out, run.mission, args.frames))
     return 0

@@ -146,7 +146,7 @@ def run_folder(args, command: str, mission, report: bool = True) -> Output:
     files = (*RUN_FILES, *map_files(mission), REPORT)
     skipped = (*FIGURES, REPORT) if args.no_figures else () if report else (REPORT,)
     writes = tuple(f for f in files if f not in skipped)
-    return Output(args.out, (*files, ANIMATION), args.force, writes=writes, command=command)
+    return Output(args.out, (*files, ANIMATION), force=args.force, writes=writes, command=command)
 
 
 def _write_outputs(out: Path, mission, plan, traj, met, figures: bool = True, report: bool = True) -> RunFolder:
@@ -203,7 +203,7 @@ def cmd_compare(args) -> int:
         # every folder is checked, and held, before the first optimization
         files = ("compare.json", "compare.md", REPORT)
         writes = files[:2] if args.no_figures else files
-        out = stack.enter_context(Output(root, files, args.force, writes=writes, command="rhf-opt compare"))
+        out = stack.enter_context(Output(root, files, force=args.force, writes=writes, command="rhf-opt compare"))
         subs = {}
         for m in METHODS:
             sub = argparse.Namespace(**{**vars(args), "out": root / m})
@@ -281,7 +281,7 @@ def cmd_montecarlo(args) -> int:
     kind = args.failure or (mission.failure.kind if mission.failure else "leader")
     plan = read_plan(args.plan, mission) if args.plan else None
     files = ("montecarlo.json", "recovery_times.png")
-    with Output(args.out, files, args.force, command="rhf-opt montecarlo") as out:
+    with Output(args.out, files, force=args.force, command="rhf-opt montecarlo") as out:
         if plan is None:
             print("rhf-opt: no --plan given: fitting the fixed baseline's timing first "
                   "(pass a plan.json from `rhf-opt optimize` to study that plan)", file=sys.stderr)  # fmt: skip

@@ -75,6 +75,7 @@ def simulate(
     plan: Plan,
     controller: str = "osqp",
     disturbance: Disturbance | None = None,
+    *,
     seed: int = 0,
     horizon: int = 20,
     steps: int | None = None,

@@ -116,7 +116,7 @@ def sweep(
         if resume:
             _check_resumable(out, spec)
         files = OUTPUTS + ("chunks", "plans")
-        with Output(out, () if resume else files, force, command="rhf-opt sweep") as folder:
+        with Output(out, () if resume else files, force=force, command="rhf-opt sweep") as folder:
             (folder / "chunks").mkdir(exist_ok=True)
             (folder / "plans").mkdir(exist_ok=True)
             write_json(folder / "spec.json", {"digest": spec.digest(), "source": spec.source, "spec": spec.to_dict()})

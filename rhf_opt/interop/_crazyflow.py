@@ -155,7 +155,7 @@ def validate(
     run = read_run(run_dir)
     with interrupts.stop_requests():
         files = ("validate.json", "flown.csv", "validate.png")
-        with Output(out, files, force, command="rhf-opt validate") as folder:
+        with Output(out, files, force=force, command="rhf-opt validate") as folder:
             return _validate(run, folder, sim, drone, worlds, wind, initial_error, altitude, seed, python, t0)
 
 

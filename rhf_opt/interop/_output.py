@@ -34,7 +34,7 @@ from ..errors import MissionError
 LOCK_NAME = ".rhf-opt.lock"
 
 
-def check_output(out, force: bool = False, files=()) -> Path:
+def check_output(out, *, force: bool = False, files=()) -> Path:
     """Refuse ``out`` before any work is done: it is a file, lies under a file, cannot be
     written, or already holds one of ``files`` (unless ``force``)."""
     path = Path(out)
@@ -53,9 +53,9 @@ def check_output(out, force: bool = False, files=()) -> Path:
     return path
 
 
-def prepare_output(out, force: bool = False, files=()) -> Path:
+def prepare_output(out, *, force: bool = False, files=()) -> Path:
     """:func:`check_output`, then create the folder (unheld: see :class:`Output`)."""
-    path = check_output(out, force, files)
+    path = check_output(out, force=force, files=files)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -75,8 +75,8 @@ class Output:
         command: names the holder in a second run's error.
     """
 
-    def __init__(self, out, files=(), force: bool = False, writes=None, command: str = "rhf-opt"):
-        self.path = check_output(out, force, files)
+    def __init__(self, out, files=(), *, force: bool = False, writes=None, command: str = "rhf-opt"):
+        self.path = check_output(out, force=force, files=files)
         self.files, self.force, self.command = tuple(files), force, command
         self.writes = set(self.files if writes is None else writes)
         self._fd: int | None = None
@@ -84,7 +84,7 @@ class Output:
 
     def __enter__(self) -> Path:
         self._created = not self.path.exists()
-        prepare_output(self.path, self.force, ())
+        prepare_output(self.path, force=self.force)
         self._fd = _acquire(self.path / LOCK_NAME, self.command)
         if self.force:
             for name in set(self.files) - self.writes:

@@ -111,14 +111,14 @@ def place(
 
 
 def obstacle_map(
-    name, file, kind, points, slack, resolution, inflate, covers=None, triangles=None, solid=False, exact_within=2.0
+    name, file, kind, points, slack, resolution, inflate, covers=None, triangles=None, *, solid=False, exact_within=2.0
 ) -> ObstacleMap:
     """An :class:`ObstacleMap` with its KD-tree (and a mesh's split triangles) built."""
     surface = None
     if triangles is not None:
         flat = triangles.reshape(-1, 3)
         faces = np.arange(len(flat)).reshape(-1, 3)
-        surface = TriangleSet.create(flat, faces, *split_edges(flat, faces, resolution, exact_within), solid)
+        surface = TriangleSet.create(flat, faces, *split_edges(flat, faces, resolution, exact_within), solid=solid)
         d = points.shape[1]
         points = np.ascontiguousarray(np.concatenate([points, surface.fine_tree.data[:, :d]]))
     # sliding-midpoint splits: a scan's points cluster on surfaces, where median splits make

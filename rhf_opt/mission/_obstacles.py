@@ -144,7 +144,17 @@ def _map(o: TableReader, d: int, out: _Collected, label: str) -> None:
     out.size_keys.append(size_key)
     out.maps.append(
         obstacle_map(
-            name, file, data.kind, points, data.slack, resolution, inflate, covers, triangles, solid, out.exact_within
+            name,
+            file,
+            data.kind,
+            points,
+            data.slack,
+            resolution,
+            inflate,
+            covers,
+            triangles,
+            solid=solid,
+            exact_within=out.exact_within,
         )
     )
 

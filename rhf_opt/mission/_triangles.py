@@ -111,7 +111,7 @@ class TriangleSet:
     box: np.ndarray | None = None  # (2, 3): the mesh's bounding box
 
     @staticmethod
-    def create(vertices: np.ndarray, faces: np.ndarray, coarse: float, fine: float, solid: bool) -> TriangleSet:
+    def create(vertices: np.ndarray, faces: np.ndarray, coarse: float, fine: float, *, solid: bool) -> TriangleSet:
         """The split triangles of a mesh of ``vertices`` (V, 3) and ``faces`` (F, 3), split to
         edges of at most ``coarse`` and ``fine`` m."""
         vertices, faces = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)

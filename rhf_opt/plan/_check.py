@@ -40,7 +40,7 @@ def relabelling(prev, new) -> list[int]:
     return q
 
 
-def check_plan(mission: Mission, plan: Plan, limits: bool = True) -> Plan:
+def check_plan(mission: Mission, plan: Plan, *, limits: bool = True) -> Plan:
     """Check a plan against its mission; returns it as NumPy arrays or raises :class:`MissionError`
     (a ``TypeError`` for what is not a Plan).
 

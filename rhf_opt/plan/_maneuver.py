@@ -81,7 +81,7 @@ def corner_knots(knots, points, corner: float, apex: bool = True):
     )
 
 
-def route(t, knots, points, corner: float = None, apex: bool = True):
+def route(t, knots, points, corner: float = None, *, apex: bool = True):
     """b(t) (T, d) and db/dt (T, d) of the route through ``points`` at times ``knots``.
 
     A cubic Hermite spline through the corner knots (:func:`corner_knots`, default
@@ -90,7 +90,7 @@ def route(t, knots, points, corner: float = None, apex: bool = True):
     one Hermite section from the incoming to the outgoing leg with the legs' velocities as its
     tangents: the direction of travel then turns monotonically, with no dip before the corner
     and no overshoot after it (a knot at the waypoint itself makes both)."""
-    knots, points = corner_knots(knots, points, ROUTE_CORNER if corner is None else corner, apex)
+    knots, points = corner_knots(knots, points, ROUTE_CORNER if corner is None else corner, apex=apex)
     w = points.shape[0]
     leg_v = (points[1:] - points[:-1]) / (knots[1:] - knots[:-1])[:, None]
     if apex or w < 3:

@@ -74,8 +74,8 @@ def fit_continuous(
     iterations = options.iterations
     history = [] if history is None else history
     free_shape = free_shape and mission.optimize_shape
-    problem = fit_problem(mission, plan, options, free_shape, free_switches)
-    theta = initial_variables(plan, problem, mission.scale, np.random.default_rng(seed), free_shape and jitter)
+    problem = fit_problem(mission, plan, options, free_shape=free_shape, free_switches=free_switches)
+    theta = initial_variables(plan, problem, mission.scale, np.random.default_rng(seed), jitter=free_shape and jitter)
 
     def key(th):
         return hard_rank(problem, _plan_of(th, problem), options.violation_tol)

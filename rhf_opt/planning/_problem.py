@@ -56,7 +56,7 @@ jax.tree_util.register_dataclass(
 
 
 def fit_problem(
-    mission: Mission, plan: Plan, options: Options, free_shape: bool = False, free_switches: bool = False
+    mission: Mission, plan: Plan, options: Options, *, free_shape: bool = False, free_switches: bool = False
 ) -> FitProblem:
     """The fit of ``plan`` on ``mission`` (multipliers 0, penalties at ``options.initial_penalty``)."""
     env = mission.environment

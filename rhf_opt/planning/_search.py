@@ -176,8 +176,8 @@ def population_search(
     ``scorer`` scores the generations (default: one sized for a generation).
     """
     labels, plans = list(starts), list(starts.values())
-    problem = fit_problem(mission, plans[0], options, mission.optimize_shape, True)
-    thetas = [initial_variables(p, problem, mission.scale, None, False) for p in plans]
+    problem = fit_problem(mission, plans[0], options, free_shape=mission.optimize_shape, free_switches=True)
+    thetas = [initial_variables(p, problem, mission.scale, None, jitter=False) for p in plans]
     flat = Flat.of(thetas[0])
     x0s = [_flatten(t) for t in thetas]
     stds = [_scales(t, p) for t, p in zip(thetas, plans)]

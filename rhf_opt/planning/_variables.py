@@ -56,7 +56,7 @@ def _inv_softplus(x):
     return np.log(np.expm1(np.maximum(x, 1e-6)))
 
 
-def initial_variables(plan: Plan, problem, scale, rng: np.random.Generator, jitter: bool) -> dict:
+def initial_variables(plan: Plan, problem, scale, rng: np.random.Generator, *, jitter: bool) -> dict:
     """The variables of ``plan`` (the inverse of :func:`plan_of`); free keyframes start a little
     off the plan's (``jitter``: a seeded 1e-3 perturbation that breaks symmetric ties)."""
     times = np.asarray(plan.waypoint_times)

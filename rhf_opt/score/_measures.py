@@ -23,7 +23,7 @@ def _xp(x):
     return jnp if isinstance(x, jax.Array) else np
 
 
-def distance(x, axis: int = -1, smooth: bool = False):
+def distance(x, axis: int = -1, *, smooth: bool = False):
     """|x| along ``axis`` (removed); floored with ``smooth`` (see the module doc)."""
     return _xp(x).sqrt((x * x).sum(axis) + (FLOOR if smooth else 0.0))
 
@@ -33,7 +33,7 @@ def pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(n, 1)
 
 
-def pair_distances(p, smooth: bool = False, metric=None, among=None):
+def pair_distances(p, *, smooth: bool = False, metric=None, among=None):
     """Distances (..., n(n-1)/2) of every pair of agents (in :func:`pairs` order), or of the
     pairs ``among`` = (i, j) index arrays, p (..., n, d), with each coordinate scaled by
     ``metric`` (d,) where given (the separation's metric:
@@ -63,14 +63,14 @@ def closest_approach(p: np.ndarray, metric=None) -> tuple[np.ndarray, np.ndarray
     return worst, when
 
 
-def step_lengths(p, smooth: bool = False):
+def step_lengths(p, *, smooth: bool = False):
     """Distance each agent moves from sample to sample: p (T, n, d) -> (T-1, n)."""
     return distance(p[1:] - p[:-1], smooth=smooth)
 
 
-def path_lengths(p, smooth: bool = False):
+def path_lengths(p, *, smooth: bool = False):
     """Per-agent path length (n,) of positions p (T, n, d)."""
-    return step_lengths(p, smooth).sum(0)
+    return step_lengths(p, smooth=smooth).sum(0)
 
 
 def near_waypoints(centre, waypoints, tol: float):
@@ -100,7 +100,7 @@ def leaders_ahead(p, heading, lead):
     return (proj * lead).sum(-1) / lead.sum(-1) - (proj * (1 - lead)).sum(-1) / followers
 
 
-def shape_scale(nominal, smooth: bool = False):
+def shape_scale(nominal, *, smooth: bool = False):
     """The shape's radius: the largest slot distance from its centroid, nominal (n, d) -> ()."""
     return distance(nominal - nominal.mean(0), smooth=smooth).max()
 

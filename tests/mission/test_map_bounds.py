@@ -30,7 +30,9 @@ def _box_distance(p, centre, half, turn):
 def _mesh_map(mesh, resolution, d=3, exact_within=2.0):
     data = MapData(np.asarray(mesh.vertices), "mesh", 0.0, np.asarray(mesh.faces), bool(mesh.is_watertight))
     points, tri, solid = place(data, d, np.zeros(d), 0.0, None, "m")
-    return obstacle_map("m", "m", "mesh", points, 0.0, resolution, 0.0, None, tri, solid, exact_within)
+    return obstacle_map(
+        "m", "m", "mesh", points, 0.0, resolution, 0.0, None, tri, solid=solid, exact_within=exact_within
+    )
 
 
 @settings(max_examples=40, deadline=None)

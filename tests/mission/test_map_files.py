@@ -118,7 +118,7 @@ def test_a_fine_mesh_resolution_is_a_one_line_refusal_and_the_split_stays_within
     floor = trimesh.creation.box(extents=(100.0, 100.0, 0.1))
     coarse, fine = split_edges(np.asarray(floor.vertices), np.asarray(floor.faces), 0.005, 2.0)
     assert fine > 0.005 and coarse >= fine
-    tri = TriangleSet.create(np.asarray(floor.vertices), np.asarray(floor.faces), coarse, fine, True)
+    tri = TriangleSet.create(np.asarray(floor.vertices), np.asarray(floor.faces), coarse, fine, solid=True)
     assert len(tri.fine_tree.data) <= 100_000
     p = np.array([[0.0, 0.0, 0.3], [10.0, -20.0, -0.45], [0.0, 0.0, 0.0]])
     assert tri.distance(p, 2.0) == pytest.approx([0.25, 0.4, -0.05], abs=1e-9)

@@ -88,8 +88,8 @@ def test_hard_violation_agrees_with_the_safety_check(mission):
 
 def test_flat_variables_round_trip(mission):
     plan = heuristic_plan(mission)
-    problem = fit_problem(mission, plan, Options(), True, True)
-    theta = initial_variables(plan, problem, mission.scale, None, False)
+    problem = fit_problem(mission, plan, Options(), free_shape=True, free_switches=True)
+    theta = initial_variables(plan, problem, mission.scale, None, jitter=False)
     flat = Flat.of(theta)
     back = flat.unflatten(_flatten(theta))
     assert set(back) == set(theta)

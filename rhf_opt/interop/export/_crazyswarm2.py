@@ -285,7 +285,7 @@ def export_crazyswarm2(
     fixed = ("export.json", "crazyflies.yaml", FLY_SCRIPT, CHECKS_SCRIPT)
     old = sorted(p.name for p in Path(out).glob("drone_*.csv")) if Path(out).is_dir() else []
     files = sorted({*fixed, *(f"drone_{i}.csv" for i in range(n)), *old})
-    check_output(out, force, files)
+    check_output(out, force=force, files=files)
     with interrupts.stop_requests():
         t = data["t"]
         pos, vel, acc = flight_samples(mission, data, altitude)
@@ -308,7 +308,7 @@ def export_crazyswarm2(
             flown.append(states)
         ts, states = flown[0][0], [np.stack([f[1][k] for f in flown], axis=1) for k in range(3)]
         found["written"] = curve_violations(mission, t[0] + ts, *states)
-        record = verdict(found, allow_infeasible, f"export of {run_dir}") | curve_peaks(*states[1:])
+        record = verdict(found, f"export of {run_dir}", allow_infeasible=allow_infeasible) | curve_peaks(*states[1:])
         record |= flight_files(texts, states[0], tolerance)
         result = {
             "format": "crazyswarm2",
@@ -324,7 +324,7 @@ def export_crazyswarm2(
             "max_velocity_error_mps": max(r["max_velocity_error_mps"] for r in drones),
             "wall_time_s": time.perf_counter() - t0,
         }
-        with Output(out, sorted({*files, *texts}), force, writes={*fixed, *texts}, command="export") as out:
+        with Output(out, sorted({*files, *texts}), force=force, writes={*fixed, *texts}, command="export") as out:
             for name, text in texts.items():
                 atomic_write_text(out / name, text)
             atomic_write_text(out / "crazyflies.yaml", _yaml_fragment(mission.name, [r["start"] for r in drones]))

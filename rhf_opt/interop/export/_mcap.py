@@ -201,8 +201,8 @@ def export_mcap(
     check_record(run)
     # a log is not flown: the plan's own check only (a viewer of an infeasible plan passes
     # allow_infeasible, and the record says so)
-    record = verdict({"plan": run_violations(run)}, allow_infeasible, f"export of {run_dir}")
-    with interrupts.stop_requests(), Output(out, (name, "export.json"), force, command="export") as out:
+    record = verdict({"plan": run_violations(run)}, f"export of {run_dir}", allow_infeasible=allow_infeasible)
+    with interrupts.stop_requests(), Output(out, (name, "export.json"), force=force, command="export") as out:
         t = data["t"] - data["t"][0]
         pos, _, _ = flight_samples(mission, data, altitude)
         n = pos.shape[1]

@@ -114,7 +114,7 @@ def check_float32(pos: np.ndarray, error: float, what: str) -> None:
         )
 
 
-def verdict(found: dict[str, list[dict]], allow_infeasible: bool, what: str) -> dict:
+def verdict(found: dict[str, list[dict]], what: str, *, allow_infeasible: bool) -> dict:
     """export.json's record of the checks: ``{"feasible", "allow_infeasible", "violations"}``;
     raises :class:`UnsafeExport` naming the worst violation when any was found and the export
     is not allowed to be infeasible.

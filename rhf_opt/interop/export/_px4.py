@@ -129,7 +129,7 @@ def export_px4(
     n = data["positions"].shape[1]
     names = [f"px4_{i}.csv" for i in range(n)]
     files = (*names, "export.json", FLY_SCRIPT, CHECKS_SCRIPT)
-    with interrupts.stop_requests(), Output(out, files, force, command="export") as out:
+    with interrupts.stop_requests(), Output(out, files, force=force, command="export") as out:
         t = data["t"]
         pos, vel, acc = flight_samples(mission, data, altitude)
         check_float32(pos, default_tolerance(mission), f"{run_dir}: export at --altitude {altitude:g}")
@@ -151,7 +151,7 @@ def export_px4(
             "rate_hz": float(rate),
             "yaw": yaw,
             "altitude_m": altitude if mission.d == 2 else None,
-            **verdict(found, allow_infeasible, f"export of {run_dir}"),
+            **verdict(found, f"export of {run_dir}", allow_infeasible=allow_infeasible),
             **curve_peaks(*states[1:]),
             **flight_files(dict(zip(names, texts)), states[0], default_tolerance(mission)),
             "drones": drones,

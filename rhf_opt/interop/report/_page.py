@@ -93,7 +93,7 @@ def report_html(title: str, description: str, runs) -> str:
 """
 
 
-def write_report(path, title: str, description: str, runs, force: bool = False) -> Path:
+def write_report(path, title: str, description: str, runs, *, force: bool = False) -> Path:
     """:func:`report_html` written (atomically) to ``path``; an existing file only with ``force``."""
     path = Path(path)
     if path.is_dir():
@@ -142,7 +142,7 @@ def report(run_dir, out=None, *, force: bool = False) -> dict:
     name, runs = _runs(folder)
     mission = runs[0][1].mission
     title = f"{name}: {', '.join(label for label, _ in runs)}"
-    path = write_report(target, title, mission.description, runs, force)
+    path = write_report(target, title, mission.description, runs, force=force)
     steps = len(runs[0][1].trajectories["t"])
     return {"file": str(path), "bytes": path.stat().st_size, "panels": len(runs), "drones": mission.n,
             "frames": len(frame_indices(steps, mission.n)), "wall_time_s": time.perf_counter() - t0}  # fmt: skip
