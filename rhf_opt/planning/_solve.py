@@ -268,6 +268,16 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
     run = _Run(mission, options, seed, context)
     need = set(methods) | ({"fixed", "heuristic"} if "optimized" in methods else set())
     stopped = None
+    # wall time of each phase (metrics.json "search" "phases"); the fits beside the beam and the
+    # search count in those phases
+    phases: dict[str, float] = {}
+    mark = [t0]
+
+    def phase(name: str) -> None:
+        now = time.perf_counter()
+        phases[name] = round(now - mark[0], 3)
+        mark[0] = now
+
     schedules = {"fixed": per_turn(mission, fixed_plan(mission))}
     try:
         with concurrent.futures.ThreadPoolExecutor(options.fit_threads) as pool:
@@ -292,6 +302,7 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                     )
                 finally:
                     run.collect(fits)
+                phase("beam and baseline fits")
                 # the beam's schedules on the fixed fit's timing (within the vehicle limits), and
                 # both baselines' fitted plans where they have the beam's segments
                 fitted = run.plans["fixed"]
@@ -305,10 +316,12 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                     best = run.search(starts, scorer)
                 finally:
                     run.collect(local)
+                phase("search and schedule fits")
                 # the best few of the search's points and of the schedules' own fits, refined
                 chosen = _by_hard_rank(mission, run.plans, best + list(local), options)[: options.refine]
                 refine = {f"refined {k.removeprefix('search ')}": run.plans[k] for k in chosen}
                 run.fit_all(pool, refine, jitter=False)
+                phase("refinement")
     except KeyboardInterrupt:
         stopped = "continuous" if run.plans else "search"
     if bar is not None:
@@ -322,6 +335,7 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
     for label in {m if m in done and m != "optimized" else best for m in methods}:
         done[label] = _best_form(mission, done[label], options)
     stopped = stopped or ("evaluation" if interrupts.requested() else None)
+    phase("evaluation")
     out = {}
     for method in methods:
         if method == "optimized":
@@ -337,6 +351,7 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                     "generations": search["generations"],
                     "evaluations": search["evaluations"],
                     "best_by": _best_by(label),
+                    "phases": phases,
                 },
             }
             history = [{"phase": "beam", **entry} for entry in run.beam_log]

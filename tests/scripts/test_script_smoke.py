@@ -72,6 +72,20 @@ def test_the_mpc_benchmark_flies_a_given_plan(tmp_path):
     assert out["casadi_steps"] == 10
 
 
+def test_the_search_benchmark_sets_the_search_against_the_evaluator(tmp_path):
+    mission = tmp_path / "m.toml"
+    mission.write_text(
+        'name = "bench"\n[formation]\nshape = "square"\n[time]\ndt = 0.05\nhorizon = 20.0\n'
+        "[route]\nwaypoints = [[0.0, 0.0], [6.0, 0.0], [6.0, 6.0]]\nspeed = 1.0\n"
+    )
+    out = _last_json(["bench_search.py", str(mission), "--seeds", "0", "--generations", "1", "--quick"], tmp_path)
+    (row,) = out["missions"]
+    for key in ("plans_per_s", "agent_steps_per_s", "evaluator_agent_steps_per_s", "ratio", "optimize_warm_s"):
+        assert row[key], key
+    assert row["generations"] == 1 and len(row["objectives"]) == 1
+    assert set(row["phases_s"]) == {"beam and baseline fits", "search and schedule fits", "refinement", "evaluation"}
+
+
 @pytest.mark.skipif(_browser.available() is not None, reason=str(_browser.available()))
 def test_the_report_benchmark_opens_a_page(run_folder, tmp_path):
     shutil.copytree(run_folder, tmp_path / "run")

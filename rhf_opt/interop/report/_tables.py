@@ -65,7 +65,10 @@ def search_table(metrics: dict[str, dict]) -> str:
         search, candidates = m.get("search"), m.get("candidates")
         if not isinstance(search, dict):
             continue
-        rows = "".join(f"<tr><th>{escape(str(k))}</th><td>{_cell(v)}</td></tr>" for k, v in search.items())
+        flat = {}
+        for k, v in search.items():  # one level of nesting: the phases' seconds
+            flat |= {f"{k}: {sub} (s)": x for sub, x in v.items()} if isinstance(v, dict) else {k: v}
+        rows = "".join(f"<tr><th>{escape(str(k))}</th><td>{_cell(v)}</td></tr>" for k, v in flat.items())
         if m.get("start") is not None:
             rows += f"<tr><th>best start</th><td>{_cell(m['start'])}</td></tr>"
         for c in candidates if isinstance(candidates, list) else []:
