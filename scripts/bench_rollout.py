@@ -14,16 +14,16 @@ symmetry), the follower law, and a forest of cylinders entering the objective:
   (``evaluate_batch``'s dtype option), forward and gradient of the summed objective, scored
   inside the loop (``rhf_opt.score.batch_scores``: no trajectories stored), the batch sharded over the
   local devices (``runtime.configure`` makes one per core) as ``evaluate_batch`` does.
-* ``batch_4096_*``: the same for 4096 missions, each call in a fresh process after its
+* ``batch_4096_*``: the same for 4096 missions (``--large``), each call in a fresh process after its
   compilation: seconds and the process's peak resident memory (``ru_maxrss``).
 * ``devices``: the local JAX devices the batch could use.
 * ``one_thread_jax_fwd_s``, ``one_thread_jax_value_and_grad_s``: the first two again, in a fresh
   process set up by ``runtime.configure(threads=1)`` (one XLA device, one intra-op thread; what
   a process running one rollout at a time in a loop of its own may choose).
 * ``grad_fd_max_rel_err``: largest relative gap between the gradient and central differences.
-* ``scaling``: forward time for 5, 20, 50 and 100 agents (random shapes, 3 leaders).
+* ``scaling``: forward time for 5, 20, 50 and 100 agents (``--sizes``; random shapes, 3 leaders).
 
-    python scripts/bench_rollout.py [--quick] [--threads N]
+    python scripts/bench_rollout.py [--quick] [--threads N] [--batch B] [--large B] [--sizes N ...]
 """
 
 from __future__ import annotations
@@ -173,6 +173,10 @@ def main() -> None:
         help="time steps of 0.01 s (default 4000); the bench route needs about 3700",
     )
     parser.add_argument("--batch", type=_positive_int, default=256)
+    parser.add_argument("--large", type=_positive_int, default=4096, help="the large batch, timed in fresh processes")
+    parser.add_argument(
+        "--sizes", type=_positive_int, nargs="+", default=[5, 20, 50, 100], help="agents of the scaling"
+    )
     parser.add_argument(
         "--threads",
         type=_positive_int,
@@ -181,7 +185,7 @@ def main() -> None:
     )
     parser.add_argument("--only", choices=("fwd", "grad", "single"), help=argparse.SUPPRESS)
     args = parser.parse_args()
-    steps, batch = args.steps, max(args.batch, 256 if args.quick else args.batch)
+    steps, batch = args.steps, args.batch
     try:
         m = bench_mission(steps)
     except MissionError as e:  # a horizon too short for the bench route: say so, not a traceback
@@ -230,11 +234,11 @@ def main() -> None:
     vfwd = median_s(jax.jit(batch_objective), keys, errors, repeats=max(3, repeats // 3))
     vgrad = median_s(jax.jit(jax.grad(batch_objective)), keys, errors, repeats=max(3, repeats // 3))
     agent_steps = batch * m.n * steps
-    large = {mode: _in_subprocess(steps, 4096, mode) for mode in ("fwd", "grad")}
+    large = {mode: _in_subprocess(steps, args.large, mode) for mode in ("fwd", "grad")}
 
     scaling = {}
     rng = np.random.default_rng(1)
-    for n in (5, 20, 50, 100):
+    for n in args.sizes:
         nominal = None if n == 5 else _jittered_grid(rng, n)
         mn = bench_mission(steps, nominal)
         scaling[str(n)] = median_s(
@@ -259,10 +263,10 @@ def main() -> None:
         "vmap_grad_s": vgrad,
         "vmap_fwd_agent_steps_per_s": agent_steps / vfwd,
         "vmap_grad_agent_steps_per_s": agent_steps / vgrad,
-        "batch_4096_fwd_s": large["fwd"]["s"],
-        "batch_4096_grad_s": large["grad"]["s"],
-        "batch_4096_peak_rss_gb": large["fwd"]["peak_rss_gb"],
-        "batch_4096_grad_peak_rss_gb": large["grad"]["peak_rss_gb"],
+        f"batch_{args.large}_fwd_s": large["fwd"]["s"],
+        f"batch_{args.large}_grad_s": large["grad"]["s"],
+        f"batch_{args.large}_peak_rss_gb": large["fwd"]["peak_rss_gb"],
+        f"batch_{args.large}_grad_peak_rss_gb": large["grad"]["peak_rss_gb"],
         "grad_fd_max_rel_err": max(rel),
         "scaling": scaling,
         "device": str(jax.devices()[0]),

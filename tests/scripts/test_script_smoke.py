@@ -35,7 +35,7 @@ CASES = {
         ["route_m", "flight_s", "crazyswarm2", "px4", "mcap"],
     ),
     "bench_rollout": (
-        ["bench_rollout.py", "--quick", "--batch", "8"],
+        ["bench_rollout.py", "--quick", "--batch", "8", "--large", "16", "--sizes", "5"],
         ["jax_fwd_s", "jax_value_and_grad_s", "numpy_vs_jax_max_position_gap_m", "vmap_fwd_s"],
     ),
     "bench_maps": (["bench_maps.py", "--points", "5000"], ["points", "grid_shape", "build_s", "hard_check_s"]),
