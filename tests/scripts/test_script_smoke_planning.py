@@ -1,5 +1,7 @@
 """The optimizing scripts of scripts/ on their smallest setting (beside test_script_smoke.py, in a
-file of their own so that the two run on both test workers)."""
+file of their own so that the two run on both test workers). Marked slow: each runs a whole
+`solve` (the search's generations and a fresh mission's compilation, 30-60 s), which keeps
+`.ci/run` under its 15 minutes; `python -m pytest -q -m slow` runs them."""
 
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_an_optimizing_script_runs_on_its_smallest_setting(name, tmp_path):
     run_case(CASES, name, tmp_path)
