@@ -10,7 +10,9 @@ Per mission (default problems/paper_sim3d.toml):
   ``plans_per_s`` and ``agent_steps_per_s`` (plans x drones x steps per second);
 * the evaluator's rate on the same plans in the same run: ``evaluate_batch`` on one
   generation's batch of the search's start plans, float32, after a warm-up call:
-  ``evaluator_agent_steps_per_s``, and ``ratio`` = search / evaluator;
+  ``evaluator_agent_steps_per_s``, and ``ratio`` = search / evaluator; and on one plan under as
+  many initial errors (its references built once): ``evaluator_one_plan_agent_steps_per_s`` and
+  ``ratio_vs_one_plan``;
 * ``rhf-opt optimize`` in a fresh process per seed with the compilation cache warm
   (``optimize_warm_s``, the objective per seed and its max/min), and once with an empty cache
   (``optimize_cold_s``; not with ``--quick``), plus the phases of the search's wall time
@@ -30,6 +32,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from rhf_opt import runtime
 
@@ -64,6 +68,12 @@ def rates(mission, generations: int) -> dict:
     t0 = time.perf_counter()
     evaluate_batch(mission, batch, dtype=SCORE_DTYPE)
     evaluator_s = time.perf_counter() - t0
+    # and on one plan under as many initial errors: its references built once for the whole batch
+    errors = np.zeros((len(batch), mission.n, mission.d))
+    evaluate_batch(mission, batch[0], initial_errors=errors, dtype=SCORE_DTYPE)
+    t0 = time.perf_counter()
+    evaluate_batch(mission, batch[0], initial_errors=errors, dtype=SCORE_DTYPE)
+    one_plan_s = time.perf_counter() - t0
     search_rate = log["evaluations"] / search_s * work
     evaluator_rate = len(batch) / evaluator_s * work
     return {
@@ -78,6 +88,8 @@ def rates(mission, generations: int) -> dict:
         "evaluator_s": round(evaluator_s, 4),
         "evaluator_agent_steps_per_s": round(evaluator_rate),
         "ratio": round(search_rate / evaluator_rate, 4),
+        "evaluator_one_plan_agent_steps_per_s": round(len(batch) / one_plan_s * work),
+        "ratio_vs_one_plan": round(search_rate * one_plan_s / (len(batch) * work), 4),
     }
 
 
