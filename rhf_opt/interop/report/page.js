@@ -129,9 +129,10 @@
   }
 
   // 3D: x and y to scale, height stretched to a quarter of the longer side at least (a flat
-  // route stays readable); the legend top left, clear of the mode bar
+  // route stays readable), the legend top left inside the scene, clear of the mode bar; 2D: the
+  // legend beside the plot, off the paths
   function plotLayout(panel) {
-    const legend = { itemsizing: "constant", font: { size: 10 }, x: 0, y: 1, bgcolor: "rgba(255,255,255,0.7)" };
+    const legend = { itemsizing: "constant", font: { size: 10 } };
     if (panel.d === 3) {
       const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
       for (const frame of panel.positions) {
@@ -140,7 +141,8 @@
         }
       }
       const span = [0, 1, 2].map((a) => Math.max(hi[a] - lo[a], 1e-6)), m = Math.max(...span);
-      return { height: 560, margin: { l: 0, r: 0, t: 0, b: 0 }, legend: legend, uirevision: "keep",
+      return { height: 560, margin: { l: 0, r: 0, t: 0, b: 0 }, uirevision: "keep",
+        legend: Object.assign({ x: 0, y: 1, bgcolor: "rgba(255,255,255,0.7)" }, legend),
         scene: { aspectmode: "manual", aspectratio: { x: span[0] / m, y: span[1] / m, z: Math.max(span[2] / m, 0.25) },
                  camera: { eye: { x: 0.35, y: -1.35, z: 0.95 } },
                  xaxis: { title: { text: "x (m)" } }, yaxis: { title: { text: "y (m)" } },
