@@ -17,6 +17,7 @@ from ._context import RunContext
 from ._fit import fit_continuous
 from ._options import Options
 from ._problem import AL_CONSTRAINTS, FitProblem, fit_problem, hard_score, measures, scored_terms
+from ._result import Result, check_result, evaluate
 from ._schedules import (
     blend_fits,
     collapse,
@@ -27,7 +28,7 @@ from ._schedules import (
     turn_waypoints,
 )
 from ._search import Found, hard_violation, population_search, rank_keys
-from ._solve import METHODS, Result, check_result, evaluate, optimize, solve
+from ._solve import METHODS, optimize, solve
 
 __all__ = [
     "AL_CONSTRAINTS",

@@ -33,7 +33,6 @@ vehicle limits, arrival within the horizon), then an L-BFGS polish; the settings
 from __future__ import annotations
 
 import concurrent.futures
-import dataclasses
 import time
 from typing import Any, NamedTuple
 
@@ -42,71 +41,21 @@ import numpy as np
 from .. import interrupts
 from .._arguments import integer, number
 from ..errors import MissionError
-from ..geometry import Formation, viable_role_permutations
 from ..mission import Mission
 from ..mission._load import as_mission
-from ..plan import Plan, as_arrays, check_plan, with_noop_switches
-from ..plan._check import as_plan
-from ..score import PlanScorer, det_omega_ff
+from ..plan import Plan, as_arrays, with_noop_switches
+from ..score import PlanScorer
 from ..score import metrics as hard_metrics
 from ._beam import beam_search
 from ._context import RunContext
 from ._fit import fit_continuous
 from ._options import Options
-from ._problem import fit_problem, hard_rank, hard_score
+from ._problem import fit_problem, hard_rank
+from ._result import Result, check_result, evaluate, hard_rollout
 from ._schedules import collapse, fixed_plan, heuristic_plan, per_turn, retimed
 from ._search import SCORE_DTYPE, population_search
 
 METHODS = ("fixed", "heuristic", "optimized")
-
-
-@dataclasses.dataclass(frozen=True)
-class Result:
-    """What :func:`optimize` returns. ``history`` has one dict per optimizer iteration;
-    ``interrupted_in`` names the phase a Ctrl-C stopped ("search": the plan is the fixed
-    baseline; "continuous": the best plan so far; "evaluation"), or None. ``feasible`` is
-    ``metrics["feasible"]``: every safety constraint holds with the mission's margin (what
-    fails is in ``metrics["violations"]``)."""
-
-    method: str
-    plan: Plan
-    trajectory: Any
-    metrics: dict
-    history: list
-    interrupted_in: str | None = None
-
-    @property
-    def interrupted(self) -> bool:
-        return self.interrupted_in is not None
-
-    @property
-    def feasible(self) -> bool:
-        return bool(self.metrics["feasible"])
-
-
-def _hard_rollout(mission: Mission, plan: Plan, options: Options) -> tuple[Any, float]:
-    """Trajectory and hard-switch objective of a (validated) plan."""
-    traj, j, _ = hard_score(fit_problem(mission, plan, options), as_arrays(plan))
-    return traj, float(j)
-
-
-def evaluate(mission: Mission, plan: Plan, options: Options | None = None) -> tuple[Any, float, dict]:
-    """Hard-switch rollout, objective and metrics (with the safety check) of a plan."""
-    mission = as_mission(mission)
-    plan = as_plan(plan, mission)
-    traj, j = _hard_rollout(mission, plan, options or Options())
-    return traj, j, hard_metrics(mission, plan, traj, j)
-
-
-def check_result(mission: Mission, plan: Plan) -> None:
-    """Re-check the paper's constraints on a result: det(Omega_FF) > 0 and r in A(r_o)."""
-    check_plan(mission, plan)
-    symmetries = set(viable_role_permutations(mission.nominal))
-    for k, (lead, perm) in enumerate(zip(plan.leaders, plan.perms)):
-        f = Formation.create(mission.nominal, lead.tolist(), perm.tolist())
-        det = det_omega_ff(f)
-        if not det > 0 or tuple(perm.tolist()) not in symmetries:
-            raise MissionError(f"result segment {k}: det(Omega_FF) = {det} or roles {perm.tolist()} violate eq. (8)")
 
 
 def _rank(met: dict) -> tuple[bool, float]:
@@ -139,7 +88,7 @@ def _best_form(mission: Mission, full: Candidate, options: Options) -> Candidate
     # padded after the horizon with switches that never act: the same compiled rollout
     extra = full.plan.n_segments - short.n_segments
     padded = with_noop_switches(short, mission.steps * mission.dt + 1.0 + np.arange(extra), 1.0)
-    traj, j = _hard_rollout(mission, padded, options)
+    traj, j = hard_rollout(mission, padded, options)
     lean = Candidate(short, traj, hard_metrics(mission, short, traj, j))
     return lean if _rank(lean.metrics) <= _rank(full.metrics) else full
 

@@ -1,0 +1,67 @@
+"""What a plan scores: :class:`Result` (what :func:`~rhf_opt.planning.optimize` returns), the
+hard-switch evaluation of a plan, and the re-check of the paper's constraints on a result."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from ..errors import MissionError
+from ..geometry import Formation, viable_role_permutations
+from ..mission import Mission
+from ..mission._load import as_mission
+from ..plan import Plan, as_arrays, check_plan
+from ..plan._check import as_plan
+from ..score import det_omega_ff
+from ..score import metrics as hard_metrics
+from ._options import Options
+from ._problem import fit_problem, hard_score
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    """What :func:`optimize` returns. ``history`` has one dict per optimizer iteration;
+    ``interrupted_in`` names the phase a Ctrl-C stopped ("search": the plan is the fixed
+    baseline; "continuous": the best plan so far; "evaluation"), or None. ``feasible`` is
+    ``metrics["feasible"]``: every safety constraint holds with the mission's margin (what
+    fails is in ``metrics["violations"]``)."""
+
+    method: str
+    plan: Plan
+    trajectory: Any
+    metrics: dict
+    history: list
+    interrupted_in: str | None = None
+
+    @property
+    def interrupted(self) -> bool:
+        return self.interrupted_in is not None
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.metrics["feasible"])
+
+
+def hard_rollout(mission: Mission, plan: Plan, options: Options) -> tuple[Any, float]:
+    """Trajectory and hard-switch objective of a (validated) plan."""
+    traj, j, _ = hard_score(fit_problem(mission, plan, options), as_arrays(plan))
+    return traj, float(j)
+
+
+def evaluate(mission: Mission, plan: Plan, options: Options | None = None) -> tuple[Any, float, dict]:
+    """Hard-switch rollout, objective and metrics (with the safety check) of a plan."""
+    mission = as_mission(mission)
+    plan = as_plan(plan, mission)
+    traj, j = hard_rollout(mission, plan, options or Options())
+    return traj, j, hard_metrics(mission, plan, traj, j)
+
+
+def check_result(mission: Mission, plan: Plan) -> None:
+    """Re-check the paper's constraints on a result: det(Omega_FF) > 0 and r in A(r_o)."""
+    check_plan(mission, plan)
+    symmetries = set(viable_role_permutations(mission.nominal))
+    for k, (lead, perm) in enumerate(zip(plan.leaders, plan.perms)):
+        f = Formation.create(mission.nominal, lead.tolist(), perm.tolist())
+        det = det_omega_ff(f)
+        if not det > 0 or tuple(perm.tolist()) not in symmetries:
+            raise MissionError(f"result segment {k}: det(Omega_FF) = {det} or roles {perm.tolist()} violate eq. (8)")
