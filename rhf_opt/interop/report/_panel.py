@@ -10,7 +10,7 @@ from scipy.spatial import ConvexHull, QhullError
 from ...plan import capped_blends
 from ...score import describe
 from .._plotting import agent_colors
-from ._scene import _round, map_traces, obstacle_traces, route_trace
+from ._scene import map_traces, millimetres, obstacle_traces, route_trace
 
 #: The most drone positions (frames x drones) a page holds for its slider: 5 drones keep every
 #: step of a 78 s mission, 200 drones one step in 3; the page stays a few MB for any swarm.
@@ -115,11 +115,11 @@ def panel_data(label: str, run) -> dict:
     paths = []
     for i in range(n):
         trace = {"type": "scatter3d" if d == 3 else "scatter", "name": f"drone {i}", "mode": "lines",
-                 "x": _round(route[:, i, 0]), "y": _round(route[:, i, 1]),
+                 "x": millimetres(route[:, i, 0]), "y": millimetres(route[:, i, 1]),
                  "line": {"color": colors[i], "width": 3 if d == 3 else 1.5}, "hoverinfo": "name",
                  "legendgroup": "paths", "showlegend": n <= 12}  # fmt: skip
         if d == 3:
-            trace["z"] = _round(route[:, i, 2])
+            trace["z"] = millimetres(route[:, i, 2])
         paths.append(trace)
     switches = np.asarray(plan.switch_times, dtype=float)
     blends = np.asarray(capped_blends(switches, plan.transitions), dtype=float) if len(switches) else np.zeros(0)

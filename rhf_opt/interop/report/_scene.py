@@ -88,7 +88,7 @@ def _mesh_trace(parts, name: str, color: str) -> dict:
         base += len(v)
     v, f = np.concatenate(verts), np.concatenate(faces)
     return {
-        "type": "mesh3d", "name": name, "x": _round(v[:, 0]), "y": _round(v[:, 1]), "z": _round(v[:, 2]),
+        "type": "mesh3d", "name": name, "x": millimetres(v[:, 0]), "y": millimetres(v[:, 1]), "z": millimetres(v[:, 2]),
         "i": f[:, 0].tolist(), "j": f[:, 1].tolist(), "k": f[:, 2].tolist(), "color": color, "opacity": 0.45,
         "flatshading": True, "hoverinfo": "name", "showlegend": True,
     }  # fmt: skip
@@ -99,8 +99,8 @@ def _outline_trace(outlines, name: str, color: str) -> dict:
     xs, ys = [], []
     for o in outlines:
         o = np.concatenate([o, o[:1]])
-        xs += [*_round(o[:, 0]), None]
-        ys += [*_round(o[:, 1]), None]
+        xs += [*millimetres(o[:, 0]), None]
+        ys += [*millimetres(o[:, 1]), None]
     return {
         "type": "scatter", "name": name, "x": xs, "y": ys, "mode": "lines", "fill": "toself",
         "fillcolor": color.replace("rgb", "rgba").replace(")", ",0.45)"), "line": {"color": color, "width": 1},
@@ -119,7 +119,7 @@ def _rectangle(b: np.ndarray) -> np.ndarray:
     return corners @ np.array([[c, s], [-s, c]]) + b[:2]
 
 
-def _round(x) -> list:
+def millimetres(x) -> list:
     """Millimetres: what a page needs, a third of the bytes of full precision."""
     return np.round(np.asarray(x, dtype=float), 3).tolist()
 
@@ -168,11 +168,11 @@ def map_traces(mission) -> list[dict]:
         keep = max(1, int(MAP_POINTS * len(pts) / max(total, 1)))
         if len(pts) > keep:
             pts = pts[np.sort(np.random.default_rng(0).choice(len(pts), keep, replace=False))]
-        trace = {"name": f"{m.name} ({len(m.points)} points)", "x": _round(pts[:, 0]), "y": _round(pts[:, 1]),
+        trace = {"name": f"{m.name} ({len(m.points)} points)", "x": millimetres(pts[:, 0]), "y": millimetres(pts[:, 1]),
                  "mode": "markers", "marker": {"size": 2 if mission.d == 3 else 3, "color": "rgb(90,90,90)",
                                                "opacity": 0.6}, "hoverinfo": "name"}  # fmt: skip
         if mission.d == 3:
-            trace |= {"type": "scatter3d", "z": _round(pts[:, 2])}
+            trace |= {"type": "scatter3d", "z": millimetres(pts[:, 2])}
         else:
             trace["type"] = "scattergl"
         out.append(trace)
@@ -182,10 +182,11 @@ def map_traces(mission) -> list[dict]:
 def route_trace(mission) -> dict:
     """The route: its waypoints joined in order, the waypoints marked."""
     w = np.asarray(mission.waypoints, dtype=float)
-    trace = {"name": "route and waypoints", "x": _round(w[:, 0]), "y": _round(w[:, 1]), "mode": "lines+markers",
+    trace = {"name": "route and waypoints", "x": millimetres(w[:, 0]), "y": millimetres(w[:, 1]),
+             "mode": "lines+markers",
              "line": {"color": "black", "width": 2, "dash": "dot"},
              "marker": {"symbol": "diamond", "size": 6 if mission.d == 3 else 10, "color": "black"},
              "text": [f"waypoint {i}" for i in range(len(w))], "hoverinfo": "text"}  # fmt: skip
     if mission.d == 3:
-        return trace | {"type": "scatter3d", "z": _round(w[:, 2])}
+        return trace | {"type": "scatter3d", "z": millimetres(w[:, 2])}
     return trace | {"type": "scatter"}
