@@ -15,7 +15,7 @@ Rollouts and scores (:mod:`rhf_opt.simulation`, :mod:`rhf_opt.score`)
     rollout, Trajectory, metrics, violations, evaluate_batch
 Planning (:mod:`rhf_opt.planning`)
     optimize, solve, Options, Result
-Flying it (:mod:`rhf_opt.flight`, :mod:`rhf_opt.interop`)
+Flying it (:mod:`rhf_opt.flight`, :mod:`rhf_opt.sweeps`, :mod:`rhf_opt.interop`)
     simulate, montecarlo, sweep, load_sweep, SweepSpec, export_crazyswarm2, export_px4, export_mcap,
     validate
 
@@ -71,7 +71,8 @@ _EXPORTS = {
     "simulation": ("Trajectory", "rollout"),
     "score": ("evaluate_batch", "metrics", "violations"),
     "planning": ("Options", "Result", "optimize", "solve"),
-    "flight": ("SweepSpec", "load_sweep", "montecarlo", "simulate", "sweep"),
+    "flight": ("montecarlo", "simulate"),
+    "sweeps": ("SweepSpec", "load_sweep", "sweep"),
     "interop": ("export_crazyswarm2", "export_mcap", "export_px4", "validate"),
 }
 _HOME = {name: package for package, names in _EXPORTS.items() for name in names}
@@ -95,11 +96,8 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # the names again, for type checkers: `name as name` marks each a re-export
-    from .flight import SweepSpec as SweepSpec
-    from .flight import load_sweep as load_sweep
     from .flight import montecarlo as montecarlo
     from .flight import simulate as simulate
-    from .flight import sweep as sweep
     from .geometry import SHAPES as SHAPES
     from .geometry import Formation as Formation
     from .geometry import affinely_spans as affinely_spans
@@ -139,3 +137,6 @@ if TYPE_CHECKING:  # the names again, for type checkers: `name as name` marks ea
     from .score import violations as violations
     from .simulation import Trajectory as Trajectory
     from .simulation import rollout as rollout
+    from .sweeps import SweepSpec as SweepSpec
+    from .sweeps import load_sweep as load_sweep
+    from .sweeps import sweep as sweep

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MissionError, UnsafeExport
-from ..flight import load_sweep, summary_table, sweep
 from ..interop import (
     ANIMATION,
     FIGURES,
@@ -24,6 +23,7 @@ from ..interop import (
 )
 from ..interop.report import report
 from ..score import describe
+from ..sweeps import load_sweep, summary_table, sweep
 from ._planning import interrupted_exit
 
 

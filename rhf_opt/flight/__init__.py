@@ -1,6 +1,5 @@
 """Flying a plan: the closed loop with MPC or PD tracking, failures and the survivors'
-reorganization, Monte Carlo of failure scenarios, and sweeps of missions x controllers x
-failures on a process pool or a Dask cluster.
+reorganization, and Monte Carlo of failure scenarios.
 """
 
 from ._closed_loop import DIVERGENCE_M, FALLBACK, FINAL_M, follower_references, observe_gust, simulate
@@ -29,9 +28,6 @@ from ._montecarlo import (
     summarize,
     wilson_interval,
 )
-from ._sweep import sweep
-from ._sweep_report import ROW_COLUMNS, summary_table
-from ._sweep_spec import SweepSpec, load_sweep, sweep_from_dict
 from .control import CONTROLLERS, Controller, make_controller
 
 __all__ = [
@@ -42,19 +38,16 @@ __all__ = [
     "FINAL_M",
     "N_CANDIDATES",
     "RESPONSES",
-    "ROW_COLUMNS",
     "SCENARIO_KINDS",
     "Controller",
     "TIMING_ITERATIONS",
     "Scenario",
-    "SweepSpec",
     "best_survivor_set",
     "default_plan",
     "detection_time",
     "events_for",
     "evaluator",
     "follower_references",
-    "load_sweep",
     "make_controller",
     "montecarlo",
     "observe_gust",
@@ -64,10 +57,7 @@ __all__ = [
     "sample_scenarios",
     "simulate",
     "summarize",
-    "summary_table",
     "survivor_leader_sets",
-    "sweep",
-    "sweep_from_dict",
     "wilson_interval",
     "with_failure",
     "with_noop_switch",

@@ -1,5 +1,5 @@
-"""The package's imports point one way: no cycle among its modules, function-level imports included
-(but the one named in KNOWN)."""
+"""The package's imports point one way: no cycle among its modules, function-level imports and the
+packages' ``__init__`` that an import runs included."""
 
 from __future__ import annotations
 
@@ -41,9 +41,20 @@ def import_graph() -> dict[str, set[str]]:
                     continue
                 for alias in node.names:  # `from . import x` imports a module x when there is one
                     edges.add(f"{target}.{alias.name}" if _exists(f"{target}.{alias.name}") else target)
-        # importing a package runs its parents' __init__ first
-        graph[name] = {e for e in edges if _exists(e) and e != name}
+        graph[name] = {e for t in edges if _exists(t) for e in _runs(name, t) if e != name}
     return graph
+
+
+def _ancestors(name: str) -> list[str]:
+    parts = name.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts))]
+
+
+def _runs(importer: str, target: str) -> set[str]:
+    """What importing ``target`` from ``importer`` runs: the target and the ``__init__`` of each of
+    its packages that is not already being imported (an ancestor of the importer is: Python
+    imports a module's packages before the module)."""
+    return {target} | (set(_ancestors(target)) - set(_ancestors(importer)) - {importer})
 
 
 def cycles(graph: dict[str, set[str]]) -> list[set[str]]:
@@ -81,17 +92,17 @@ def cycles(graph: dict[str, set[str]]) -> list[set[str]]:
     return out
 
 
-#: The one cycle left: the sweep's worker tasks live outside rhf_opt.flight so that a fresh worker
-#: process configures JAX (rhf_opt.runtime) before flight's eager JAX import; moving them in needs
-#: a lazy flight package first.
-KNOWN = {"rhf_opt.flight", "rhf_opt.flight._sweep", "rhf_opt._sweep_worker"}
-
-
 def test_the_finder_finds_cycles():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [{"a", "b", "c"}]
     assert cycles({"a": {"b"}, "b": set()}) == []
 
 
-def test_no_import_cycle_in_the_package_but_the_sweep_workers():
-    found = cycles(import_graph())
-    assert all(c <= KNOWN for c in found), [sorted(c) for c in found if not c <= KNOWN]
+def test_importing_a_module_runs_its_packages_it_is_not_inside():
+    assert _runs("rhf_opt.a._x", "rhf_opt.b._y") == {"rhf_opt.b._y", "rhf_opt.b"}
+    assert _runs("rhf_opt.a._x", "rhf_opt.a._z") == {"rhf_opt.a._z"}
+
+
+def test_no_import_cycle_in_the_package():
+    graph = import_graph()
+    assert {"rhf_opt._sweep_worker", "rhf_opt.interop"} <= graph["rhf_opt.sweeps._sweep"]
+    assert cycles(graph) == []

@@ -8,8 +8,8 @@ import io
 
 import numpy as np
 
+from ..flight._montecarlo import wilson_interval
 from ..interop import atomic_write_text, write_json
-from ._montecarlo import wilson_interval
 
 ROW_COLUMNS = [
     "mission",

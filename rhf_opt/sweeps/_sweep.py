@@ -29,8 +29,8 @@ from .. import _sweep_worker, interrupts
 from .._arguments import integer
 from ..errors import MissionError
 from ..interop import Output, read_metrics, read_plan, write_json
-from ._sweep_report import report
-from ._sweep_spec import PLAN_METHODS, SweepSpec, load_sweep, sweep_from_dict
+from ._report import report
+from ._spec import PLAN_METHODS, SweepSpec, load_sweep, sweep_from_dict
 
 OUTPUTS = ("sweep.json", "runs.csv", "sweep.md", "sweep.png", "spec.json")
 

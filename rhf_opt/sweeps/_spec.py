@@ -10,9 +10,9 @@ import tomllib
 from pathlib import Path
 
 from ..errors import MissionError
+from ..flight._montecarlo import BACKENDS, SCENARIO_KINDS
 from ..mission import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND, TableReader, load_mission
 from ..planning import METHODS as PLAN_METHODS
-from ._montecarlo import BACKENDS, SCENARIO_KINDS
 
 MAX_SEEDS = 1_000_000
 

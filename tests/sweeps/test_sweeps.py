@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from rhf_opt.errors import MissionError
-from rhf_opt.flight import load_sweep, montecarlo, sweep
+from rhf_opt.flight import montecarlo
+from rhf_opt.sweeps import load_sweep, sweep
 
 MISSION = """
 name = "sweep_small"
