@@ -36,7 +36,7 @@ def setup() -> None:
 @functools.lru_cache(maxsize=16)
 def cached_mission(path: str):
     """The mission of a file, loaded once per process."""
-    from .mission import load_mission
+    from .mission._load import load_mission
 
     return load_mission(path)
 
@@ -44,7 +44,8 @@ def cached_mission(path: str):
 def plan_task(path: str, method: str, iterations: int, seed: int) -> dict:
     """Plan one mission; returns ``plan.json``'s content."""
     setup()
-    from .planning import Options, optimize
+    from .planning._options import Options
+    from .planning._solve import optimize
 
     mission = cached_mission(path)
     res = optimize(mission, method, seed=seed, options=Options(iterations=iterations))
@@ -54,8 +55,8 @@ def plan_task(path: str, method: str, iterations: int, seed: int) -> dict:
 def chunk_task(path: str, plan: dict, controller: str, kind: str, start: int, stop: int, spec: dict) -> list[dict]:
     """Fly scenarios ``start:stop`` of one cell; one row per scenario."""
     setup()
-    from .flight import run_scenarios, sample_scenarios
-    from .plan import Plan
+    from .flight._montecarlo import run_scenarios, sample_scenarios
+    from .plan._plan import Plan
 
     mission = cached_mission(path)
     p = Plan.from_dict(plan, mission.transition)

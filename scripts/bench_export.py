@@ -25,7 +25,8 @@ runtime.configure()
 
 from rhf_opt.interop import write_run
 from rhf_opt.interop.export import export_crazyswarm2, export_mcap, export_px4
-from rhf_opt.mission import cruise_durations, load_mission, to_toml
+from rhf_opt.mission import load_mission, to_toml
+from rhf_opt.mission._mission import cruise_durations
 from rhf_opt.plan import initial_plan
 from rhf_opt.score import metrics
 from rhf_opt.simulation import rollout

@@ -33,7 +33,8 @@ runtime.configure()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rhf_opt.mission import mission_from_dict, scan_points, to_toml, write_cloud  # noqa: E402
+from rhf_opt.mission import mission_from_dict, to_toml
+from rhf_opt.mission._scan import scan_points, write_cloud
 from rhf_opt.plan import initial_plan  # noqa: E402
 from rhf_opt.planning import evaluate  # noqa: E402
 from rhf_opt.score import PlanScorer, violations  # noqa: E402

@@ -69,8 +69,10 @@ from rhf_opt import Formation, best_leader_set, viable_role_permutations
 from rhf_opt.errors import MissionError
 from rhf_opt.mission import config, mission_from_dict, scene
 from rhf_opt.plan import as_arrays, check_plan, initial_plan, references
-from rhf_opt.score import batch_scores, context, objective_terms, total
+from rhf_opt.score import context
 from rhf_opt.score import objective as weighted_terms
+from rhf_opt.score._batch import batch_scores
+from rhf_opt.score._objective import objective_terms, total
 from rhf_opt.simulation import dynamics, run_rollout
 
 

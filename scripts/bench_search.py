@@ -40,8 +40,11 @@ from rhf_opt import runtime
 runtime.configure()
 
 from rhf_opt.mission import load_mission  # noqa: E402
-from rhf_opt.planning import Options, beam_search, fixed_plan, per_turn, population_search  # noqa: E402
-from rhf_opt.planning._schedules import retimed  # noqa: E402
+from rhf_opt.planning import Options, beam_search, fixed_plan, population_search
+from rhf_opt.planning._schedules import (
+    per_turn,
+    retimed,  # noqa: E402
+)
 from rhf_opt.planning._search import SCORE_DTYPE  # noqa: E402
 from rhf_opt.score import PlanScorer, evaluate_batch  # noqa: E402
 

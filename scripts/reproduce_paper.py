@@ -22,11 +22,13 @@ import numpy as np
 
 from rhf_opt import Formation
 from rhf_opt.flight import montecarlo
-from rhf_opt.interop import clean_metrics, prepare_output, write_json, write_run
+from rhf_opt.interop import write_run
+from rhf_opt.interop._output import prepare_output, write_json
+from rhf_opt.interop._run_folder import clean_metrics
 from rhf_opt.mission import load_mission
 from rhf_opt.plan import initial_plan
 from rhf_opt.planning import METHODS, evaluate, fixed_plan, optimize
-from rhf_opt.score import compare_table
+from rhf_opt.score._report import compare_table
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = {

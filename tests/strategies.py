@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import assume
 from hypothesis import strategies as st
 
-from rhf_opt.geometry import affine_rank
+from rhf_opt.geometry._affine import affine_rank
 
 
 @st.composite

@@ -9,21 +9,18 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MissionError, UnsafeExport
-from ..interop import (
-    ANIMATION,
-    FIGURES,
-    Output,
-    animate_run,
-    export_crazyswarm2,
-    export_mcap,
-    export_px4,
-    plot_run,
-    read_run,
-    validate,
-)
-from ..interop.report import report
-from ..score import describe
-from ..sweeps import load_sweep, summary_table, sweep
+from ..interop._crazyflow import validate
+from ..interop._output import Output
+from ..interop._plotting import animate_run, plot_run
+from ..interop._run_folder import ANIMATION, FIGURES, read_run
+from ..interop.export._crazyswarm2 import export_crazyswarm2
+from ..interop.export._mcap import export_mcap
+from ..interop.export._px4 import export_px4
+from ..interop.report._page import report
+from ..score._safety import describe
+from ..sweeps._report import summary_table
+from ..sweeps._spec import load_sweep
+from ..sweeps._sweep import sweep
 from ._planning import interrupted_exit
 
 

@@ -7,12 +7,15 @@ import argparse
 import numpy as np
 
 from .. import __version__
-from ..flight import CONTROLLERS
-from ..geometry import SHAPES
-from ..interop import DRONES, SIMULATORS
-from ..interop.export import FORMATS, PIECES_MAX, YAW_MODES
-from ..mission import FAILURE_KINDS
-from ..planning import METHODS, Options
+from ..flight.control._make import CONTROLLERS
+from ..geometry._shapes import SHAPES
+from ..interop._crazyflow import DRONES, SIMULATORS
+from ..interop.export import FORMATS
+from ..interop.export._crazyswarm2 import PIECES_MAX
+from ..interop.export._preflight import YAW_MODES
+from ..mission._mission import FAILURE_KINDS
+from ..planning._options import Options
+from ..planning._solve import METHODS
 from . import _folders, _planning
 
 

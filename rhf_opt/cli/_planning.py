@@ -13,29 +13,33 @@ import numpy as np
 
 from .. import __version__, interrupts
 from ..errors import MissionError
-from ..flight import RESPONSES, default_plan, montecarlo, simulate
-from ..geometry import SHAPES, named_shape, viable_leader_sets, viable_role_permutations
-from ..interop import (
+from ..flight._closed_loop import simulate
+from ..flight._montecarlo import RESPONSES, default_plan, montecarlo
+from ..geometry._shapes import SHAPES, named_shape
+from ..geometry._topology import viable_leader_sets, viable_role_permutations
+from ..interop._output import Output, atomic_write_text, write_json
+from ..interop._plotting import plot_run, recovery_histogram
+from ..interop._run_folder import (
     ANIMATION,
     FIGURES,
     RUN_FILES,
-    Output,
     RunFolder,
-    atomic_write_text,
     changed_inputs,
     clean_metrics,
     map_files,
-    plot_run,
     read_plan,
     read_trajectories,
-    recovery_histogram,
-    write_json,
     write_run,
 )
-from ..interop.report import REPORT, write_report
-from ..mission import Disturbance, crossing_legs, load_mission, scan_points, write_cloud
-from ..planning import METHODS, Options, evaluate, optimize, solve
-from ..score import compare_table, report_violations
+from ..interop.report._page import REPORT, write_report
+from ..mission._disturbance import Disturbance
+from ..mission._load import load_mission
+from ..mission._route_checks import crossing_legs
+from ..mission._scan import scan_points, write_cloud
+from ..planning._options import Options
+from ..planning._result import evaluate
+from ..planning._solve import METHODS, optimize, solve
+from ..score._report import compare_table, report_violations
 
 
 def cmd_info(args) -> int:

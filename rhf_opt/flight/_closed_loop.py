@@ -21,16 +21,19 @@ import numpy as np
 
 from .. import interrupts
 from .._arguments import choice, integer
-from ..mission import Disturbance, Mission, initial_offsets
-from ..mission import gusts as ou_gusts
+from ..mission._disturbance import Disturbance, initial_offsets
+from ..mission._disturbance import gusts as ou_gusts
 from ..mission._load import as_mission
-from ..plan import Plan, plan_references, segment_formations
-from ..plan._check import as_plan
-from ..score import distance
-from ..score import metrics as hard_metrics
-from ..simulation import Trajectory, dynamics
+from ..mission._mission import Mission
+from ..plan._check import as_plan, segment_formations
+from ..plan._plan import Plan
+from ..plan._references import plan_references
+from ..score._measures import distance
+from ..score._metrics import metrics as hard_metrics
+from ..simulation import dynamics
+from ..simulation._trajectory import Trajectory
 from ._failures import best_survivor_set, with_failure
-from .control import CONTROLLERS, make_controller
+from .control._make import CONTROLLERS, make_controller
 
 #: Where a controller that has lost its plan hands over: RTI -> converged solve -> OSQP -> PD.
 FALLBACK = {"casadi_rti": "casadi", "casadi": "osqp", "osqp": "pd", "pd": None}

@@ -25,11 +25,14 @@ import numpy as np
 
 from .._persistent_jit import persistent_jit
 from ..errors import FormationError
-from ..geometry import affine_rank, front_leader_sets
-from ..mission import Failure, Mission
-from ..plan import Plan, as_arrays, segment_at, with_noop_switches
-from ..score import context, near_waypoints, objective, pair_distances, pairs, streamed_sums, terms_from_sums
-from ..simulation import Events
+from ..geometry._affine import affine_rank
+from ..geometry._topology import front_leader_sets
+from ..mission._mission import Failure, Mission
+from ..plan._plan import Plan, as_arrays, segment_at, with_noop_switches
+from ..score._context import context
+from ..score._measures import near_waypoints, pair_distances, pairs
+from ..score._objective import objective, streamed_sums, terms_from_sums
+from ..simulation._loop import Events
 
 
 def detection_time(mission: Mission, failure: Failure) -> float:

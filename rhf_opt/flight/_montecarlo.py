@@ -26,12 +26,15 @@ import numpy as np
 from .. import interrupts
 from .._arguments import choice, integer
 from ..errors import FormationError, MissionError
-from ..geometry import Formation
-from ..mission import FAILURE_KINDS, Disturbance, Failure, Mission, gusts, initial_offsets
+from ..geometry._formation import Formation
+from ..mission._disturbance import Disturbance, gusts, initial_offsets
 from ..mission._load import as_mission
-from ..plan import Plan, planned_start, segment_at
+from ..mission._mission import FAILURE_KINDS, Failure, Mission
 from ..plan._check import as_plan
-from ..planning import Options, optimize
+from ..plan._plan import Plan, segment_at
+from ..plan._references import planned_start
+from ..planning._options import Options
+from ..planning._solve import optimize
 from ._closed_loop import fly
 from ._failures import (
     best_survivor_set,
@@ -42,7 +45,7 @@ from ._failures import (
     with_failure,
     with_noop_switch,
 )
-from .control import CONTROLLERS
+from .control._make import CONTROLLERS
 
 #: What a scenario injects: nothing, or one failure of a kind.
 SCENARIO_KINDS = ("none", *FAILURE_KINDS)

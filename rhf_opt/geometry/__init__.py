@@ -4,54 +4,38 @@ Pure NumPy (the barycentric weights also trace under JAX); knows nothing of miss
 rollouts.
 """
 
-from ._affine import (
-    MAX_FOLLOWER_GAIN,
-    SPAN_RTOL,
-    affine_rank,
-    affinely_spans,
-    fit_affine,
-    heading_aligned,
-    in_affine_image,
-    rotation,
-)
-from ._formation import Formation
-from ._linalg import least_squares, spd_solve
-from ._shapes import SHAPES, named_shape, regular_polygon
-from ._stress import barycentric_weights, follower_map, stability_margin, stress_matrix
-from ._topology import (
-    SYMMETRY_RTOL,
-    best_leader_set,
-    front_leader_sets,
-    greedy_leaders,
-    power_centric_edges,
-    reexpress,
-    viable_leader_sets,
-    viable_role_permutations,
-)
+from ._affine import affinely_spans as affinely_spans
+from ._affine import fit_affine as fit_affine
+from ._affine import heading_aligned as heading_aligned
+from ._affine import in_affine_image as in_affine_image
+from ._formation import Formation as Formation
+from ._shapes import SHAPES as SHAPES
+from ._shapes import named_shape as named_shape
+from ._shapes import regular_polygon as regular_polygon
+from ._stress import barycentric_weights as barycentric_weights
+from ._stress import follower_map as follower_map
+from ._stress import stability_margin as stability_margin
+from ._stress import stress_matrix as stress_matrix
+from ._topology import best_leader_set as best_leader_set
+from ._topology import power_centric_edges as power_centric_edges
+from ._topology import reexpress as reexpress
+from ._topology import viable_leader_sets as viable_leader_sets
+from ._topology import viable_role_permutations as viable_role_permutations
 
 __all__ = [
-    "MAX_FOLLOWER_GAIN",
-    "SHAPES",
-    "SPAN_RTOL",
-    "SYMMETRY_RTOL",
     "Formation",
-    "affine_rank",
+    "SHAPES",
     "affinely_spans",
     "barycentric_weights",
     "best_leader_set",
     "fit_affine",
     "follower_map",
-    "front_leader_sets",
-    "greedy_leaders",
     "heading_aligned",
     "in_affine_image",
-    "least_squares",
     "named_shape",
     "power_centric_edges",
     "reexpress",
     "regular_polygon",
-    "rotation",
-    "spd_solve",
     "stability_margin",
     "stress_matrix",
     "viable_leader_sets",

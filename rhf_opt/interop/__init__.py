@@ -1,65 +1,40 @@
 """What leaves the house: run folders (plan.json, metrics.json, trajectories.csv), exports for
 flight stacks, validation in an independent simulator (crazyflow), figures."""
 
-from ._crazyflow import DRONES, SIMULATORS, SimulatorError, validate
-from ._output import LOCK_NAME, Output, atomic_write_bytes, atomic_write_text, check_output, prepare_output, write_json
-from ._plotting import agent_colors, animate_run, figure, plot_run, recovery_histogram, save_figure
-from ._run_folder import (
-    ANIMATION,
-    CSV_COLUMNS,
-    FIGURES,
-    RUN_FILES,
-    RunFolder,
-    changed_inputs,
-    clean_metrics,
-    flight_samples,
-    input_digests,
-    map_files,
-    read_metrics,
-    read_plan,
-    read_run,
-    read_trajectories,
-    write_run,
-    write_trajectories,
-)
-from .export import ExportError, export_crazyswarm2, export_mcap, export_px4
+from ._crazyflow import DRONES as DRONES
+from ._crazyflow import SIMULATORS as SIMULATORS
+from ._crazyflow import SimulatorError as SimulatorError
+from ._crazyflow import validate as validate
+from ._plotting import animate_run as animate_run
+from ._plotting import plot_run as plot_run
+from ._run_folder import FIGURES as FIGURES
+from ._run_folder import RunFolder as RunFolder
+from ._run_folder import read_metrics as read_metrics
+from ._run_folder import read_plan as read_plan
+from ._run_folder import read_run as read_run
+from ._run_folder import read_trajectories as read_trajectories
+from ._run_folder import write_run as write_run
+from .export import ExportError as ExportError
+from .export import export_crazyswarm2 as export_crazyswarm2
+from .export import export_mcap as export_mcap
+from .export import export_px4 as export_px4
 
 __all__ = [
-    "ANIMATION",
-    "CSV_COLUMNS",
-    "FIGURES",
-    "LOCK_NAME",
-    "Output",
-    "RunFolder",
-    "atomic_write_bytes",
-    "read_metrics",
     "DRONES",
-    "RUN_FILES",
-    "map_files",
-    "SIMULATORS",
     "ExportError",
+    "FIGURES",
+    "RunFolder",
+    "SIMULATORS",
     "SimulatorError",
-    "agent_colors",
     "animate_run",
-    "figure",
-    "atomic_write_text",
-    "check_output",
-    "changed_inputs",
-    "clean_metrics",
-    "input_digests",
     "export_crazyswarm2",
     "export_mcap",
     "export_px4",
-    "flight_samples",
     "plot_run",
-    "prepare_output",
+    "read_metrics",
     "read_plan",
     "read_run",
     "read_trajectories",
-    "recovery_histogram",
-    "save_figure",
     "validate",
-    "write_json",
     "write_run",
-    "write_trajectories",
 ]

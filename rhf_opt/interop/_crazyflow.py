@@ -27,8 +27,9 @@ import numpy as np
 from .. import interrupts
 from .._arguments import integer
 from ..errors import MissionError, SimulatorError
-from ..mission import exact_distances, gusts, initial_offsets
-from ..score import distance, pair_distances
+from ..mission._clearance import exact_distances
+from ..mission._disturbance import gusts, initial_offsets
+from ..score._measures import distance, pair_distances
 from ._output import Output, atomic_write_text, write_json
 from ._run_folder import flight_samples, read_run
 

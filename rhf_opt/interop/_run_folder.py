@@ -18,8 +18,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import MissionError
-from ..mission import load_mission
-from ..plan import Plan, check_plan
+from ..mission._load import load_mission
+from ..plan._check import check_plan
+from ..plan._plan import Plan
 from ._output import atomic_write_bytes, atomic_write_text, write_json
 
 CSV_COLUMNS = ["t", "agent", "role", "slot", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]

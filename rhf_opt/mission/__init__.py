@@ -5,37 +5,27 @@ Every key of a mission file is listed in docs/missions.md; every error names the
 and the value.
 """
 
-from ._clearance import exact_distances
-from ._disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND, Disturbance, gusts, initial_offsets
-from ._environment import Environment, obstacle_distances, random_forest, signed_distance
-from ._load import load_mission, mission_from_dict
-from ._map import ObstacleMap
-from ._mission import (
-    FAILURE_KINDS,
-    MAX_COORDINATE,
-    Failure,
-    Gains,
-    Keyframe,
-    Mission,
-    Vehicle,
-    cruise_durations,
-)
-from ._random import random_mission, to_toml
-from ._route_checks import crossing_legs
-from ._scan import scan_points, write_cloud
-from ._scene import AgentParams, Config, Scene, config, scene
-from ._schema import DEFAULT_WEIGHTS
-from ._shape_checks import blend_issue, keyframe_issue
-from ._tables import TableReader
+from ._disturbance import Disturbance as Disturbance
+from ._disturbance import gusts as gusts
+from ._environment import Environment as Environment
+from ._environment import random_forest as random_forest
+from ._environment import signed_distance as signed_distance
+from ._load import load_mission as load_mission
+from ._load import mission_from_dict as mission_from_dict
+from ._map import ObstacleMap as ObstacleMap
+from ._mission import Failure as Failure
+from ._mission import Gains as Gains
+from ._mission import Keyframe as Keyframe
+from ._mission import Mission as Mission
+from ._mission import Vehicle as Vehicle
+from ._random import random_mission as random_mission
+from ._random import to_toml as to_toml
+from ._scene import Config as Config
+from ._scene import Scene as Scene
+from ._scene import config as config
+from ._scene import scene as scene
 
 __all__ = [
-    "DEFAULT_WEIGHTS",
-    "FAILURE_KINDS",
-    "MAX_COORDINATE",
-    "MAX_INITIAL_ERROR",
-    "MAX_NOISE",
-    "MAX_WIND",
-    "AgentParams",
     "Config",
     "Disturbance",
     "Environment",
@@ -45,24 +35,14 @@ __all__ = [
     "Mission",
     "ObstacleMap",
     "Scene",
-    "TableReader",
-    "blend_issue",
     "Vehicle",
     "config",
-    "cruise_durations",
-    "crossing_legs",
     "gusts",
-    "exact_distances",
-    "initial_offsets",
-    "keyframe_issue",
     "load_mission",
     "mission_from_dict",
-    "obstacle_distances",
     "random_forest",
     "random_mission",
-    "scan_points",
     "scene",
     "signed_distance",
     "to_toml",
-    "write_cloud",
 ]

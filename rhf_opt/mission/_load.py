@@ -14,7 +14,8 @@ import numpy as np
 from scipy.spatial.distance import pdist
 
 from ..errors import FormationError, MissionError
-from ..geometry import affine_rank, named_shape, rotation
+from ..geometry._affine import affine_rank, rotation
+from ..geometry._shapes import named_shape
 from ._environment import obstacle_distances
 from ._mission import (
     FAILURE_KINDS,

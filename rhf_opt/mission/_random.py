@@ -16,7 +16,7 @@ import numpy as np
 
 from .._arguments import integer
 from ..errors import MissionError
-from ..geometry import SHAPES, named_shape
+from ..geometry._shapes import SHAPES, named_shape
 from ._mission import cruise_durations
 
 #: Named shapes by dimension.

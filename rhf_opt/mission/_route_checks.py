@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from ..geometry import fit_affine, viable_role_permutations
+from ..geometry._affine import fit_affine
+from ..geometry._topology import viable_role_permutations
 from ._tables import TableReader
 
 

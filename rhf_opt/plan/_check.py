@@ -7,8 +7,11 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..errors import MissionError
-from ..geometry import Formation, fit_affine, viable_role_permutations
-from ..mission import Mission, blend_issue, keyframe_issue
+from ..geometry._affine import fit_affine
+from ..geometry._formation import Formation
+from ..geometry._topology import viable_role_permutations
+from ..mission._mission import Mission
+from ..mission._shape_checks import blend_issue, keyframe_issue
 from ._plan import Plan, as_numpy
 
 

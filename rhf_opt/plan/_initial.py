@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import greedy_leaders
-from ..mission import Mission, cruise_durations
+from ..geometry._topology import greedy_leaders
 from ..mission._load import as_mission
+from ..mission._mission import Mission, cruise_durations
 from ._plan import Plan, capped_blends
 
 

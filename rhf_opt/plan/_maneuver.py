@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..geometry import least_squares
+from ..geometry._linalg import least_squares
 
 #: Metres before and after an interior waypoint where the route leaves its straight legs.
 ROUTE_CORNER = 2.0

@@ -17,8 +17,9 @@ import numpy as np
 
 from .._persistent_jit import persistent_jit
 from .._xla import computed_once
-from ..geometry import barycentric_weights
-from ..mission import Config, Mission, Scene, config, scene
+from ..geometry._stress import barycentric_weights
+from ..mission._mission import Mission
+from ..mission._scene import Config, Scene, config, scene
 from . import _maneuver as maneuver
 from ._check import check_plan
 from ._plan import Plan, as_arrays, segment_at

@@ -12,50 +12,30 @@ feasible one by the hard-switch objective, never worse than either baseline. Eve
 a field of :class:`Options`.
 """
 
-from ._beam import beam_search
-from ._context import RunContext
-from ._fit import fit_continuous
-from ._options import Options
-from ._problem import AL_CONSTRAINTS, FitProblem, fit_problem, hard_score, measures, scored_terms
-from ._result import Result, check_result, evaluate
-from ._schedules import (
-    blend_fits,
-    collapse,
-    fixed_plan,
-    heuristic_plan,
-    per_turn,
-    turn_switch_times,
-    turn_waypoints,
-)
-from ._search import Found, hard_violation, population_search, rank_keys
-from ._solve import METHODS, optimize, solve
+from ._beam import beam_search as beam_search
+from ._context import RunContext as RunContext
+from ._fit import fit_continuous as fit_continuous
+from ._options import Options as Options
+from ._result import Result as Result
+from ._result import evaluate as evaluate
+from ._schedules import fixed_plan as fixed_plan
+from ._schedules import heuristic_plan as heuristic_plan
+from ._search import population_search as population_search
+from ._solve import METHODS as METHODS
+from ._solve import optimize as optimize
+from ._solve import solve as solve
 
 __all__ = [
-    "AL_CONSTRAINTS",
     "METHODS",
-    "FitProblem",
-    "Found",
     "Options",
     "Result",
     "RunContext",
     "beam_search",
-    "blend_fits",
-    "check_result",
-    "collapse",
     "evaluate",
     "fit_continuous",
-    "fit_problem",
     "fixed_plan",
-    "hard_score",
-    "hard_violation",
     "heuristic_plan",
-    "measures",
     "optimize",
-    "per_turn",
     "population_search",
-    "rank_keys",
-    "scored_terms",
     "solve",
-    "turn_switch_times",
-    "turn_waypoints",
 ]

@@ -7,10 +7,11 @@ import functools
 
 import numpy as np
 
-from ..geometry import viable_role_permutations
-from ..mission import Mission
-from ..plan import Plan, blend_keeps_shape, check_plan
-from ..score import PlanScorer, stack
+from ..geometry._topology import viable_role_permutations
+from ..mission._mission import Mission
+from ..plan._check import blend_keeps_shape, check_plan
+from ..plan._plan import Plan
+from ..score._batch import PlanScorer, stack
 from ._context import UNBOUNDED, RunContext
 from ._schedules import (
     blend_fits,

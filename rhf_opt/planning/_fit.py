@@ -20,9 +20,9 @@ import scipy.optimize
 from jax.flatten_util import ravel_pytree
 
 from .._persistent_jit import persistent_jit
-from ..mission import Mission
-from ..plan import Plan, as_numpy
-from ..simulation import run_rollout
+from ..mission._mission import Mission
+from ..plan._plan import Plan, as_numpy
+from ..simulation._rollout import run_rollout
 from ._context import UNBOUNDED, RunContext
 from ._options import Options
 from ._problem import FitProblem, fit_problem, hard_rank, trajectory_measures

@@ -12,10 +12,12 @@ import jax
 import jax.numpy as jnp
 
 from .._persistent_jit import persistent_jit
-from ..mission import Mission
-from ..plan import Plan, as_arrays, keyframe_anchors
-from ..score import Context, Objective, context, objective, terms_of
-from ..simulation import run_rollout
+from ..mission._mission import Mission
+from ..plan._initial import keyframe_anchors
+from ..plan._plan import Plan, as_arrays
+from ..score._context import Context, context
+from ..score._objective import Objective, objective, terms_of
+from ..simulation._rollout import run_rollout
 from ._options import Options
 
 #: The safety constraints of the augmented Lagrangian (objective terms; "late" is the arrival

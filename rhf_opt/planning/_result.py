@@ -7,13 +7,14 @@ import dataclasses
 from typing import Any
 
 from ..errors import MissionError
-from ..geometry import Formation, viable_role_permutations
-from ..mission import Mission
+from ..geometry._formation import Formation
+from ..geometry._topology import viable_role_permutations
 from ..mission._load import as_mission
-from ..plan import Plan, as_arrays, check_plan
-from ..plan._check import as_plan
-from ..score import det_omega_ff
-from ..score import metrics as hard_metrics
+from ..mission._mission import Mission
+from ..plan._check import as_plan, check_plan
+from ..plan._plan import Plan, as_arrays
+from ..score._measures import det_omega_ff
+from ..score._metrics import metrics as hard_metrics
 from ._options import Options
 from ._problem import fit_problem, hard_score
 

@@ -8,17 +8,13 @@ import math
 
 import numpy as np
 
-from ..geometry import fit_affine, front_leader_sets, greedy_leaders
-from ..mission import Mission
-from ..plan import (
-    Plan,
-    blend_keeps_shape,
-    capped_blends,
-    initial_plan,
-    plan_references,
-    relabelling,
-    with_noop_switches,
-)
+from ..geometry._affine import fit_affine
+from ..geometry._topology import front_leader_sets, greedy_leaders
+from ..mission._mission import Mission
+from ..plan._check import blend_keeps_shape, relabelling
+from ..plan._initial import initial_plan
+from ..plan._plan import Plan, capped_blends, with_noop_switches
+from ..plan._references import plan_references
 
 
 def turn_waypoints(mission: Mission) -> list[int]:

@@ -27,9 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._persistent_jit import persistent_jit
-from ..mission import Mission
-from ..plan import Plan, as_arrays, as_numpy
-from ..score import LIMIT_TOLERANCE, MARGIN_BUFFER, PlanScorer, stack
+from ..mission._mission import Mission
+from ..plan._plan import Plan, as_arrays, as_numpy
+from ..score._batch import PlanScorer, stack
+from ..score._context import MARGIN_BUFFER
+from ..score._safety import LIMIT_TOLERANCE
 from ._context import UNBOUNDED, RunContext
 from ._options import Options
 from ._problem import FitProblem, fit_problem

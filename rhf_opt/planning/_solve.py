@@ -41,11 +41,11 @@ import numpy as np
 from .. import interrupts
 from .._arguments import integer, number
 from ..errors import MissionError
-from ..mission import Mission
 from ..mission._load import as_mission
-from ..plan import Plan, as_arrays, with_noop_switches
-from ..score import PlanScorer
-from ..score import metrics as hard_metrics
+from ..mission._mission import Mission
+from ..plan._plan import Plan, as_arrays, with_noop_switches
+from ..score._batch import PlanScorer
+from ..score._metrics import metrics as hard_metrics
 from ._beam import beam_search
 from ._context import RunContext
 from ._fit import fit_continuous

@@ -15,7 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..plan import Plan, capped_blends, keyframe_matrices, keyframe_params
+from ..plan._keyframes import keyframe_matrices, keyframe_params
+from ..plan._plan import Plan, capped_blends
 
 #: The shortest leg duration (s) a fit may choose.
 MIN_LEG = 0.05

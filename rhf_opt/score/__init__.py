@@ -4,82 +4,28 @@ decide ``feasible``, the reported metrics, and batched scoring of many plans or 
 sharded call (docs/design.md section 5).
 """
 
-from ._batch import PlanScorer, batch_scores, evaluate_batch, stack
-from ._context import GATE_DEPTH, MARGIN_BUFFER, Context, context, penalty_environment
-from ._measures import (
-    closest_approach,
-    det_omega_ff,
-    distance,
-    leaders_ahead,
-    near_waypoints,
-    pair_distances,
-    pairs,
-    path_lengths,
-    shape_scale,
-    step_lengths,
-    waypoints_reached,
-)
-from ._metrics import metrics
-from ._objective import (
-    Objective,
-    active_terms,
-    objective,
-    objective_terms,
-    sample_inputs,
-    sample_sums,
-    streamed_sums,
-    terms_from_sums,
-    terms_of,
-    total,
-)
-from ._report import compare_table, report_violations
-from ._safety import LIMIT_TOLERANCE, describe, flight_violations, violations
-from ._sharding import BATCH, EVERY, Layout, layout
-from ._terms import SEPARATION_SAMPLES, TERMS, Term
+from ._batch import PlanScorer as PlanScorer
+from ._batch import evaluate_batch as evaluate_batch
+from ._batch import stack as stack
+from ._context import Context as Context
+from ._context import context as context
+from ._metrics import metrics as metrics
+from ._objective import Objective as Objective
+from ._objective import objective as objective
+from ._safety import describe as describe
+from ._safety import violations as violations
+from ._terms import TERMS as TERMS
 
 __all__ = [
-    "BATCH",
-    "EVERY",
-    "GATE_DEPTH",
-    "LIMIT_TOLERANCE",
-    "MARGIN_BUFFER",
-    "SEPARATION_SAMPLES",
-    "TERMS",
     "Context",
-    "Layout",
     "Objective",
     "PlanScorer",
-    "Term",
-    "active_terms",
-    "batch_scores",
-    "compare_table",
+    "TERMS",
     "context",
     "describe",
-    "flight_violations",
-    "det_omega_ff",
-    "distance",
     "evaluate_batch",
-    "layout",
-    "leaders_ahead",
     "metrics",
-    "near_waypoints",
     "objective",
-    "objective_terms",
-    "closest_approach",
-    "pair_distances",
-    "pairs",
-    "path_lengths",
-    "penalty_environment",
-    "report_violations",
-    "sample_inputs",
-    "sample_sums",
-    "shape_scale",
     "stack",
-    "step_lengths",
-    "streamed_sums",
-    "terms_from_sums",
-    "terms_of",
-    "total",
     "violations",
-    "waypoints_reached",
 ]

@@ -13,9 +13,12 @@ import numpy as np
 
 from .._persistent_jit import persistent_jit
 from ..errors import MissionError
-from ..mission import Environment, Mission, signed_distance
+from ..mission._environment import Environment, signed_distance
 from ..mission._load import as_mission
-from ..plan import Plan, check_plan, initial_plan, with_noop_switches
+from ..mission._mission import Mission
+from ..plan._check import check_plan
+from ..plan._initial import initial_plan
+from ..plan._plan import Plan, with_noop_switches
 from ._context import Context, context, penalty_environment
 from ._measures import distance, pair_distances
 from ._objective import Objective, objective, streamed_sums, terms_from_sums

@@ -9,7 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..mission import Config, Mission, Scene, config, scene
+from ..mission._mission import Mission
+from ..mission._scene import Config, Scene, config, scene
 from ._neighbours import separation_pairs
 
 #: The penalties aim this far (m) beyond the vehicle's safety_margin, so that the optimum of the

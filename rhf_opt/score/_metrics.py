@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mission import Mission, exact_distances
-from ..plan import Plan, segment_formations
-from ..simulation import Trajectory
+from ..mission._clearance import exact_distances
+from ..mission._mission import Mission
+from ..plan._check import segment_formations
+from ..plan._plan import Plan
+from ..simulation._trajectory import Trajectory
 from ._measures import closest_approach, det_omega_ff, distance, step_lengths, waypoints_reached
 from ._safety import violations
 

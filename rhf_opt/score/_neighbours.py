@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import fit_affine, viable_role_permutations
-from ..mission import Mission
-from ..plan import blend_keeps_shape, rigid_turn
+from ..geometry._affine import fit_affine
+from ..geometry._topology import viable_role_permutations
+from ..mission._mission import Mission
+from ..plan._check import blend_keeps_shape, rigid_turn
 
 #: Up to this many agents every pair is watched (a few thousand pairs cost little).
 ALL_PAIRS_AGENTS = 60

@@ -15,9 +15,11 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 
-from ..mission import Mission
-from ..plan import References
-from ..simulation import REDUCERS, Sample, Trajectory, batch_references, initial_positions, integrate_streamed
+from ..mission._mission import Mission
+from ..plan._references import References
+from ..simulation._rollout import batch_references, initial_positions
+from ..simulation._streamed import REDUCERS, Sample, integrate_streamed
+from ..simulation._trajectory import Trajectory
 from ._context import Context
 from ._terms import TERMS, arrival_weights, stride
 

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mission import Mission, exact_distances
+from ..mission._clearance import exact_distances
+from ..mission._mission import Mission
 from ._measures import closest_approach, distance, pairs, waypoints_reached
 
 #: Relative tolerance on the speed and acceleration limits (finite differences on the grid).

@@ -44,7 +44,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..mission import DEFAULT_WEIGHTS, signed_distance
+from ..mission._environment import signed_distance
+from ..mission._schema import DEFAULT_WEIGHTS
 from ._measures import distance, leaders_ahead, pair_distances, shape_scale
 
 #: At most this many time samples enter the O(n^2) separation term.

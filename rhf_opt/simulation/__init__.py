@@ -7,28 +7,22 @@ inside the loop, for batches). :func:`rollout` is the validated, compiled entry 
 :func:`run_rollout` and :func:`run_rollout_batch` are the pure functions to trace.
 """
 
-from . import dynamics
-from ._loop import Carry, Events, StepInputs
-from ._rollout import batch_references, initial_positions, rollout, run_rollout, run_rollout_batch, trajectory
-from ._stored import integrate
-from ._streamed import REDUCERS, STREAM_CHUNK, Sample, integrate_streamed
-from ._trajectory import Trajectory
+from . import dynamics as dynamics
+from ._loop import Events as Events
+from ._rollout import rollout as rollout
+from ._rollout import run_rollout as run_rollout
+from ._rollout import run_rollout_batch as run_rollout_batch
+from ._stored import integrate as integrate
+from ._streamed import integrate_streamed as integrate_streamed
+from ._trajectory import Trajectory as Trajectory
 
 __all__ = [
-    "REDUCERS",
-    "STREAM_CHUNK",
-    "Carry",
     "Events",
-    "Sample",
-    "StepInputs",
     "Trajectory",
-    "batch_references",
     "dynamics",
-    "initial_positions",
     "integrate",
     "integrate_streamed",
     "rollout",
     "run_rollout",
     "run_rollout_batch",
-    "trajectory",
 ]

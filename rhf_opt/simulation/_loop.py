@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._xla import computed_once
-from ..mission import AgentParams, Config
-from ..plan import References
+from ..mission._scene import AgentParams, Config
+from ..plan._references import References
 from . import _step, dynamics
 
 

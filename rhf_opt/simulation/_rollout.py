@@ -11,10 +11,12 @@ import numpy as np
 
 from .._persistent_jit import persistent_jit
 from ..errors import MissionError
-from ..mission import Config, Mission, Scene, config, scene
 from ..mission._load import as_mission
-from ..plan import Plan, References, as_arrays, references
+from ..mission._mission import Mission
+from ..mission._scene import Config, Scene, config, scene
 from ..plan._check import as_plan
+from ..plan._plan import Plan, as_arrays
+from ..plan._references import References, references
 from ._loop import Events
 from ._stored import integrate
 from ._trajectory import Trajectory

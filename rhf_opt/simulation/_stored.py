@@ -8,8 +8,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from ..mission import AgentParams, Config
-from ..plan import References
+from ..mission._scene import AgentParams, Config
+from ..plan._references import References
 from ._loop import Events, checkpointed, events_on_the_grid, initial_carry, loop_step, pack_inputs
 
 

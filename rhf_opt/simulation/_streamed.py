@@ -10,8 +10,8 @@ import jax
 import jax.numpy as jnp
 from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
 
-from ..mission import AgentParams, Config
-from ..plan import References
+from ..mission._scene import AgentParams, Config
+from ..plan._references import References
 from ._loop import Carry, Events, checkpointed, events_on_the_grid, initial_carry, loop_step, pack_inputs
 
 

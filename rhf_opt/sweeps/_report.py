@@ -9,7 +9,7 @@ import io
 import numpy as np
 
 from ..flight._montecarlo import wilson_interval
-from ..interop import atomic_write_text, write_json
+from ..interop._output import atomic_write_text, write_json
 
 ROW_COLUMNS = [
     "mission",
@@ -97,7 +97,7 @@ def summary_table(result: dict) -> str:
 
 
 def _figure(path, cells) -> None:
-    from ..interop import figure, save_figure
+    from ..interop._plotting import figure, save_figure
 
     labels = [f"{c['mission']}\n{c['controller']} / {c['failure']}" for c in cells]
     rate = np.array([c["success_rate"] for c in cells])

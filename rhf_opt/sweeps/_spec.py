@@ -11,8 +11,10 @@ from pathlib import Path
 
 from ..errors import MissionError
 from ..flight._montecarlo import BACKENDS, SCENARIO_KINDS
-from ..mission import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND, TableReader, load_mission
-from ..planning import METHODS as PLAN_METHODS
+from ..mission._disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND
+from ..mission._load import load_mission
+from ..mission._tables import TableReader
+from ..planning._solve import METHODS as PLAN_METHODS
 
 MAX_SEEDS = 1_000_000
 

@@ -28,7 +28,8 @@ from pathlib import Path
 from .. import _sweep_worker, interrupts
 from .._arguments import integer
 from ..errors import MissionError
-from ..interop import Output, read_metrics, read_plan, write_json
+from ..interop._output import Output, write_json
+from ..interop._run_folder import read_metrics, read_plan
 from ._report import report
 from ._spec import PLAN_METHODS, SweepSpec, load_sweep, sweep_from_dict
 

@@ -7,9 +7,11 @@ from scipy.spatial.distance import pdist
 
 from rhf_opt import Formation, named_shape
 from rhf_opt.errors import MissionError
-from rhf_opt.flight import follower_references, observe_gust, simulate
+from rhf_opt.flight import simulate
+from rhf_opt.flight._closed_loop import follower_references, observe_gust
 from rhf_opt.flight.control import LinearMPC, OSQPSettings
-from rhf_opt.mission import Disturbance, initial_offsets, mission_from_dict
+from rhf_opt.mission import Disturbance, mission_from_dict
+from rhf_opt.mission._disturbance import initial_offsets
 from rhf_opt.plan import initial_plan, planned_start
 from rhf_opt.simulation import rollout
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from rhf_opt import FormationError
-from rhf_opt.flight import events_for, simulate, survivor_leader_sets, with_failure
+from rhf_opt.flight import simulate
+from rhf_opt.flight._failures import events_for, survivor_leader_sets, with_failure
 from rhf_opt.geometry import viable_leader_sets
 from rhf_opt.mission import Failure, config, mission_from_dict, scene
 from rhf_opt.plan import as_arrays, initial_plan
@@ -92,8 +93,9 @@ def test_follower_in_dropout_dead_reckons_its_leaders():
 def test_streamed_scenario_scores_equal_the_materialized_outcome():
     # the Monte Carlo evaluator accumulates outcome and objective inside the loop; the same
     # scenarios rolled out whole and scored by `outcome` and the objective agree
-    from rhf_opt.flight import detection_time, evaluator, outcome, with_noop_switch
-    from rhf_opt.score import context, objective_terms, total
+    from rhf_opt.flight._failures import detection_time, evaluator, outcome, with_noop_switch
+    from rhf_opt.score import context
+    from rhf_opt.score._objective import objective_terms, total
     from rhf_opt.simulation import run_rollout_batch
 
     m = mission_from_dict(SMALL_3D)
@@ -128,7 +130,7 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
             )
     # a mission that differs only in numbers (radius, threshold, a weight, gains) reuses the compilation
     from rhf_opt.flight import _failures as failures
-    from rhf_opt.mission import DEFAULT_WEIGHTS
+    from rhf_opt.mission._schema import DEFAULT_WEIGHTS
 
     active = next(k for k, v in DEFAULT_WEIGHTS.items() if v > 0)
     other = mission_from_dict(

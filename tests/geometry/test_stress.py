@@ -172,7 +172,7 @@ def test_the_unrolled_spd_solve_and_least_squares_match_lapack(seed, c, extra):
     import jax
     import jax.numpy as jnp
 
-    from rhf_opt.geometry import least_squares, spd_solve
+    from rhf_opt.geometry._linalg import least_squares, spd_solve
 
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(3, c + extra, c))  # a batch of tall, full-column-rank matrices

@@ -17,7 +17,8 @@ from rhf_opt import (
     regular_polygon,
     viable_role_permutations,
 )
-from rhf_opt.geometry import affine_rank, viable_leader_sets
+from rhf_opt.geometry import viable_leader_sets
+from rhf_opt.geometry._affine import affine_rank
 
 
 def test_power_centric_edges():
@@ -132,7 +133,8 @@ def test_symmetries_of_large_formations_are_fast():
 def test_front_leaders_of_a_thin_front_still_localize_the_followers_with_a_bounded_gain():
     # rings of 60 slots, 10 m across, in layers 1 m apart: the four front-most slots that add a
     # new direction span R^3 only barely; the greedy set moves back until the gain is bounded
-    from rhf_opt.geometry import MAX_FOLLOWER_GAIN, Formation
+    from rhf_opt.geometry import Formation
+    from rhf_opt.geometry._affine import MAX_FOLLOWER_GAIN
     from rhf_opt.geometry._topology import greedy_leaders
 
     a = np.linspace(0, 2 * np.pi, 60, endpoint=False)

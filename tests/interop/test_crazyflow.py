@@ -63,7 +63,8 @@ def test_validate_reports_the_flights_clearance_to_a_map_measured_to_its_points(
     from conftest import ROOT
 
     from rhf_opt.interop import write_run
-    from rhf_opt.mission import exact_distances, load_mission
+    from rhf_opt.mission import load_mission
+    from rhf_opt.mission._clearance import exact_distances
     from rhf_opt.plan import initial_plan
     from rhf_opt.planning import evaluate
 

@@ -9,7 +9,8 @@ import pytest
 
 from rhf_opt.errors import MissionError
 from rhf_opt.interop import read_trajectories
-from rhf_opt.interop.export import HEADER, PIECES_MAX, ExportError, export_crazyswarm2, fit_trajectory, heading_yaw
+from rhf_opt.interop.export import ExportError, export_crazyswarm2, fit_trajectory
+from rhf_opt.interop.export._crazyswarm2 import HEADER, PIECES_MAX, heading_yaw
 
 
 def load_like_crazyswarm2(path):

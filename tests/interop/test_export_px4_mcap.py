@@ -10,9 +10,11 @@ import pytest
 
 from rhf_opt.errors import MissionError, UnsafeExport
 from rhf_opt.interop import read_trajectories, write_run
-from rhf_opt.interop.export import PX4_HEADER, enu_to_ned, export_mcap, export_px4
+from rhf_opt.interop.export import export_mcap, export_px4
+from rhf_opt.interop.export._px4 import PX4_HEADER, enu_to_ned
 from rhf_opt.mission import load_mission
-from rhf_opt.plan import initial_plan, segment_formations
+from rhf_opt.plan import initial_plan
+from rhf_opt.plan._check import segment_formations
 from rhf_opt.score import metrics
 from rhf_opt.simulation import rollout
 

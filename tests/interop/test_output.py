@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from rhf_opt.errors import MissionError
-from rhf_opt.interop import LOCK_NAME, Output, atomic_write_text, write_json
+from rhf_opt.interop._output import LOCK_NAME, Output, atomic_write_text, write_json
 
 
 def test_files_get_the_mode_the_umask_gives(tmp_path):

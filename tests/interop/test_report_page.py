@@ -17,8 +17,9 @@ from hypothesis import strategies as st
 
 from rhf_opt.cli import main
 from rhf_opt.geometry import named_shape
-from rhf_opt.interop import write_json
-from rhf_opt.interop.report import REPORT, report, report_html
+from rhf_opt.interop._output import write_json
+from rhf_opt.interop.report import REPORT, report
+from rhf_opt.interop.report._page import report_html
 from rhf_opt.interop.report._panel import MIN_FRAMES, frame_indices, panel_data, shape_edges
 from rhf_opt.mission import signed_distance
 

@@ -87,7 +87,8 @@ def test_a_run_folder_records_the_inputs_as_loaded_not_as_they_are_at_the_end(tm
     import numpy as np
     from conftest import RUN_MISSION_TOML
 
-    from rhf_opt.interop import changed_inputs, write_run
+    from rhf_opt.interop import write_run
+    from rhf_opt.interop._run_folder import changed_inputs
     from rhf_opt.mission import load_mission
     from rhf_opt.plan import initial_plan
     from rhf_opt.score import metrics

@@ -152,7 +152,7 @@ def test_a_sphere_with_a_maps_key_is_refused():
 
 
 def test_a_scan_too_fine_to_hold_is_refused_before_sampling_with_the_spacing_that_fits():
-    from rhf_opt.mission import scan_points
+    from rhf_opt.mission._scan import scan_points
 
     m = mission_from_dict(
         {

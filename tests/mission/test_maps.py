@@ -15,9 +15,11 @@ from hypothesis import strategies as st
 from rhf_opt.errors import MissionError
 from rhf_opt.flight import simulate
 from rhf_opt.interop import read_plan, write_run
-from rhf_opt.mission import exact_distances, load_mission, mission_from_dict, scan_points, signed_distance, write_cloud
+from rhf_opt.mission import load_mission, mission_from_dict, signed_distance
+from rhf_opt.mission._clearance import exact_distances
 from rhf_opt.mission._grid import distance_grid, grid_distance
 from rhf_opt.mission._map import obstacle_map
+from rhf_opt.mission._scan import scan_points, write_cloud
 from rhf_opt.plan import initial_plan
 from rhf_opt.planning import evaluate
 

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from rhf_opt.errors import MissionError
-from rhf_opt.mission import mission_from_dict, obstacle_distances, signed_distance
+from rhf_opt.mission import mission_from_dict, signed_distance
+from rhf_opt.mission._environment import obstacle_distances
 
 GATED = {
     "name": "gated",

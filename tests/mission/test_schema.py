@@ -10,8 +10,8 @@ import pytest
 from conftest import ROOT
 
 from rhf_opt.errors import MissionError
-from rhf_opt.mission import DEFAULT_WEIGHTS, Failure, Gains, Vehicle, mission_from_dict
-from rhf_opt.mission._schema import TABLES, default, docs_table
+from rhf_opt.mission import Failure, Gains, Vehicle, mission_from_dict
+from rhf_opt.mission._schema import DEFAULT_WEIGHTS, TABLES, default, docs_table
 
 MINIMAL = {
     "formation": {"shape": "square"},

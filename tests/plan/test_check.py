@@ -7,7 +7,8 @@ import pytest
 from conftest import SMALL_MISSION
 
 from rhf_opt.errors import MissionError
-from rhf_opt.mission import blend_issue, keyframe_issue, mission_from_dict
+from rhf_opt.mission import mission_from_dict
+from rhf_opt.mission._shape_checks import blend_issue, keyframe_issue
 from rhf_opt.plan import check_plan, initial_plan
 
 I2 = np.eye(2)

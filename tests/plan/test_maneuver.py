@@ -14,7 +14,8 @@ from rhf_opt.errors import MissionError
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.plan import Plan, as_arrays, check_plan, initial_plan
 from rhf_opt.plan import _maneuver as maneuver
-from rhf_opt.score import context, terms_of
+from rhf_opt.score import context
+from rhf_opt.score._objective import terms_of
 from rhf_opt.simulation import rollout, run_rollout
 
 LEFT_TURN = {

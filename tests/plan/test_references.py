@@ -2,7 +2,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from rhf_opt import Formation, viable_role_permutations
-from rhf_opt.plan import initial_plan, role_maps
+from rhf_opt.plan import initial_plan
+from rhf_opt.plan._references import role_maps
 from rhf_opt.simulation import rollout
 
 

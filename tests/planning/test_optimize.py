@@ -10,7 +10,8 @@ from rhf_opt import Formation, in_affine_image
 from rhf_opt.errors import MissionError
 from rhf_opt.interop import read_trajectories
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.planning import METHODS, Options, fixed_plan, heuristic_plan, optimize, solve, turn_waypoints
+from rhf_opt.planning import METHODS, Options, fixed_plan, heuristic_plan, optimize, solve
+from rhf_opt.planning._schedules import turn_waypoints
 
 METRIC_KEYS = {
     "method",

@@ -2,17 +2,11 @@ import numpy as np
 import pytest
 
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.plan import as_arrays, initial_plan, with_noop_switches
-from rhf_opt.planning import (
-    Options,
-    blend_fits,
-    collapse,
-    evaluate,
-    fit_problem,
-    fixed_plan,
-    hard_score,
-    heuristic_plan,
-)
+from rhf_opt.plan import as_arrays, initial_plan
+from rhf_opt.plan._plan import with_noop_switches
+from rhf_opt.planning import Options, evaluate, fixed_plan, heuristic_plan
+from rhf_opt.planning._problem import fit_problem, hard_score
+from rhf_opt.planning._schedules import blend_fits, collapse
 from rhf_opt.score import metrics
 from rhf_opt.simulation import rollout
 

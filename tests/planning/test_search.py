@@ -9,21 +9,10 @@ from conftest import TURNING
 
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.plan import as_arrays
-from rhf_opt.planning import (
-    Options,
-    RunContext,
-    fit_continuous,
-    fit_problem,
-    fixed_plan,
-    hard_violation,
-    heuristic_plan,
-    per_turn,
-    population_search,
-    rank_keys,
-    solve,
-)
-from rhf_opt.planning._problem import hard_rank
-from rhf_opt.planning._search import SCORE_DTYPE, Flat, _flatten
+from rhf_opt.planning import Options, RunContext, fit_continuous, fixed_plan, heuristic_plan, population_search, solve
+from rhf_opt.planning._problem import fit_problem, hard_rank
+from rhf_opt.planning._schedules import per_turn
+from rhf_opt.planning._search import SCORE_DTYPE, Flat, _flatten, hard_violation, rank_keys
 from rhf_opt.planning._variables import initial_variables
 from rhf_opt.score import PlanScorer, stack, violations
 from rhf_opt.simulation import rollout

@@ -12,8 +12,10 @@ from conftest import ROOT
 
 from rhf_opt import viable_role_permutations
 from rhf_opt.errors import MissionError
-from rhf_opt.plan import as_arrays, blend_keeps_shape, initial_plan
-from rhf_opt.score import context, evaluate_batch, objective_terms, stack, total
+from rhf_opt.plan import as_arrays, initial_plan
+from rhf_opt.plan._check import blend_keeps_shape
+from rhf_opt.score import context, evaluate_batch, stack
+from rhf_opt.score._objective import objective_terms, total
 from rhf_opt.simulation import rollout
 
 
@@ -137,7 +139,8 @@ def test_plans_of_different_schedules_batch_together(small_mission):
 def test_missions_that_differ_in_gains_limits_radii_and_weights_share_one_compilation():
     from conftest import SMALL_MISSION
 
-    from rhf_opt.mission import DEFAULT_WEIGHTS, mission_from_dict
+    from rhf_opt.mission import mission_from_dict
+    from rhf_opt.mission._schema import DEFAULT_WEIGHTS
     from rhf_opt.planning import _fit as optimizer
     from rhf_opt.score import _batch as batch
     from rhf_opt.simulation import _rollout as scan

@@ -10,8 +10,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rhf_opt import best_leader_set
-from rhf_opt.geometry import barycentric_weights, front_leader_sets
-from rhf_opt.plan import segment_at
+from rhf_opt.geometry import barycentric_weights
+from rhf_opt.geometry._topology import front_leader_sets
+from rhf_opt.plan._plan import segment_at
 from rhf_opt.score import _measures as measures
 
 seeds = st.integers(0, 2**31 - 1)

@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 from rhf_opt.geometry import viable_role_permutations
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.plan import blend_keeps_shape, initial_plan, plan_references
+from rhf_opt.plan import initial_plan, plan_references
+from rhf_opt.plan._check import blend_keeps_shape
 from rhf_opt.score import context
 from rhf_opt.score._neighbours import ALL_PAIRS_AGENTS, contraction, separation_pairs
 

@@ -8,14 +8,16 @@ from conftest import ROOT
 
 from rhf_opt.mission import load_mission
 from rhf_opt.plan import as_arrays, initial_plan
-from rhf_opt.score import context, objective_terms, stack, total
+from rhf_opt.score import context, stack
+from rhf_opt.score._objective import objective_terms, total
 
 
 @pytest.mark.parametrize("name", ["paper_sim3d", "hoop"])
 def test_streamed_batch_terms_equal_the_materialized_ones(name):
     # every term weighted, smoothed switches, two plans, initial errors and gusts: the terms
     # accumulated inside the loop equal those of the stacked trajectories (float64)
-    from rhf_opt.score import Objective, batch_scores
+    from rhf_opt.score import Objective
+    from rhf_opt.score._batch import batch_scores
     from rhf_opt.simulation import run_rollout_batch
 
     m = load_mission(ROOT / "problems" / f"{name}.toml")

@@ -1,6 +1,6 @@
 import numpy as np
 
-from rhf_opt.score import compare_table
+from rhf_opt.score._report import compare_table
 
 
 def _result(lengths):

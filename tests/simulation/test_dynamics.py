@@ -126,7 +126,7 @@ def test_the_loop_steps_hand_written_derivative_is_the_models(seed, d, batch, di
     # far above the limits
     import jax.numpy as jnp
 
-    from rhf_opt.mission import AgentParams
+    from rhf_opt.mission._scene import AgentParams
     from rhf_opt.simulation import _step as loop_step
 
     rng = np.random.default_rng(seed)

@@ -10,7 +10,8 @@ from rhf_opt import viable_role_permutations
 from rhf_opt.errors import MissionError
 from rhf_opt.mission import load_mission
 from rhf_opt.plan import as_arrays, initial_plan, plan_references
-from rhf_opt.score import context, evaluate_batch, metrics, objective_terms, total
+from rhf_opt.score import context, evaluate_batch, metrics
+from rhf_opt.score._objective import objective_terms, total
 from rhf_opt.simulation import rollout, run_rollout
 
 

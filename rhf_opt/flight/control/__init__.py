@@ -8,19 +8,12 @@
 * :class:`PDTracker`: the PD baseline.
 """
 
-from ._make import CONTROLLERS, floor_altitude, make_controller
-from ._osqp import LinearMPC
-from ._pd import PDTracker
-from ._protocol import Controller
-from ._settings import CasadiSettings, OSQPSettings
+from ._make import CONTROLLERS as CONTROLLERS
+from ._make import make_controller as make_controller
+from ._osqp import LinearMPC as LinearMPC
+from ._pd import PDTracker as PDTracker
+from ._protocol import Controller as Controller
+from ._settings import CasadiSettings as CasadiSettings
+from ._settings import OSQPSettings as OSQPSettings
 
-__all__ = [
-    "CONTROLLERS",
-    "CasadiSettings",
-    "Controller",
-    "LinearMPC",
-    "OSQPSettings",
-    "PDTracker",
-    "floor_altitude",
-    "make_controller",
-]
+__all__ = ["CONTROLLERS", "CasadiSettings", "Controller", "LinearMPC", "OSQPSettings", "PDTracker", "make_controller"]

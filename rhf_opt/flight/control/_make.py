@@ -8,7 +8,8 @@ import jax
 import numpy as np
 
 from ...errors import MissionError
-from ...mission import Mission, signed_distance
+from ...mission._environment import signed_distance
+from ...mission._mission import Mission
 from ._osqp import LinearMPC
 from ._pd import PDTracker
 from ._protocol import Controller

@@ -26,7 +26,7 @@ import numpy as np
 
 from ... import interrupts
 from ...errors import MissionError
-from ...plan import segment_formations
+from ...plan._check import segment_formations
 from .._output import Output, atomic_write_bytes, write_json
 from .._run_folder import flight_samples, read_run
 from ._preflight import check_flight_options, check_record, run_violations, verdict

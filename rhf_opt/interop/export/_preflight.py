@@ -22,8 +22,8 @@ import types
 import numpy as np
 
 from ...errors import MissionError, UnsafeExport
-from ...score import describe, flight_violations, violations
-from ...simulation import rollout
+from ...score._safety import describe, flight_violations, violations
+from ...simulation._rollout import rollout
 from .._run_folder import RunFolder
 
 #: m: how far a planned folder's trajectories.csv may lie from its plan's rollout (5 decimals

@@ -5,7 +5,6 @@ plotly, its JavaScript inlined: the page opens anywhere, with no network."""
 
 from ._page import REPORT as REPORT
 from ._page import report as report
-from ._page import report_html as report_html
 from ._page import write_report as write_report
 
-__all__ = ["REPORT", "report", "report_html", "write_report"]
+__all__ = ["REPORT", "report", "write_report"]

@@ -7,8 +7,8 @@ import numpy as np
 from matplotlib.colors import to_hex
 from scipy.spatial import ConvexHull, QhullError
 
-from ...plan import capped_blends
-from ...score import describe
+from ...plan._plan import capped_blends
+from ...score._safety import describe
 from .._plotting import agent_colors
 from ._scene import map_traces, millimetres, obstacle_traces, route_trace
 
