@@ -14,7 +14,9 @@ Missions and plans (:mod:`rhf_opt.mission`, :mod:`rhf_opt.plan`)
 Rollouts and scores (:mod:`rhf_opt.simulation`, :mod:`rhf_opt.score`)
     rollout, Trajectory, metrics, violations, evaluate_batch
 Planning (:mod:`rhf_opt.planning`)
-    optimize, solve, Options, Result
+    optimize, solve, Options
+The one result type of optimize, solve, simulate, montecarlo and sweep (:mod:`rhf_opt.result`)
+    Result
 Flying it (:mod:`rhf_opt.flight`, :mod:`rhf_opt.sweeps`, :mod:`rhf_opt.interop`)
     simulate, montecarlo, sweep, load_sweep, SweepSpec, export_crazyswarm2, export_px4, export_mcap,
     validate
@@ -70,7 +72,8 @@ _EXPORTS = {
     "plan": ("Plan", "initial_plan"),
     "simulation": ("Trajectory", "rollout"),
     "score": ("evaluate_batch", "metrics", "violations"),
-    "planning": ("Options", "Result", "optimize", "solve"),
+    "planning": ("Options", "optimize", "solve"),
+    "result": ("Result",),
     "flight": ("montecarlo", "simulate"),
     "sweeps": ("SweepSpec", "load_sweep", "sweep"),
     "interop": ("export_crazyswarm2", "export_mcap", "export_px4", "validate"),
@@ -129,9 +132,9 @@ if TYPE_CHECKING:  # the names again, for type checkers: `name as name` marks ea
     from .plan import Plan as Plan
     from .plan import initial_plan as initial_plan
     from .planning import Options as Options
-    from .planning import Result as Result
     from .planning import optimize as optimize
     from .planning import solve as solve
+    from .result import Result as Result
     from .score import evaluate_batch as evaluate_batch
     from .score import metrics as metrics
     from .score import violations as violations

@@ -73,7 +73,8 @@ def main() -> None:
         for condition, dist in CONDITIONS.items():
             for controller in args.controllers:
                 t0 = time.perf_counter()
-                traj, met = simulate(mission, plan, controller, dist, seed=args.seed, steps=args.steps)
+                flight = simulate(mission, plan, controller, dist, seed=args.seed, steps=args.steps)
+                traj, met = flight.trajectory, flight.record()
                 verdict = judged(mission, traj)
                 row = {
                     "mission": mission.name,

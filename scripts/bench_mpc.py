@@ -44,7 +44,7 @@ def main() -> None:
     runs = {}
     for name in ("osqp", "casadi", "casadi_rti"):
         steps = args.steps if name == "osqp" else casadi_steps
-        _, met = simulate(mission, plan, name, horizon=args.horizon, steps=steps)
+        met = simulate(mission, plan, name, horizon=args.horizon, steps=steps).record()
         runs[name] = met
     o = runs["osqp"]
     out = {

@@ -106,7 +106,7 @@ def main() -> None:
             mission = load_mission(path)
             plan = read_plan(Path(tmp) / f"out{n}" / "optimized" / "plan.json", mission)
             fwd = rollout_ms(mission, plan)
-            _, flown = simulate(mission, plan, "osqp", steps=args.steps)
+            flown = simulate(mission, plan, "osqp", steps=args.steps).record()
             row = {
                 "optimize_s": opt["wall_time_s"],
                 "compare_s": wall,

@@ -67,8 +67,8 @@ def main() -> None:
     results = {}
     for method in METHODS:
         res = optimize(sim, method)
-        write_run(prepare_output(out / f"sim3d_{method}", force=True), sim, res.plan, res.trajectory, res.metrics)
-        results[method] = clean_metrics(res.metrics)
+        write_run(prepare_output(out / f"sim3d_{method}", force=True), sim, res.plan, res.trajectory, res.record())
+        results[method] = clean_metrics(res.record())
     write_json(out / "compare.json", {"mission": sim.name, "methods": results})
 
     exp4 = load_mission(ROOT / "problems" / "exp4_pentagon.toml")
@@ -76,7 +76,7 @@ def main() -> None:
     traj4, _, met4 = evaluate(exp4, plan4)
 
     fail = load_mission(ROOT / "problems" / "leader_failure.toml")
-    mc = montecarlo(fail, fixed_plan(fail), args.runs, "leader")
+    mc = montecarlo(fail, fixed_plan(fail), args.runs, "leader").record()
 
     f = Formation.create(sim.nominal, [0, 1, 2, 4])
     times = []

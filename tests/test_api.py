@@ -94,3 +94,20 @@ def test_library_edge_cases_are_clean_errors():
     with pytest.raises(MissionError) as exc:
         mission_from_dict(dense, "f.toml")
     assert str(exc.value).startswith("f.toml: forest.count:") and "\n" not in str(exc.value)
+
+
+def test_each_subpackage_exposes_exactly_the_names_its_docs_list():
+    import importlib
+    import re
+
+    text = (ROOT / "docs" / "design.md").read_text(encoding="utf-8")
+    section = text.split("### Public names", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"^\| `(rhf_opt\.[\w.]+)` \| (.*) \|$", section, flags=re.M)
+    assert len(rows) == 12
+    for package, names in rows:
+        module = importlib.import_module(package)
+        listed = set(re.findall(r"`(\w+)`", names))
+        assert set(module.__all__) == listed, package
+        exposed = {}
+        exec(f"from {package} import *", exposed)  # noqa: S102
+        assert set(exposed) - {"__builtins__"} == listed, package

@@ -48,7 +48,8 @@ def cmd_sweep(args) -> int:
               file=sys.stderr)  # fmt: skip
         return interrupted_exit()
     print(summary_table(res), end="")
-    print(f"{res['runs']} runs in {res['wall_time_s']:.1f} s on {res['engine']}; wrote {Path(args.out) / 'sweep.json'}")
+    runs, wall, engine = res.metrics["runs"], res.stats["wall_time_s"], res.stats["engine"]
+    print(f"{runs} runs in {wall:.1f} s on {engine}; wrote {Path(args.out) / 'sweep.json'}")
     return 0
 
 

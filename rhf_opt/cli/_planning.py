@@ -186,8 +186,8 @@ def cmd_optimize(args) -> int:
             budget=args.budget,
         )
         # a signal now is recorded, not acted on: the best plan is written whole
-        _write_outputs(out, mission, res.plan, res.trajectory, res.metrics, not args.no_figures)
-    print(_summary(res.metrics))
+        _write_outputs(out, mission, res.plan, res.trajectory, res.record(), not args.no_figures)
+    print(_summary(res.record()))
     if res.interrupted or interrupts.requested():
         what = "the fixed baseline" if res.interrupted_in == "search" else "the best plan found so far"
         print(f"rhf-opt: interrupted; wrote {what} to {out}", file=sys.stderr)
@@ -222,11 +222,11 @@ def cmd_compare(args) -> int:
         )
         results, runs, stopped = {}, [], False
         for method, res in solved.items():
-            run = _write_outputs(subs[method], mission, res.plan, res.trajectory, res.metrics, not args.no_figures,
+            run = _write_outputs(subs[method], mission, res.plan, res.trajectory, res.record(), not args.no_figures,
                                  report=False)  # fmt: skip
             runs.append((method, run))
             results[method] = run.metrics
-            print(_summary(res.metrics))
+            print(_summary(res.record()))
             stopped = stopped or res.interrupted
         write_json(out / "compare.json", {"mission": mission.name, "methods": results, "interrupted": stopped})
         table = compare_table(results)
@@ -248,8 +248,9 @@ def cmd_simulate(args) -> int:
     plan = read_plan(args.plan, mission)
     dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
     with run_folder(args, "rhf-opt simulate", mission) as out:
-        traj, met = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
-        _write_outputs(out, mission, plan, traj, met, not args.no_figures)
+        res = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
+        met = res.record()
+        _write_outputs(out, mission, plan, res.trajectory, met, not args.no_figures)
     keys = (
         "controller",
         "tracking_err_mean_m",
@@ -295,8 +296,11 @@ def cmd_montecarlo(args) -> int:
         if missed:
             print(f"rhf-opt: warning: without any failure the plan misses waypoint{'s' * (len(missed) > 1)} "
                   f"{', '.join(map(str, missed))}: every run will count as a failure", file=sys.stderr)  # fmt: skip
-        res = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
-        hist = {m: res[m].pop("recovery_times_s") for m in RESPONSES}
+        done = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
+        hist = {m: done.metrics[m]["recovery_times_s"] for m in RESPONSES}
+        res = done.record()
+        for m in RESPONSES:  # the histogram's data is a figure, not a number of montecarlo.json
+            res[m] = {k: v for k, v in res[m].items() if k != "recovery_times_s"}
         write_json(out / "montecarlo.json", res)
         recovery_histogram(hist, out / "recovery_times.png", kind)
     if args.json:

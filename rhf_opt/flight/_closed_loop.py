@@ -28,6 +28,7 @@ from ..mission._mission import Mission
 from ..plan._check import as_plan, segment_formations
 from ..plan._plan import Plan
 from ..plan._references import plan_references
+from ..result import Result
 from ..score._measures import distance
 from ..score._metrics import metrics as hard_metrics
 from ..simulation import dynamics
@@ -86,13 +87,17 @@ def simulate(
     reorganize: bool = True,
     initial_offset=None,
     gusts=None,
-) -> tuple[Trajectory, dict]:
-    """Fly ``plan`` in closed loop. Returns the trajectory and metrics: everything
-    :func:`rhf_opt.score.metrics` reports plus tracking and formation errors, solver time per step per
-    drone (median, p95, max, ms) and solver failures, and the verdict: ``diverged`` when a drone
-    left its plan (farther than ``DIVERGENCE_M`` beyond its initial error, ``left_plan_at_s`` the
-    first time), went below the floor, became non-finite or ended more than ``FINAL_M`` off
-    (``ended_off_plan``), whether or not a fallback controller brought it back.
+) -> Result:
+    """Fly ``plan`` in closed loop.
+
+    Returns a :class:`rhf_opt.Result`: the plan flown (with the survivors' reorganization after a
+    loss), the flown trajectory, its measures (``metrics``: everything :func:`rhf_opt.score.metrics`
+    reports, tracking and formation errors, and the verdict: ``diverged`` when a drone left its
+    plan (farther than ``DIVERGENCE_M`` beyond its initial error, ``left_plan_at_s`` the first
+    time), went below the floor, became non-finite or ended more than ``FINAL_M`` off
+    (``ended_off_plan``), whether or not a fallback controller brought it back) and the run's
+    ``stats`` (the controller flown last, solver time per step per drone (median, p95, max, ms),
+    solver failures, divergences, fallbacks, ``interrupted_in``, ``wall_time_s``).
 
     ``failure`` (:class:`rhf_opt.mission.Failure`) injects a lost agent (it brakes to a hover,
     its last broadcast is held) or a follower's dropout (it dead-reckons its leaders). With
@@ -119,6 +124,7 @@ def simulate(
 def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, initial_offset=None, gusts=None):
     """:func:`simulate` of a plan derived inside (a failure's reorganization already in it): no
     argument checks, no reorganization of its own."""
+    started = time.perf_counter()
     dist = disturbance or Disturbance()
     ctrl = make_controller(controller, mission, horizon)
     pd = make_controller("pd", mission, horizon)
@@ -269,22 +275,25 @@ def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, i
     lead_mask = lead_mask & alive_t
     ms = 1e3 * np.array(times)
     met.update(
-        controller=ctrl.name,
-        horizon=horizon,
         tracking_err_mean_m=float(err[lead_mask].mean()),
         tracking_err_max_m=float(err[lead_mask].max()),
         formation_err_mean_m=float(fe.mean()) if fe.size else 0.0,
         formation_err_max_m=float(fe.max()) if fe.size else 0.0,
-        solver_ms_per_drone_median=float(np.median(ms)),
-        solver_ms_per_drone_p95=float(np.percentile(ms, 95)),
-        solver_ms_per_drone_max=float(ms.max()),
-        solver_failures=int(failures),
         diverged=diverged,
         left_plan_at_s=left_at,
         ended_off_plan=ended_off,
-        divergences=int(divergences),
-        fallbacks=fallbacks,
-        final_controller=ctrl.name,
-        interrupted=interrupted,
     )
-    return traj, met
+    stats = {
+        "controller": ctrl.name,
+        "horizon": horizon,
+        "solver_ms_per_drone_median": float(np.median(ms)),
+        "solver_ms_per_drone_p95": float(np.percentile(ms, 95)),
+        "solver_ms_per_drone_max": float(ms.max()),
+        "solver_failures": int(failures),
+        "divergences": int(divergences),
+        "fallbacks": fallbacks,
+        "final_controller": ctrl.name,
+        "interrupted_in": "flight" if interrupted else None,
+        "wall_time_s": time.perf_counter() - started,
+    }
+    return Result(plan, traj, met, stats)

@@ -35,6 +35,7 @@ from ..plan._plan import Plan, segment_at
 from ..plan._references import planned_start
 from ..planning._options import Options
 from ..planning._solve import optimize
+from ..result import Result
 from ._closed_loop import fly
 from ._failures import (
     best_survivor_set,
@@ -191,10 +192,10 @@ def run_scenarios(
             sc = scenarios[j]
             noise_seed = int(_rng(seed, mission, sc.kind, sc.index, _NOISE).integers(2**31))
             gusts_j = scenario_gusts(mission, seed, sc, wind)
-            traj, _ = fly(
+            traj = fly(
                 mission, flown[j], backend, Disturbance(noise=noise), noise_seed, horizon, None, sc.failure,
                 sc.initial_error, gusts_j,
-            )  # fmt: skip
+            ).trajectory  # fmt: skip
             f = sc.failure
             alive = np.array([f is None or not f.loses_agent or i != f.agent for i in range(mission.n)], float)
             o = outcome(
@@ -264,18 +265,22 @@ def montecarlo(
     controller: str | None = None,
     noise: float = 0.0,
     horizon: int = 20,
-) -> dict:
+) -> Result:
     """Seeded Monte Carlo of single failures, with and without reorganization.
 
-    ``plan`` None flies :func:`default_plan`. Returns ``{"runs", "failure", "controller",
-    "reorganize": STATS, "fixed": STATS, "interrupted", "runs_done"}`` with STATS from
-    :func:`summarize` (Wilson 95% interval). ``controller`` None flies the batched rollout; a
+    ``plan`` None flies :func:`default_plan`. ``controller`` None flies the batched rollout; a
     controller name flies each run in closed loop (slower: tens of runs, or use a sweep).
 
+    Returns a :class:`rhf_opt.Result`: the plan flown, its ``metrics`` one summary per response
+    (``{"reorganize": STATS, "fixed": STATS}``, STATS from :func:`summarize`: success rate with
+    its Wilson 95% interval, collisions, recovery times) and the run's ``stats`` (``runs``,
+    ``failure``, ``controller``, ``runs_done``, ``interrupted_in``, ``wall_time_s``).
+
     The runs go in chunks of ``batch`` scenarios, each flown both ways; SIGINT or SIGTERM stops
-    after the chunk in flight, and the statistics are those of the runs done (``"interrupted"``
-    true, ``"runs_done"`` below ``runs``).
+    after the chunk in flight, and the statistics are those of the runs done
+    (``interrupted_in`` "scenarios", ``runs_done`` below ``runs``).
     """
+    started = time.perf_counter()
     mission = as_mission(mission)
     check_kind(kind)
     runs = integer("runs", runs, 1)
@@ -312,12 +317,19 @@ def montecarlo(
                     )  # fmt: skip
                 )
             done += len(chunk)
-    out = {"runs": int(runs), "failure": kind, "controller": controller or "rollout"}
+    measures = {}
     for method in RESPONSES:
         res = {k: np.concatenate([p[k] for p in parts[method]]) for k in parts[method][0]} if done else None
-        out[method] = summarize(res, kind) if res is not None else summarize(_empty(), kind)
-    out.update(interrupted=done < runs, runs_done=done)
-    return out
+        measures[method] = summarize(res, kind) if res is not None else summarize(_empty(), kind)
+    stats = {
+        "runs": int(runs),
+        "failure": kind,
+        "controller": controller or "rollout",
+        "runs_done": done,
+        "interrupted_in": "scenarios" if done < runs else None,
+        "wall_time_s": time.perf_counter() - started,
+    }
+    return Result(plan, None, measures, stats)
 
 
 def _empty() -> dict:

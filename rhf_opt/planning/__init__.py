@@ -16,7 +16,6 @@ from ._beam import beam_search as beam_search
 from ._context import RunContext as RunContext
 from ._fit import fit_continuous as fit_continuous
 from ._options import Options as Options
-from ._result import Result as Result
 from ._result import evaluate as evaluate
 from ._schedules import fixed_plan as fixed_plan
 from ._schedules import heuristic_plan as heuristic_plan
@@ -28,7 +27,6 @@ from ._solve import solve as solve
 __all__ = [
     "METHODS",
     "Options",
-    "Result",
     "RunContext",
     "beam_search",
     "evaluate",

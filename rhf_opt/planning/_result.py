@@ -1,9 +1,8 @@
-"""What a plan scores: :class:`Result` (what :func:`~rhf_opt.planning.optimize` returns), the
-hard-switch evaluation of a plan, and the re-check of the paper's constraints on a result."""
+"""What a plan scores: the hard-switch evaluation of a plan, and the re-check of the paper's
+constraints on a result."""
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from ..errors import MissionError
@@ -17,30 +16,6 @@ from ..score._measures import det_omega_ff
 from ..score._metrics import metrics as hard_metrics
 from ._options import Options
 from ._problem import fit_problem, hard_score
-
-
-@dataclasses.dataclass(frozen=True)
-class Result:
-    """What :func:`optimize` returns. ``history`` has one dict per optimizer iteration;
-    ``interrupted_in`` names the phase a Ctrl-C stopped ("search": the plan is the fixed
-    baseline; "continuous": the best plan so far; "evaluation"), or None. ``feasible`` is
-    ``metrics["feasible"]``: every safety constraint holds with the mission's margin (what
-    fails is in ``metrics["violations"]``)."""
-
-    method: str
-    plan: Plan
-    trajectory: Any
-    metrics: dict
-    history: list
-    interrupted_in: str | None = None
-
-    @property
-    def interrupted(self) -> bool:
-        return self.interrupted_in is not None
-
-    @property
-    def feasible(self) -> bool:
-        return bool(self.metrics["feasible"])
 
 
 def hard_rollout(mission: Mission, plan: Plan, options: Options) -> tuple[Any, float]:

@@ -44,6 +44,7 @@ from ..errors import MissionError
 from ..mission._load import as_mission
 from ..mission._mission import Mission
 from ..plan._plan import Plan, as_arrays, with_noop_switches
+from ..result import Result
 from ..score._batch import PlanScorer
 from ..score._metrics import metrics as hard_metrics
 from ._beam import beam_search
@@ -51,7 +52,7 @@ from ._context import RunContext
 from ._fit import fit_continuous
 from ._options import Options
 from ._problem import fit_problem, hard_rank
-from ._result import Result, check_result, evaluate, hard_rollout
+from ._result import check_result, evaluate, hard_rollout
 from ._schedules import collapse, fixed_plan, heuristic_plan, per_turn, retimed
 from ._search import SCORE_DTYPE, population_search
 
@@ -317,15 +318,8 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
         # a method is interrupted when its own work was cut (the optimized method's is everything)
         fitted_here = method in run.plans and method not in run.partial
         cut = stopped if stopped is not None and (method == "optimized" or not fitted_here) else None
-        met = {
-            "method": method,
-            **ev.metrics,
-            **extra,
-            "interrupted": cut is not None,
-            "interrupted_in": cut,
-            "wall_time_s": wall,
-        }
-        out[method] = Result(method, ev.plan, ev.trajectory, met, history, cut)
+        stats = {"method": method, **extra, "interrupted_in": cut, "wall_time_s": wall, "history": history}
+        out[method] = Result(ev.plan, ev.trajectory, ev.metrics, stats)
     return out
 
 
@@ -356,7 +350,10 @@ def optimize(
             (without it the search runs its set number of generations).
 
     Returns:
-        A :class:`Result`: the plan, its hard-switch trajectory, its metrics and the history.
+        A :class:`rhf_opt.Result`: the plan, its hard-switch trajectory, its measures
+        (``metrics``: the objective, the safety numbers, ``feasible``, ``violations``) and the
+        run's ``stats`` (``method``, ``wall_time_s``, ``interrupted_in``, ``history``; for
+        ``optimized`` also ``start``, ``candidates`` and ``search``).
     """
     return solve(
         mission,

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..flight._montecarlo import wilson_interval
 from ..interop._output import atomic_write_text, write_json
+from ..result import Result
 
 ROW_COLUMNS = [
     "mission",
@@ -29,8 +30,9 @@ ROW_COLUMNS = [
 ]
 
 
-def report(spec, names, chunks, results, out, engine, workers, wall) -> dict:
-    """``sweep.json``'s content from the finished chunks; with ``out``, the sweep's files too."""
+def report(spec, names, chunks, results, out, engine, workers, wall) -> Result:
+    """The sweep's :class:`rhf_opt.Result` from the finished chunks (``record()`` is sweep.json);
+    with ``out``, the sweep's files too."""
     rows = []
     for ch in chunks:
         for r in results[ch.key]:
@@ -58,14 +60,14 @@ def report(spec, names, chunks, results, out, engine, workers, wall) -> dict:
                         "errors": sum(r["error"] is not None for r in sel),
                     }
                 )
-    result = {
+    stats = {
         "spec": {"source": spec.source, **spec.to_dict()},
-        "cells": cells,
-        "runs": len(rows),
         "wall_time_s": wall,
         "workers": workers,
         "engine": engine,
+        "interrupted_in": None,  # a stopped sweep raises, its finished chunks kept for --resume
     }
+    result = Result(None, None, {"cells": cells, "runs": len(rows)}, stats)
     if out is not None:
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=ROW_COLUMNS)
@@ -74,18 +76,18 @@ def report(spec, names, chunks, results, out, engine, workers, wall) -> dict:
         atomic_write_text(out / "runs.csv", buf.getvalue())
         atomic_write_text(out / "sweep.md", summary_table(result))
         _figure(out / "sweep.png", cells)
-        write_json(out / "sweep.json", result)
+        write_json(out / "sweep.json", result.record())
     return result
 
 
-def summary_table(result: dict) -> str:
-    """Markdown: one row per cell."""
+def summary_table(result: Result) -> str:
+    """Markdown: one row per cell of a sweep's result."""
     lines = [
         "| mission | controller | failure | runs | success | 95% CI | median recovery (s) | collisions | "
         "max formation error (m) | landed | errors |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for c in result["cells"]:
+    for c in result.metrics["cells"]:
         rec = "n/a" if c["median_recovery_s"] is None else f"{c['median_recovery_s']:.2f}"
         fe = "n/a" if c["max_formation_error_m"] is None else f"{c['max_formation_error_m']:.3f}"
         lines.append(

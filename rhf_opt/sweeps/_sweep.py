@@ -94,7 +94,9 @@ def sweep(
     progress: bool = False,
     on_chunk=None,
 ) -> dict:
-    """Run a sweep; returns ``sweep.json``'s content and, with ``out``, writes the sweep's files.
+    """Run a sweep; returns a :class:`rhf_opt.Result` (``metrics``: ``cells``, one summary per
+    mission x controller x failure kind, and ``runs``; ``stats``: the spec, ``wall_time_s``,
+    ``workers``, ``engine``; ``record()`` is sweep.json) and, with ``out``, writes the sweep's files.
 
     Args:
         spec: a :class:`SweepSpec`, or the path of a spec TOML.

@@ -43,8 +43,9 @@ def test_a_stopped_monte_carlo_reports_the_runs_done(run_folder):
     with interrupts.stop_requests(redeliver_sigterm=False):
         signal.raise_signal(signal.SIGINT)  # before the first chunk: nothing flown, and said so
         res = montecarlo(mission, runs=50, batch=10)
-    assert res["interrupted"] is True and res["runs_done"] == 0 and res["runs"] == 50
-    assert res["reorganize"]["success_rate"] == 0.0 and res["reorganize"]["ci95"] == [0.0, 1.0]
+    assert res.interrupted and res.interrupted_in == "scenarios"
+    assert res.stats["runs_done"] == 0 and res.stats["runs"] == 50
+    assert res.metrics["reorganize"]["success_rate"] == 0.0 and res.metrics["reorganize"]["ci95"] == [0.0, 1.0]
 
 
 def test_ctrl_c_in_montecarlo_keeps_the_runs_done_and_exits_130(tmp_path):

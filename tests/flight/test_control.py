@@ -76,12 +76,12 @@ def test_follower_targets_come_from_measured_leaders():
 def test_closed_loop_tracks(small_mission, controller):
     plan = initial_plan(small_mission)
     steps = None if controller != "casadi_rti" else 120
-    traj, met = simulate(small_mission, plan, controller, Disturbance(wind=0.2, noise=0.005), seed=1, steps=steps)
-    assert met["solver_failures"] == 0
-    assert met["tracking_err_mean_m"] < 0.1
-    assert met["collisions"] == 0
-    for key in ("solver_ms_per_drone_median", "solver_ms_per_drone_p95", "formation_err_mean_m", "path_length_m"):
-        assert key in met
+    flight = simulate(small_mission, plan, controller, Disturbance(wind=0.2, noise=0.005), seed=1, steps=steps)
+    assert flight.stats["solver_failures"] == 0
+    assert flight.metrics["tracking_err_mean_m"] < 0.1
+    assert flight.metrics["collisions"] == 0
+    assert {"formation_err_mean_m", "path_length_m"} <= set(flight.metrics)
+    assert {"solver_ms_per_drone_median", "solver_ms_per_drone_p95"} <= set(flight.stats)
 
 
 def test_simulate_rejects_bad_input(small_mission):
@@ -120,12 +120,14 @@ def test_divergence_is_detected_the_fallback_recovers_and_the_flight_still_faile
 
     monkeypatch.setattr(sim, "make_controller", make)
     plan = initial_plan(small_mission)
-    _, met = sim.simulate(small_mission, plan, "osqp")
-    assert met["divergences"] >= 1
-    assert met["fallbacks"][0]["from"] == "osqp" and met["fallbacks"][0]["to"] == "pd"
-    assert met["final_controller"] == "pd" and not met["ended_off_plan"]  # the PD tracker brought it back
+    flight = sim.simulate(small_mission, plan, "osqp")
+    assert flight.stats["divergences"] >= 1
+    assert flight.stats["fallbacks"][0]["from"] == "osqp" and flight.stats["fallbacks"][0]["to"] == "pd"
+    assert (
+        flight.stats["final_controller"] == "pd" and not flight.metrics["ended_off_plan"]
+    )  # the PD tracker brought it back
     # and the flight is still a failure: it left its plan on the way
-    assert met["diverged"] and met["left_plan_at_s"] == met["fallbacks"][0]["time_s"]
+    assert flight.metrics["diverged"] and flight.metrics["left_plan_at_s"] == flight.stats["fallbacks"][0]["time_s"]
 
 
 def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatch, tmp_path):
@@ -135,9 +137,9 @@ def test_a_flight_that_stays_off_its_plan_is_a_failure(small_mission, monkeypatc
     monkeypatch.setattr(
         sim, "make_controller", lambda name, mission, horizon=20: _runaway(name)(mission.vehicle.max_accel)
     )
-    _, met = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
-    assert met["diverged"] and met["ended_off_plan"] and met["final_controller"] == "pd"
-    assert [f["to"] for f in met["fallbacks"]] == ["pd"]
+    flight = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
+    assert flight.metrics["diverged"] and flight.metrics["ended_off_plan"] and flight.stats["final_controller"] == "pd"
+    assert [f["to"] for f in flight.stats["fallbacks"]] == ["pd"]
 
 
 def test_osqp_separation_is_restored_from_a_start_inside_the_margin(small_mission):
@@ -148,13 +150,14 @@ def test_osqp_separation_is_restored_from_a_start_inside_the_margin(small_missio
     away = start[0] - start[1]
     offset = np.zeros((m.n, m.d))
     offset[1] = away - 0.3 * away / np.linalg.norm(away)
-    traj, met = simulate(m, plan, "osqp", initial_offset=offset, steps=150)
+    flight = simulate(m, plan, "osqp", initial_offset=offset, steps=150)
+    traj = flight.trajectory
     pos = np.asarray(traj.positions) * m.separation_metric
     gap = np.array([pdist(p).min() for p in pos]) - 2 * m.vehicle.radius
     assert gap[0] < m.vehicle.safety_margin  # the start breaks the margin
-    assert gap.min() > 0 and met["collisions"] == 0  # bodies never touch
+    assert gap.min() > 0 and flight.metrics["collisions"] == 0  # bodies never touch
     assert np.all(gap[20:] >= m.vehicle.safety_margin)  # restored within 20 steps (0.4 s)
-    assert met["solver_failures"] == 0 and not met["diverged"]
+    assert flight.stats["solver_failures"] == 0 and not flight.metrics["diverged"]
 
 
 def test_a_steady_wind_is_observed_and_compensated(small_mission):
@@ -164,10 +167,11 @@ def test_a_steady_wind_is_observed_and_compensated(small_mission):
     steps = m.steps
     push = np.zeros((steps, m.n, m.d))
     push[..., 0] = 1.5
-    traj, met = simulate(m, initial_plan(m), "pd", gusts=push, initial_offset=np.zeros((m.n, m.d)))
+    flight = simulate(m, initial_plan(m), "pd", gusts=push, initial_offset=np.zeros((m.n, m.d)))
+    traj = flight.trajectory
     err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
     assert err[steps // 2 :].max() < 0.1 * 1.5 / m.gains.kp_leader
-    assert not met["diverged"]
+    assert not flight.metrics["diverged"]
     est = observe_gust(np.zeros((1, 2)), np.array([[0.1, 0.0]]), np.zeros((1, 2)), 0.1)
     assert est[0, 0] > 0 and est[0, 1] == 0  # a velocity change the model does not explain is read as a gust
 
@@ -190,11 +194,11 @@ def test_a_solver_that_keeps_failing_hands_over(small_mission, monkeypatch):
         "make_controller",
         lambda name, mission, horizon=20: Failing() if name == "osqp" else real(name, mission, horizon),
     )
-    _, met = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
-    first = met["fallbacks"][0]
+    flight = sim.simulate(small_mission, initial_plan(small_mission), "osqp")
+    first = flight.stats["fallbacks"][0]
     assert first["to"] == "pd" and "failed 5 times in a row" in first["reason"]
     assert first["time_s"] <= 6 * small_mission.dt + 1e-9
-    assert met["solver_failures"] == sim.FAILING_STEPS and not met["diverged"]
+    assert flight.stats["solver_failures"] == sim.FAILING_STEPS and not flight.metrics["diverged"]
 
 
 @settings(max_examples=50, deadline=None)
@@ -220,7 +224,8 @@ def test_a_low_3d_start_with_a_large_initial_error_stays_above_the_floor():
             "bounds": {"floor": 0.0},
         }
     )
-    traj, met = simulate(m, initial_plan(m), "pd", Disturbance(initial_error=1.0), seed=0, steps=5)
+    flight = simulate(m, initial_plan(m), "pd", Disturbance(initial_error=1.0), seed=0, steps=5)
+    traj = flight.trajectory
     plain = planned_start(m, initial_plan(m))[:, 2] + np.random.default_rng(0).standard_normal((m.n, 3))[:, 2]
     assert np.any(plain < 0)  # would start a drone under the floor
     assert np.all(np.asarray(traj.positions)[0, :, 2] >= m.vehicle.radius)
@@ -229,12 +234,13 @@ def test_a_low_3d_start_with_a_large_initial_error_stays_above_the_floor():
 def test_rti_recovers_from_a_one_metre_initial_error_by_itself(small_mission):
     # drones up to ~3 m off their slots: the real-time iteration (convexified, slack on the
     # separation rows, a dynamically consistent first guess) brings them back without handing over
-    traj, met = simulate(
+    flight = simulate(
         small_mission, initial_plan(small_mission), "casadi_rti", Disturbance(initial_error=1.0), seed=3, steps=300
     )
+    traj = flight.trajectory
     err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
     assert err[0].max() > 3.0  # a hard start
-    assert not met["diverged"] and met["fallbacks"] == [] and err[-1].max() < 0.05
+    assert not flight.metrics["diverged"] and flight.stats["fallbacks"] == [] and err[-1].max() < 0.05
 
 
 def test_osqp_keeps_predicted_altitudes_above_the_floor():
@@ -322,7 +328,8 @@ def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
         return step
 
     monkeypatch.setattr(sim, "make_controller", interrupting)
-    traj, met = sim.simulate(m, fixed_plan(m), "pd")
-    assert met["interrupted"] is True and np.asarray(traj.positions).shape[0] == 40
+    flight = sim.simulate(m, fixed_plan(m), "pd")
+    traj = flight.trajectory
+    assert flight.interrupted_in == "flight" and np.asarray(traj.positions).shape[0] == 40
     with pytest.raises(MissionError, match="steps = 0"):
         sim.simulate(m, fixed_plan(m), "pd", steps=0)

@@ -68,11 +68,11 @@ def test_closed_loop_leader_failure():
     plan = fixed_plan(m)
     lead = int(plan.leaders[0][0])
     f = Failure("leader", lead, 6.0)
-    _, met_re = simulate(m, plan, "pd", failure=f, reorganize=True)
-    _, met_fx = simulate(m, plan, "pd", failure=f, reorganize=False)
-    assert met_re["solver_failures"] == 0
+    met_re_run = simulate(m, plan, "pd", failure=f, reorganize=True)
+    met_fx_run = simulate(m, plan, "pd", failure=f, reorganize=False)
+    assert met_re_run.stats["solver_failures"] == 0
     # reorganized survivors stay in formation; followers of the lost leader do not
-    assert met_re["max_formation_error_m"] < met_fx["max_formation_error_m"]
+    assert met_re_run.metrics["max_formation_error_m"] < met_fx_run.metrics["max_formation_error_m"]
 
 
 def test_follower_in_dropout_dead_reckons_its_leaders():

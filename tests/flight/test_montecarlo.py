@@ -22,22 +22,23 @@ M3D = mission_from_dict(SMALL_3D)
 def test_montecarlo_reorganization_beats_fixed_leaders():
     m = M3D
     out = montecarlo(m, fixed_plan(m), 24, "leader", seed=3, batch=4)
-    assert set(out) >= {"runs", "failure", "reorganize", "fixed"}
-    for stats in (out["reorganize"], out["fixed"]):
+    assert set(out.metrics) == {"reorganize", "fixed"} and out.stats["runs"] == 24 and out.stats["failure"] == "leader"
+    assert out.plan is not None and out.trajectory is None and not out.interrupted
+    for stats in (out.metrics["reorganize"], out.metrics["fixed"]):
         assert {"success_rate", "ci95", "median_recovery_time_s", "collisions", "median_reorganization_ms"} <= set(
             stats
         )
         assert 0 <= stats["ci95"][0] <= stats["success_rate"] <= stats["ci95"][1] <= 1
-    assert out["reorganize"]["success_rate"] >= 0.9
-    assert out["fixed"]["success_rate"] <= 0.2
-    assert out["reorganize"]["median_recovery_time_s"] >= m.heartbeat_timeout - 1e-9
+    assert out.metrics["reorganize"]["success_rate"] >= 0.9
+    assert out.metrics["fixed"]["success_rate"] <= 0.2
+    assert out.metrics["reorganize"]["median_recovery_time_s"] >= m.heartbeat_timeout - 1e-9
 
 
 def test_follower_loss_and_dropout_keep_flying():
     m = M3D
     for kind in ("follower", "dropout"):
         out = montecarlo(m, fixed_plan(m), 8, kind, seed=1, batch=4)
-        assert out["reorganize"]["success_rate"] >= 0.75, (kind, out)
+        assert out.metrics["reorganize"]["success_rate"] >= 0.75, (kind, out.metrics)
 
 
 @pytest.mark.slow  # 2-3 min: without --plan it fits the timing first (a compilation) in a subprocess
@@ -121,17 +122,19 @@ def test_no_failure_and_closed_loop_backend_fly_the_same_scenarios():
     m = M3D
     plan = fixed_plan(m)
     out = montecarlo(m, plan, 4, "none", seed=4, batch=4)
-    assert out["reorganize"]["success_rate"] == 1.0 and out["reorganize"]["median_recovery_time_s"] is None
+    calm = out.metrics["reorganize"]
+    assert calm["success_rate"] == 1.0 and calm["median_recovery_time_s"] is None
     closed = montecarlo(m, plan, 2, "leader", seed=4, controller="pd")
-    assert closed["controller"] == "pd" and closed["reorganize"]["success_rate"] >= closed["fixed"]["success_rate"]
-    assert closed["reorganize"]["median_reorganization_ms"] is not None
+    reorganized, fixed = closed.metrics["reorganize"], closed.metrics["fixed"]
+    assert closed.stats["controller"] == "pd" and reorganized["success_rate"] >= fixed["success_rate"]
+    assert closed.metrics["reorganize"]["median_reorganization_ms"] is not None
 
 
 def test_a_loss_that_leaves_no_leader_set_is_a_failed_run_not_an_abort():
     pyramid = {**SMALL_3D, "formation": {"shape": "pyramid", "size": 2.0, "leaders": 4}}
     m = mission_from_dict(pyramid)
     out = montecarlo(m, fixed_plan(m), 8, "leader", seed=0, batch=8)
-    stats = out["reorganize"]
+    stats = out.metrics["reorganize"]
     assert stats["landed"] > 0  # losing the apex leaves four coplanar drones
     assert stats["success_rate"] <= 1 - stats["landed"] / 8 + 1e-12
 

@@ -46,7 +46,7 @@ def test_a_dead_runs_lock_is_taken_over(tmp_path):
     # a process that takes the lock and dies without releasing it (killed)
     code = (
         "import os, sys\n"
-        "from rhf_opt.interop import Output\n"
+        "from rhf_opt.interop._output import Output\n"
         f"Output({str(out)!r}, (), command='killed').__enter__()\n"
         "os._exit(0)\n"
     )

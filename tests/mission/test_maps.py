@@ -250,9 +250,9 @@ def test_a_run_folder_carries_its_map_and_the_mpc_keeps_clear_of_it(tmp_path):
     again = load_mission(tmp_path / "mission.toml")
     assert len(again.maps[0].points) == len(scan.maps[0].points)
     read_plan(tmp_path / "plan.json", again)
-    flown, fm = simulate(scan, plan, "osqp", horizon=10)
-    assert not fm["diverged"] and fm["collisions"] == 0
-    assert fm["min_clearance_m"] >= min(met["min_clearance_m"], scan.vehicle.safety_margin) - 0.02
+    fm_run = simulate(scan, plan, "osqp", horizon=10)
+    assert not fm_run.metrics["diverged"] and fm_run.metrics["collisions"] == 0
+    assert fm_run.metrics["min_clearance_m"] >= min(met["min_clearance_m"], scan.vehicle.safety_margin) - 0.02
 
 
 @pytest.mark.slow

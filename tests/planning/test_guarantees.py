@@ -41,7 +41,7 @@ def _never_worse(seed, iterations, **narrow):
     if res["fixed"].feasible or not opt["feasible"]:  # feasible first, then the objective
         assert opt["objective"] <= best + 1e-12
     assert opt["feasible"] or not res["fixed"].feasible
-    starts = {c["start"] for c in opt["candidates"]}
+    starts = {c["start"] for c in res["optimized"].stats["candidates"]}
     assert starts >= {"fixed", "heuristic"} and any(s.startswith("search ") for s in starts)
 
 

@@ -14,7 +14,6 @@ from rhf_opt.planning import METHODS, Options, fixed_plan, heuristic_plan, optim
 from rhf_opt.planning._schedules import turn_waypoints
 
 METRIC_KEYS = {
-    "method",
     "path_length_m",
     "path_length_spread_m",
     "mean_speed_mps",
@@ -28,7 +27,6 @@ METRIC_KEYS = {
     "max_formation_error_m",
     "reached_all_waypoints",
     "objective",
-    "wall_time_s",
 }
 
 
@@ -50,14 +48,15 @@ def test_optimizer_result_satisfies_constraints(results):
     m, res = results
     for method, r in res.items():
         assert METRIC_KEYS <= set(r.metrics), method
-        assert r.metrics["method"] == method
+        assert r.stats["method"] == method and "method" not in r.metrics
         for lead, perm in zip(r.plan.leaders, r.plan.perms):
             f = Formation.create(m.nominal, lead.tolist(), perm.tolist())  # viable leaders
             fol = list(f.followers)
             assert np.linalg.det(f.stress[np.ix_(fol, fol)]) > 0  # det(Omega_FF) > 0
             assert in_affine_image(m.nominal, m.nominal[perm])  # r in A(r_o)
         assert r.metrics["det_omega_ff_min"] > 0
-        assert r.history and all(np.isfinite(h.get("objective", 0.0)) for h in r.history)
+        history = r.stats["history"]
+        assert history and all(np.isfinite(h.get("objective", 0.0)) for h in history)
 
 
 def test_optimized_beats_fixed_on_turns(results):

@@ -88,14 +88,16 @@ def test_flat_variables_round_trip(mission):
 
 def test_optimized_reports_its_search_and_never_loses_to_it(mission):
     res = solve(mission, ("optimized",), options=dataclasses.replace(SMALL, iterations=8))
-    met = res["optimized"].metrics
+    met = res["optimized"].stats
+    assert "search" not in res["optimized"].metrics
     assert met["search"]["generations"] == SMALL.search_generations
     assert met["search"]["evaluations"] > 0
     assert met["search"]["best_by"] in ("fixed", "heuristic", "fitted", "search", "refined")
     starts = {c["start"] for c in met["candidates"]}
     assert {"fixed", "heuristic"} <= starts and any(s.startswith("search ") for s in starts)
     best = min((not c["feasible"], c["objective"]) for c in met["candidates"])
-    assert (not met["feasible"], met["objective"]) <= best
+    chosen = res["optimized"].metrics
+    assert (not chosen["feasible"], chosen["objective"]) <= best
 
 
 def test_a_refinement_starts_on_its_plan_and_never_ends_worse():
@@ -120,9 +122,8 @@ def test_a_refinement_starts_on_its_plan_and_never_ends_worse():
 
 def test_budget_ends_the_optimizer_early_with_a_plan(mission):
     res = solve(mission, ("optimized",), budget=1e-3)
-    met = res["optimized"].metrics
-    assert met["search"]["generations"] < Options().search_generations
-    assert np.isfinite(met["objective"])
+    assert res["optimized"].stats["search"]["generations"] < Options().search_generations
+    assert np.isfinite(res["optimized"].metrics["objective"])
     with pytest.raises(Exception, match="budget"):
         solve(mission, ("optimized",), budget=-1.0)
 

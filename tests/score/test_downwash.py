@@ -63,9 +63,9 @@ def test_a_stacked_pair_breaks_separation_only_under_downwash(flown):
 
 def test_the_closed_loop_reports_separation_in_the_same_metric(flown):
     mission, plan, _ = flown
-    _, light = simulate(mission, plan, "pd", steps=60)
-    _, heavy = simulate(_with_downwash(mission, 2.5), plan, "pd", steps=60)
-    assert light["min_separation_m"] > 0.3 and heavy["min_separation_m"] < 0.1
+    light_run = simulate(mission, plan, "pd", steps=60)
+    heavy_run = simulate(_with_downwash(mission, 2.5), plan, "pd", steps=60)
+    assert light_run.metrics["min_separation_m"] > 0.3 and heavy_run.metrics["min_separation_m"] < 0.1
 
 
 def test_the_mpc_pushes_a_stacked_pair_apart_only_under_downwash():

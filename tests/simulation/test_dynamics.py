@@ -81,13 +81,14 @@ def test_the_rollout_and_the_closed_loop_with_pd_fly_the_same_plan():
     calm = np.zeros((m.steps, m.n, m.d))
     for offset in (np.zeros((m.n, m.d)), np.array([[0.3, -0.2]] + [[0.0, 0.0]] * (m.n - 1))):
         planned = rollout(m, plan, initial_error=offset)
-        flown, met = simulate(m, plan, "pd", initial_offset=offset, gusts=calm)
+        flight = simulate(m, plan, "pd", initial_offset=offset, gusts=calm)
+        flown = flight.trajectory
         gap = np.linalg.norm(np.asarray(planned.positions) - flown.positions, axis=-1)
         leaders = np.asarray(planned.leader_mask) > 0.5
         assert gap[leaders].max() < PD_LEADER_AGREEMENT_M, gap[leaders].max()  # one plant, one leader law
         if not offset.any():
             assert gap.max() < PD_FOLLOWER_AGREEMENT_M, gap.max()
-        assert not met["diverged"]
+        assert not flight.metrics["diverged"]
     # not trivially small because nothing moved
     assert np.linalg.norm(np.asarray(planned.positions[-1] - planned.positions[0]), axis=-1).min() > 3.0
 

@@ -66,8 +66,9 @@ def write_spec(folder: Path, seeds=4, extra="", text=None, plan='["plan.json"]')
     return spec
 
 
-def stable(result: dict) -> dict:
-    return {k: v for k, v in result.items() if k not in ("wall_time_s", "workers", "engine")}
+def stable(result) -> dict:
+    """A sweep's numbers, apart from how it ran."""
+    return {**result.metrics, "spec": result.stats["spec"]}
 
 
 @pytest.mark.parametrize(
@@ -108,21 +109,21 @@ def test_local_pool_and_dask_cluster_agree(pooled, tmp_path):
     distributed = pytest.importorskip("distributed")
     spec, local = pooled
     out = Path(spec).parent / "out"
-    assert local["engine"] == "process-pool" and local["workers"] == 2
-    assert local["runs"] == 2 * 2 * 4 and len(local["cells"]) == 4
-    assert all(c["errors"] == 0 for c in local["cells"])
+    assert local.stats["engine"] == "process-pool" and local.stats["workers"] == 2
+    assert local.metrics["runs"] == 2 * 2 * 4 and len(local.metrics["cells"]) == 4
+    assert all(c["errors"] == 0 for c in local.metrics["cells"])
     files = {f: (out / f).exists() for f in ("sweep.json", "runs.csv", "sweep.md", "sweep.png")}
     assert all(files.values()), files
     rows = (out / "runs.csv").read_text().splitlines()
-    assert len(rows) == 1 + local["runs"]
+    assert len(rows) == 1 + local.metrics["runs"]
     with (
         distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl,
         distributed.Client(cl) as client,
     ):
         remote = sweep(spec, client.get_executor(pure=False), workers=2)
-    assert remote["engine"] == "dask"
+    assert remote.stats["engine"] == "dask"
     assert stable(remote) == stable(local)
-    assert json.loads((out / "sweep.json").read_text()) == json.loads(json.dumps(local))
+    assert json.loads((out / "sweep.json").read_text()) == json.loads(json.dumps(local.record()))
 
 
 def test_a_killed_worker_loses_no_scenario(pooled, tmp_path):
@@ -171,8 +172,8 @@ def test_montecarlo_is_one_cell_of_a_sweep(pooled):
     m = load_mission(s.missions[0])
     plan = read_plan(Path(spec).parent / "plan.json", m)
     mc = montecarlo(m, plan, s.seeds, "leader", seed=s.seed, wind=s.wind, initial_error=s.initial_error, batch=s.chunk)
-    cell = next(c for c in local["cells"] if c["controller"] == "rollout" and c["failure"] == "leader")
-    assert mc["reorganize"]["success_rate"] == cell["success_rate"]
-    assert mc["reorganize"]["ci95"] == cell["ci95"]
-    assert mc["reorganize"]["collisions"] == cell["collisions"]
-    assert np.isclose(mc["reorganize"]["median_recovery_time_s"], cell["median_recovery_s"])
+    cell = next(c for c in local.metrics["cells"] if c["controller"] == "rollout" and c["failure"] == "leader")
+    assert mc.metrics["reorganize"]["success_rate"] == cell["success_rate"]
+    assert mc.metrics["reorganize"]["ci95"] == cell["ci95"]
+    assert mc.metrics["reorganize"]["collisions"] == cell["collisions"]
+    assert np.isclose(mc.metrics["reorganize"]["median_recovery_time_s"], cell["median_recovery_s"])
