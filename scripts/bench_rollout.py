@@ -290,7 +290,7 @@ def batched_objective(m, plan, batch):
 
     def local(keys, errs):
         p = dataclasses.replace(plan32, shape_keys=keys)
-        return batch_scores(ctx32, w, p, False, None, errs)["objective"]
+        return batch_scores(ctx32, w, p, plan_axis=None, initial_error=errs)["objective"]
 
     # as evaluate_batch: each local device scores its own slice of the batch
     mesh = Mesh(np.array(jax.devices()), ("batch",))

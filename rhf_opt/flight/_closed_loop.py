@@ -21,6 +21,7 @@ import numpy as np
 
 from .. import interrupts
 from .._arguments import choice, integer
+from ..errors import MissionError
 from ..mission._disturbance import Disturbance, initial_offsets
 from ..mission._disturbance import gusts as ou_gusts
 from ..mission._load import as_mission
@@ -33,6 +34,7 @@ from ..score._measures import distance
 from ..score._metrics import metrics as hard_metrics
 from ..simulation import dynamics
 from ..simulation._trajectory import Trajectory
+from ._events import check_found_obstacles, event_failure, event_log, reveal_steps
 from ._failures import best_survivor_set, with_failure
 from .control._make import CONTROLLERS, make_controller
 
@@ -99,6 +101,12 @@ def simulate(
     ``stats`` (the controller flown last, solver time per step per drone (median, p95, max, ms),
     solver failures, divergences, fallbacks, ``interrupted_in``, ``wall_time_s``).
 
+    The mission's ``[[events]]`` happen in flight: a loss or dropout as a ``failure``; an
+    obstacle found at its time joins the controllers' rows from then (the plan, made without it,
+    is flown as it is); a moved waypoint is judged where it moved to. The metrics are those of
+    everything revealed (:attr:`rhf_opt.Mission.truth`); ``stats["events"]`` says when each
+    happened and was detected.
+
     ``failure`` (:class:`rhf_opt.mission.Failure`) injects a lost agent (it brakes to a hover,
     its last broadcast is held) or a follower's dropout (it dead-reckons its leaders). With
     ``reorganize`` the survivors switch to their best leader set after the heartbeat timeout
@@ -115,6 +123,12 @@ def simulate(
     integer("horizon", horizon, 1, 1000)
     if disturbance is not None and not isinstance(disturbance, Disturbance):
         raise TypeError(f"disturbance: expected a Disturbance, got {type(disturbance).__name__}")
+    scripted = event_failure(mission, plan)
+    if scripted is not None:
+        if failure is not None:
+            held = f"a {scripted.kind} of agent {scripted.agent}"
+            raise MissionError(f"failure: {mission.source}'s [[events]] already hold {held}; pass one or the other")
+        failure = scripted
     if failure is not None and failure.loses_agent and reorganize:
         plan = with_failure(mission, plan, failure, best_survivor_set(mission, plan, failure))
     with interrupts.stop_requests():
@@ -130,6 +144,8 @@ def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, i
     pd = make_controller("pd", mission, horizon)
     ref = plan_references(mission, plan)
     p_ref, v_ref, a_ref, seg = ref.p_ref, ref.v_ref, ref.a_ref, ref.seg
+    check_found_obstacles(mission, p_ref)
+    reveals, known = reveal_steps(mission), mission  # the controllers see what is known at each step
     forms = segment_formations(mission, plan)
     total = mission.steps if steps is None else min(steps, mission.steps)
     n, d, dt, veh = mission.n, mission.d, mission.dt, mission.vehicle
@@ -161,6 +177,9 @@ def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, i
                 interrupted = True
                 break
             t = k * dt
+            while reveals and k >= reveals[0][0]:  # an obstacle found: the controllers' rows hold it from now
+                known = reveals.pop(0)[1]
+                ctrl = make_controller(ctrl.name, known, horizon)
             f = forms[seg[k]]
             lead, fol = list(f.leaders), list(f.followers)
             meas_p = p + dist.noise * rng.standard_normal((n, d))
@@ -234,7 +253,7 @@ def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, i
                         else f"its solver failed {FAILING_STEPS} times in a row"
                     )
                     fallbacks.append({"time_s": round(t + dt, 4), "from": ctrl.name, "to": nxt, "reason": reason})
-                    ctrl = make_controller(nxt, mission, horizon)
+                    ctrl = make_controller(nxt, known, horizon)
                     over_budget = failing = 0
                 settle_until = t + 1.0  # give the new controller a second before judging again
             alive_t.append(alive)
@@ -266,7 +285,9 @@ def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, i
     # off its place in the formation is what the plan was to prevent
     ended_off = bool(final.max(initial=0.0) > FINAL_M)
     diverged = bool(not np.all(np.isfinite(np.array(pos))) or below or ended_off or left_at is not None)
-    sub = dataclasses.replace(mission, horizon=(T - 1) * dt) if T - 1 < mission.steps else mission
+    # judged against everything the events reveal (obstacles found late, waypoints moved)
+    truth = mission.truth
+    sub = dataclasses.replace(truth, horizon=(T - 1) * dt) if T - 1 < mission.steps else truth
     met = hard_metrics(sub, plan, traj)
     lead_mask = leader_mask > 0.5
     alive_t = np.array(alive_t)
@@ -293,6 +314,7 @@ def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, i
         "divergences": int(divergences),
         "fallbacks": fallbacks,
         "final_controller": ctrl.name,
+        "events": event_log(mission, failure),
         "interrupted_in": "flight" if interrupted else None,
         "wall_time_s": time.perf_counter() - started,
     }

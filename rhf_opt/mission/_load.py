@@ -17,9 +17,9 @@ from ..errors import FormationError, MissionError
 from ..geometry._affine import affine_rank, rotation
 from ..geometry._shapes import named_shape
 from ._environment import obstacle_distances
+from ._events import check_moved_waypoints, read_events
 from ._mission import (
     FAILURE_KINDS,
-    MAX_COORDINATE,
     Failure,
     Gains,
     Keyframe,
@@ -30,7 +30,7 @@ from ._mission import (
 )
 from ._obstacles import read_obstacles
 from ._route_checks import check_height, check_turns
-from ._schema import DEFAULT_WEIGHTS, TABLE_NAMES, TABLES, default, keys
+from ._schema import DEFAULT_WEIGHTS, MAX_COORDINATE, TABLE_NAMES, TABLES, default, keys
 from ._shape_checks import blend_issue, keyframe_issue
 from ._tables import TableReader
 
@@ -306,6 +306,7 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     reorganization = _reorganization(rd, nominal, n_l, horizon)
     weights = _weights(rd)
     failure = _failure(rd, n, horizon)
+    events, hidden = read_events(rd, n, d, horizon, waypoints)
     keyframes, shape_free = maneuver["keyframes"], maneuver["optimize_shape"]
     singular = [np.linalg.svd(k.matrix, compute_uv=False) for k in keyframes]
     smallest = maneuver["scale"][0] if shape_free else min((float(s.min()) for s in singular), default=1.0)
@@ -316,7 +317,11 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
     # overshoot at turns), and saturates 1 m beyond a body and its margin (the clearance term and
     # the MPCs' rows read only distances below those)
     cap = 1.0 + vehicle.radius + vehicle.safety_margin
-    env, names, gates, maps, files = read_obstacles(rd, d, waypoints, pad=reach + 1.0, cap=cap)
+    env, names, gates, maps, files, revealed, found = read_obstacles(
+        rd, d, waypoints, pad=reach + 1.0, cap=cap, hidden=hidden
+    )
+    events = [dataclasses.replace(e, obstacle=found[i]) if i in found else e for i, e in enumerate(events)]
+    check_moved_waypoints(rd, events, revealed[-1] if revealed else None, env, maps, vehicle.radius)
     key = "formation.size" if rd.data["formation"].get("shape") is not None else "formation.nominal"
     if maneuver["maneuver"] == "heading":
         check_turns(rd, key, nominal, smallest, vehicle.max_speed, horizon, waypoints)
@@ -357,6 +362,8 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
         gates=gates,
         source=source,
         maps=maps,
+        events=tuple(events),
+        revealed=revealed,
         files=files,
         **maneuver,
         **reorganization,

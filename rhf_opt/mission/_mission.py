@@ -13,11 +13,8 @@ from types import MappingProxyType
 import numpy as np
 
 from ._environment import Environment
+from ._events import Event, Revealed
 from ._schema import default
-
-#: Largest coordinate (m) a mission may use: far beyond any flying field, well inside float range.
-MAX_COORDINATE = 1e6
-
 
 #: What can fail in flight (:class:`Failure`).
 FAILURE_KINDS = ("leader", "follower", "dropout")
@@ -101,6 +98,10 @@ class Mission:
     gates: tuple[tuple[float, ...], ...] = ()  # centres of the gates and hoops (shape keyframes may sit there)
     source: str = "<dict>"
     maps: tuple = ()  # ObstacleMap per ``type = "map"`` obstacle (their grid is in environment)
+    # what happens in flight ([[events]]), in file order, and the obstacles known from each
+    # obstacle event's time on (the fields above hold what is known at the start)
+    events: tuple[Event, ...] = ()
+    revealed: tuple[Revealed, ...] = ()
     # the inputs as they were read, so a run folder records what ran: the mission file's bytes
     # (empty for a mission built from a dict) and each map file's bytes, by its name in the mission
     text: bytes = dataclasses.field(default=b"", repr=False)
@@ -124,6 +125,29 @@ class Mission:
         vertical one divided by ``vehicle.downwash`` (3D), so the separation ellipsoid becomes a
         ball of the vehicles' radius."""
         return separation_metric(self.d, self.vehicle.downwash)
+
+    def known_at(self, t: float) -> Mission:
+        """The mission as known at time ``t`` (s): the obstacles found by then, the waypoints moved
+        by then (the mission itself where no event has happened)."""
+        out = self
+        stage = next((r for r in reversed(self.revealed) if r.time <= t), None)
+        if stage is not None:
+            out = dataclasses.replace(
+                out, environment=stage.environment, obstacle_names=stage.obstacle_names, gates=stage.gates,
+                maps=stage.maps,
+            )  # fmt: skip
+        moves = [e for e in self.events if e.kind == "waypoint" and e.time <= t]
+        if moves:
+            waypoints = self.waypoints.copy()
+            for e in moves:
+                waypoints[e.index] = e.position
+            out = dataclasses.replace(out, waypoints=waypoints)
+        return out
+
+    @property
+    def truth(self) -> Mission:
+        """The mission with everything its events reveal: what a flight is judged against."""
+        return self.known_at(np.inf)
 
 
 def separation_metric(d: int, downwash: float) -> np.ndarray:

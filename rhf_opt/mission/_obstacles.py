@@ -12,11 +12,11 @@ import numpy as np
 
 from ..errors import MissionError
 from ._environment import Environment, random_forest
+from ._events import Revealed
 from ._grid import check_size, distance_grid
 from ._map import ObstacleMap, obstacle_map, place
 from ._map_files import SUFFIXES, read_map
-from ._mission import MAX_COORDINATE
-from ._schema import default, keys
+from ._schema import MAX_COORDINATE, default, keys
 from ._tables import TableReader
 
 
@@ -260,29 +260,55 @@ def _coverage(rd: TableReader, maps: list[ObstacleMap], waypoints: np.ndarray, p
         )
 
 
-def read_obstacles(rd: TableReader, d: int, waypoints: np.ndarray, pad: float, cap: float) -> tuple:
-    """The environment, one name per obstacle in Environment order then one per map (for violation
-    reports), the centres of the gates and hoops, the maps, and each map file's bytes as read (by
-    its name in the mission file). The maps' distance grid spans the
-    route's box grown by ``pad`` (m, the formation's reach) and saturates at ``cap`` (m)."""
-    out = _Collected(exact_within=cap, waypoints=waypoints, pad=pad)
-    for i, o in enumerate(rd.tables("obstacles", "[[obstacles]]")):
-        kind = o.get("type")
-        if kind not in KINDS:
-            raise o.fail("type", f"= {kind!r}: expected one of {', '.join(KINDS)}")
-        read, keys = KINDS[kind]
-        o.check_unknown({"type", *keys})  # before reading: a stray key is named, not misread
-        read(o, d, out, f"obstacles[{i}] ({kind})")
-    if rd.get("forest") is not None:
-        _forest(rd.table("forest"), waypoints, out)
+def _read_one(o: TableReader, d: int, out: _Collected, label: str) -> str:
+    """One obstacle table into ``out``; returns its report name."""
+    kind = o.get("type")
+    if kind not in KINDS:
+        raise o.fail("type", f"= {kind!r}: expected one of {', '.join(KINDS)}")
+    read, keys = KINDS[kind]
+    o.check_unknown({"type", *keys})  # before reading: a stray key is named, not misread
+    name = f"{label} ({kind})"
+    read(o, d, out, name)
+    return name
+
+
+def _built(rd: TableReader, out: _Collected, d: int, waypoints: np.ndarray, pad: float, cap: float, grid=None):
+    """The environment of everything ``out`` holds so far, its report names, gates and maps;
+    ``grid`` (the previous stage's grid fields) is reused when no map was added since."""
     widths = {"spheres": d + 1, "cylinders": 5, "boxes": 2 * d + 1, "hoops": d + 3}
     arrays = {k: np.asarray(out.rows[k], dtype=np.float64).reshape(-1, w) for k, w in widths.items()}
     env = dataclasses.replace(Environment.empty(d), **arrays, bounds=_bounds(rd))
     if out.maps:
-        _coverage(rd, out.maps, waypoints, pad)
-        finest = min(range(len(out.maps)), key=lambda i: out.maps[i].resolution)
-        check_size(*out.grid_box, out.maps[finest].resolution, out.size_keys[finest])
-        grid, origin, step = distance_grid(out.maps, *out.grid_box, cap)
-        env = dataclasses.replace(env, grid=grid, grid_origin=origin, grid_step=np.asarray(step))
+        if grid is None:
+            _coverage(rd, out.maps, waypoints, pad)
+            finest = min(range(len(out.maps)), key=lambda i: out.maps[i].resolution)
+            check_size(*out.grid_box, out.maps[finest].resolution, out.size_keys[finest])
+            g, origin, step = distance_grid(out.maps, *out.grid_box, cap)
+            grid = {"grid": g, "grid_origin": origin, "grid_step": np.asarray(step)}
+        env = dataclasses.replace(env, **grid)
     names = tuple(name for kind in widths for name in out.names[kind]) + tuple(m.name for m in out.maps)
-    return env, names, tuple(out.gates), tuple(out.maps), MappingProxyType(out.files)
+    return env, names, tuple(out.gates), tuple(out.maps), grid
+
+
+def read_obstacles(rd: TableReader, d: int, waypoints: np.ndarray, pad: float, cap: float, hidden=()) -> tuple:
+    """The environment known at the start, one name per obstacle in Environment order then one per
+    map (for violation reports), the centres of the gates and hoops, the maps, each map file's
+    bytes as read (by its name in the mission file), and the obstacle events' stages: for each
+    ``(time, reader, label, index)`` of ``hidden`` (in time order) a :class:`Revealed` of
+    everything known from then on, with the names the events' obstacles got (by event index).
+    The maps' distance grid spans the route's box grown by ``pad`` (m, the formation's reach) and
+    saturates at ``cap`` (m)."""
+    out = _Collected(exact_within=cap, waypoints=waypoints, pad=pad)
+    for i, o in enumerate(rd.tables("obstacles", "[[obstacles]]")):
+        _read_one(o, d, out, f"obstacles[{i}]")
+    if rd.get("forest") is not None:
+        _forest(rd.table("forest"), waypoints, out)
+    env, names, gates, maps, grid = _built(rd, out, d, waypoints, pad, cap)
+    stages, found = [], {}
+    for time, o, label, index in sorted(hidden, key=lambda h: h[0]):
+        maps_before = len(out.maps)
+        found[index] = _read_one(o, d, out, label.strip())
+        stage = _built(rd, out, d, waypoints, pad, cap, grid if len(out.maps) == maps_before else None)
+        grid = stage[4]
+        stages.append(Revealed(time, *stage[:4]))
+    return env, names, gates, maps, MappingProxyType(out.files), tuple(stages), found

@@ -45,6 +45,9 @@ class Key:
 
 _REQUIRED = "-"
 
+#: Largest coordinate (m) a mission may use: far beyond any flying field, well inside float range.
+MAX_COORDINATE = 1e6
+
 TABLES: dict[str, dict[str, Key]] = {
     "": {
         "name": Key(None, "names the results (`plan.json` records it; a plan for another mission is refused)",
@@ -157,9 +160,28 @@ TABLES: dict[str, dict[str, Key]] = {
         "agent": Key(-1, "the agent that fails; -1: any agent of that kind, drawn per run"),
         "duration": Key(2.0, "s: a dropout's length"),
     },
+    "events": {
+        "kind": Key(None, "`loss` (the agent fails as a `[failure]` leader or follower does), `dropout` (its link is "
+                    "down for `duration`), `obstacle` (an obstacle that was there all along is found at `time`, as a "
+                    "sensor would find it) or `waypoint` (route waypoint `index` moves to `position` at `time`)",
+                    _REQUIRED),
+        "time": Key(None, "s: when it happens (is found), after the start and before the horizon", _REQUIRED),
+        "agent": Key(None, "`loss`, `dropout`: the agent, 0..n-1", "required"),
+        "duration": Key(2.0, "`dropout`: s the link is down"),
+        "obstacle": Key(None, "`obstacle`: one obstacle table as in `[[obstacles]]` (every type, map files "
+                        "included), e.g. `{ type = \"cylinder\", center = [16.0, 1.2], radius = 0.2 }`", "required"),
+        "index": Key(None, "`waypoint`: the route waypoint that moves, 1..W-1 (not the start)", "required"),
+        "position": Key(None, "`waypoint`: its new position (d numbers), clear of every obstacle", "required"),
+    },
 }  # fmt: skip
 
-#: The tables a mission file may hold (``[[obstacles]]`` besides those above).
+#: The keys each kind of event takes (besides ``kind`` and ``time``).
+EVENT_KEYS = MappingProxyType(
+    {"loss": ("agent",), "dropout": ("agent", "duration"), "obstacle": ("obstacle",), "waypoint": ("index", "position")}
+)
+
+#: The tables a mission file may hold (``[[obstacles]]`` besides those above; ``[[events]]`` is an
+#: array of tables too).
 TABLE_NAMES = (*(t for t in TABLES if t), "obstacles")
 
 

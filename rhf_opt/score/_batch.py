@@ -96,7 +96,8 @@ def batch_scores(
     ctx: Context,
     objective: Objective,
     plan,
-    plan_batched: bool,
+    *,
+    plan_axis: int | None,
     smoothing=None,
     initial_error=None,
     disturbance=None,
@@ -118,14 +119,14 @@ def batch_scores(
         ctx,
         names,
         plan,
-        plan_batched,
-        functools.partial(_summary_sums, ctx),
-        _SUMMARY_REDUCERS,
-        {"environment": environment},
-        {"environment": 0 if environment_batched else None},
-        smoothing,
-        initial_error,
-        disturbance,
+        plan_axis=plan_axis,
+        extra=functools.partial(_summary_sums, ctx),
+        reducers=_SUMMARY_REDUCERS,
+        const={"environment": environment},
+        const_axes={"environment": 0 if environment_batched else None},
+        smoothing=smoothing,
+        initial_error=initial_error,
+        disturbance=disturbance,
         batch=batch,
     )
 
@@ -145,7 +146,7 @@ def batch_scores(
         )
         return out
 
-    return jax.vmap(one, in_axes=(0 if plan_batched else None, 0))(plan, sums)
+    return jax.vmap(one, in_axes=(plan_axis, 0))(plan, sums)
 
 
 @functools.partial(persistent_jit, static_argnames=("axes", "soft", "mesh"))
@@ -161,13 +162,13 @@ def _batched(axes, soft, mesh, ctx, objective, plan, initial_error, disturbance,
             ctx,
             objective,
             plan,
-            plan_axis == 0,
-            smoothing if soft else None,
-            initial_error,
-            disturbance,
-            environment,
-            env_axis == 0,
-            batch,
+            plan_axis=plan_axis,
+            smoothing=smoothing if soft else None,
+            initial_error=initial_error,
+            disturbance=disturbance,
+            environment=environment,
+            environment_batched=env_axis == 0,
+            batch=batch,
         )
 
     spec = lambda axis: BATCH if axis == 0 else EVERY  # noqa: E731

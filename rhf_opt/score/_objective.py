@@ -144,7 +144,8 @@ def streamed_sums(
     ctx: Context,
     names: tuple[str, ...],
     plan,
-    plan_batched: bool,
+    *,
+    plan_axis: int | None,
     extra=None,
     reducers=None,
     const=None,
@@ -161,10 +162,11 @@ def streamed_sums(
     given to every sample as ``sample.const``) may hold ``"environment"``. Returns item-major
     arrays (B, ...)."""
     cfg = ctx.cfg
-    refs = batch_references(cfg, ctx.scene, plan, plan_batched, smoothing)
-    select = (lambda f: jax.vmap(f, in_axes=(None, None, 0, 0))) if plan_batched else (lambda f: f)
-    aux = select(sample_inputs)(ctx, names, plan, refs)
-    p0 = jnp.moveaxis(initial_positions(refs, plan_batched, initial_error, batch), 0, -1)
+    refs = batch_references(cfg, ctx.scene, plan, plan_axis=plan_axis, smoothing=smoothing)
+    inputs = sample_inputs if plan_axis is None else jax.vmap(sample_inputs, in_axes=(None, None, plan_axis, plan_axis))
+    aux = inputs(ctx, names, plan, refs)
+    p0 = initial_positions(refs, plan_axis=plan_axis, initial_error=initial_error, batch=batch)
+    p0 = jnp.moveaxis(p0, 0, -1)  # batch-last
 
     def measure(s):
         return {**sample_sums(ctx, names, s), **({} if extra is None else extra(s))}
@@ -172,6 +174,17 @@ def streamed_sums(
     dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
     kinds = {**reducers_of(names), **(reducers or {})}
     sums = integrate_streamed(
-        cfg, ctx.scene.agent, refs, p0, measure, kinds, aux, const or {}, const_axes, dist, plan_batched, events
+        cfg,
+        ctx.scene.agent,
+        refs,
+        p0,
+        measure,
+        kinds,
+        aux,
+        const or {},
+        const_axes,
+        dist,
+        plan_axis=plan_axis,
+        events=events,
     )
     return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0), sums)

@@ -80,7 +80,7 @@ class Events(NamedTuple):
 
 
 def pack_inputs(
-    cfg: Config, agent: AgentParams, refs: References, plan_batched: bool, state_batched: bool, events: Events | None
+    cfg: Config, agent: AgentParams, refs: References, *, plan_batched: bool, state_batched: bool, events: Events | None
 ):
     """The loop's inputs at every grid sample packed as one (T, n, F[, B]) slab
     (:class:`StepInputs`): the leaders' reference drive, the role arrays blended by

@@ -58,18 +58,18 @@ def run_rollout(
     return trajectory(cfg, refs, plan, integrate(cfg, sc.agent, refs, p0, disturbance, events=events))
 
 
-def batch_references(cfg: Config, sc: Scene, plan: Plan, plan_batched: bool, smoothing=None) -> References:
-    """The references of a batch of plans (every leaf with a leading batch axis when
-    ``plan_batched``) or of one plan shared by the batch."""
-    if plan_batched:
+def batch_references(cfg: Config, sc: Scene, plan: Plan, *, plan_axis: int | None, smoothing=None) -> References:
+    """The references of a batch of plans (every leaf with a leading batch axis: ``plan_axis``
+    0) or of one plan shared by the batch (``plan_axis`` None), as ``jax.vmap``'s ``in_axes``."""
+    if plan_axis == 0:
         return jax.vmap(references, in_axes=(None, None, 0, None))(cfg, sc, plan, smoothing)
     return references(cfg, sc, plan, smoothing)
 
 
-def initial_positions(refs: References, plan_batched: bool, initial_error=None, batch: int | None = None):
+def initial_positions(refs: References, *, plan_axis: int | None, initial_error=None, batch: int | None = None):
     """The batch's initial positions (B, n, d): the references' at t = 0 plus ``initial_error``
     (B, n, d); ``batch`` gives B when neither the plans nor the errors are batched."""
-    ref0 = refs.p_ref[:, 0] if plan_batched else refs.p_ref[0][None]
+    ref0 = refs.p_ref[:, 0] if plan_axis == 0 else refs.p_ref[0][None]
     if initial_error is not None:
         return ref0 + initial_error
     return jnp.broadcast_to(ref0, ((batch or ref0.shape[0]),) + ref0.shape[1:])
@@ -79,7 +79,8 @@ def run_rollout_batch(
     cfg: Config,
     sc: Scene,
     plan: Plan,
-    plan_batched: bool,
+    *,
+    plan_axis: int | None,
     smoothing=None,
     initial_error=None,
     disturbance=None,
@@ -88,18 +89,17 @@ def run_rollout_batch(
 ) -> Trajectory:
     """Many rollouts in one batch-last loop; returns a Trajectory with a leading batch axis.
 
-    ``plan`` has a leading batch axis on every leaf if ``plan_batched``; ``initial_error``
+    ``plan`` has a leading batch axis on every leaf if ``plan_axis`` is 0 (None: one plan for all); ``initial_error``
     (B, n, d), ``disturbance`` (B, steps, n, d) and ``events`` ((B, steps, n) each) are batched
     when given. ``batch`` gives B when no argument is batched (the same rollout B times, e.g. to
     score B environments).
     """
-    refs = batch_references(cfg, sc, plan, plan_batched, smoothing)
-    p0 = initial_positions(refs, plan_batched, initial_error, batch)
+    refs = batch_references(cfg, sc, plan, plan_axis=plan_axis, smoothing=smoothing)
+    p0 = initial_positions(refs, plan_axis=plan_axis, initial_error=initial_error, batch=batch)
     dist = None if disturbance is None else jnp.moveaxis(disturbance, 0, -1)
-    out = integrate(cfg, sc.agent, refs, jnp.moveaxis(p0, 0, -1), dist, plan_batched, events)
+    out = integrate(cfg, sc.agent, refs, jnp.moveaxis(p0, 0, -1), dist, plan_axis=plan_axis, events=events)
     out = tuple(jnp.moveaxis(x, -1, 0) for x in out)
-    item = 0 if plan_batched else None
-    return jax.vmap(lambda pr, pl, o: trajectory(cfg, pr, pl, o), in_axes=(item, item, 0))(refs, plan, out)
+    return jax.vmap(lambda pr, pl, o: trajectory(cfg, pr, pl, o), in_axes=(plan_axis, plan_axis, 0))(refs, plan, out)
 
 
 @functools.partial(persistent_jit, static_argnames=("cfg", "soft"))

@@ -19,7 +19,8 @@ def integrate(
     refs: References,
     p0,
     disturbance=None,
-    plan_batched: bool = False,
+    *,
+    plan_axis: int | None = None,
     events: Events | None = None,
 ):
     """The closed loop of leaders and followers over the grid, batch-last.
@@ -31,7 +32,8 @@ def integrate(
 
     Args:
         agent: the gains and limits (``Scene.agent``).
-        refs: :func:`rhf_opt.plan.references`, with a leading batch axis on every leaf if ``plan_batched``.
+        refs: :func:`rhf_opt.plan.references`, with a leading batch axis on every leaf if
+            ``plan_axis`` is 0 (None: one plan for the batch).
         p0: (n, d) or (n, d, B) initial positions (agents start at rest).
         disturbance: (steps, n, d[, B]) acceleration disturbance, or None.
         events: failures and communication dropouts (:class:`Events`), or None.
@@ -49,7 +51,7 @@ def integrate(
     events = events_on_the_grid(events)
     if disturbance is not None:
         disturbance = jnp.concatenate([disturbance, jnp.zeros_like(disturbance[:1])])
-    slab = pack_inputs(cfg, agent, refs, plan_batched, p0.ndim == 3, events)
+    slab = pack_inputs(cfg, agent, refs, plan_batched=plan_axis == 0, state_batched=p0.ndim == 3, events=events)
     step = functools.partial(loop_step, cfg, refs.wn.shape[-1], events is not None, agent)
     last = jnp.arange(cfg.steps + 1) == cfg.steps
 

@@ -45,7 +45,8 @@ def integrate_streamed(
     const=None,
     const_axes=None,
     disturbance=None,
-    plan_batched: bool = False,
+    *,
+    plan_axis: int | None = None,
     events: Events | None = None,
 ) -> dict:
     """The loop of :func:`integrate`, accumulating a measure of every sample instead of
@@ -57,7 +58,7 @@ def integrate_streamed(
         reducers: how a contribution accumulates over the T samples, by name: ``"min"`` or
             ``"max"``; any other contribution is summed (see :data:`REDUCERS`).
         aux: a pytree of per-sample arrays (T, ...), with a leading batch axis if
-            ``plan_batched``, handed to ``measure`` as ``sample.aux`` (at the sample's index).
+            ``plan_axis`` is 0, handed to ``measure`` as ``sample.aux`` (at the sample's index).
         const: a pytree of per-item arrays (``sample.const``); ``const_axes`` says which carry a
             leading batch axis (0) and which are shared (None), as ``jax.vmap``'s ``in_axes``.
 
@@ -72,7 +73,7 @@ def integrate_streamed(
     rather than many small ones per step (2-3x faster on CPU; the step-wise forward is 2x faster
     than the chunked one). Both give the same sums up to rounding.
     """
-    run = _Streamed(cfg, measure, tuple(sorted(reducers.items())), const_axes, plan_batched)
+    run = _Streamed(cfg, measure, tuple(sorted(reducers.items())), const_axes, plan_axis == 0)
     return _streamed(run, (agent, refs, p0, aux, const, disturbance, events))
 
 
@@ -90,7 +91,7 @@ class _Streamed(NamedTuple):
         cfg, reducers, plan_batched = self.cfg, dict(self.reducers), self.plan_batched
         agent, refs, p0, aux, const, disturbance, events = args
         events = events_on_the_grid(events)
-        slab = pack_inputs(cfg, agent, refs, plan_batched, p0.ndim == 3, events)
+        slab = pack_inputs(cfg, agent, refs, plan_batched=plan_batched, state_batched=p0.ndim == 3, events=events)
         step = functools.partial(loop_step, cfg, refs.wn.shape[-1], events is not None, agent)
         aux_t = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1) if plan_batched else x, aux)  # time first
         index = jnp.arange(cfg.steps + 1)

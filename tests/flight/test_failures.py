@@ -113,7 +113,9 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
     got = evaluator(m)(stacked, errors, gusts, alive, listening, t_fail, t_detect)
     ctx, w = context(m), dict(m.weights)
     trajs = jax.jit(
-        lambda pl, e, g, al, li: run_rollout_batch(ctx.cfg, ctx.scene, pl, True, None, e, g, events=Events(al, li))
+        lambda pl, e, g, al, li: run_rollout_batch(
+            ctx.cfg, ctx.scene, pl, plan_axis=0, initial_error=e, disturbance=g, events=Events(al, li)
+        )
     )(stacked, errors, gusts, alive, listening)
 
     @jax.jit  # compiled once for the three scenarios (op by op it took most of this test's time)

@@ -55,10 +55,16 @@ def test_the_loader_and_the_dataclasses_take_the_schema_defaults():
     assert Failure("dropout", 0, 5.0).duration == m.failure.duration
 
 
-@pytest.mark.parametrize("table", [t for t in TABLES if t not in ("", "forest", "failure")])
+@pytest.mark.parametrize("table", [t for t in TABLES if t not in ("", "forest", "failure", "events")])
 def test_a_key_the_schema_does_not_list_is_refused_by_name(table):
     doc = {**MINIMAL, table: {**MINIMAL.get(table, {}), "colour": 1}}
     with pytest.raises(MissionError, match=rf"{table}\.colour"):
+        mission_from_dict(doc)
+
+
+def test_an_events_key_the_schema_does_not_list_is_refused_by_name():
+    doc = {**MINIMAL, "events": [{"kind": "loss", "agent": 0, "time": 1.0, "colour": 1}]}
+    with pytest.raises(MissionError, match=r"events\[0\]\.colour"):
         mission_from_dict(doc)
 
 

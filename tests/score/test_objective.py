@@ -32,12 +32,22 @@ def test_streamed_batch_terms_equal_the_materialized_ones(name):
 
     def materialized(keys):
         p = dataclasses.replace(plans, shape_keys=keys)
-        trajs = run_rollout_batch(ctx.cfg, ctx.scene, p, True, 0.2, errors, gusts)
+        trajs = run_rollout_batch(
+            ctx.cfg, ctx.scene, p, plan_axis=0, smoothing=0.2, initial_error=errors, disturbance=gusts
+        )
         return jax.vmap(lambda pl, tr: objective_terms(ctx, w, pl, tr))(p, trajs)
 
     def streamed(keys):
         weights = Objective(tuple(w), tuple(jnp.asarray(x) for x in w.values()))
-        out = batch_scores(ctx, weights, dataclasses.replace(plans, shape_keys=keys), True, 0.2, errors, gusts)
+        out = batch_scores(
+            ctx,
+            weights,
+            dataclasses.replace(plans, shape_keys=keys),
+            plan_axis=0,
+            smoothing=0.2,
+            initial_error=errors,
+            disturbance=gusts,
+        )
         return {k[5:]: v for k, v in out.items() if k.startswith("term_")}
 
     ref, got = jax.jit(materialized)(plans.shape_keys), jax.jit(streamed)(plans.shape_keys)

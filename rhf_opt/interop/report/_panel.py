@@ -76,13 +76,22 @@ def _segments(t: np.ndarray, lead: np.ndarray) -> list[dict]:
 
 
 def _events(mission) -> list[dict]:
-    """The mission's scripted failure, where it has one."""
+    """The mission's scripted failure and its ``[[events]]``, each with its time and a label."""
+    out = []
     f = mission.failure
-    if f is None:
-        return []
-    who = "a drone drawn per run" if f.agent < 0 else f"drone {f.agent}"
-    label = f"{f.kind} failure ({who})" + (f" for {f.duration:g} s" if f.kind == "dropout" else "")
-    return [{"time_s": float(f.time), "label": label}]
+    if f is not None:
+        who = "a drone drawn per run" if f.agent < 0 else f"drone {f.agent}"
+        label = f"{f.kind} failure ({who})" + (f" for {f.duration:g} s" if f.kind == "dropout" else "")
+        out.append({"time_s": float(f.time), "label": label})
+    for e in mission.events:
+        label = {
+            "loss": f"drone {e.agent} lost",
+            "dropout": f"drone {e.agent}'s link down for {e.duration:g} s",
+            "obstacle": f"{e.obstacle} found",
+            "waypoint": f"waypoint {e.index} moved to {list(e.position)}",
+        }[e.kind]
+        out.append({"time_s": float(e.time), "label": label})
+    return out
 
 
 def _violations(metrics: dict) -> list[dict]:
@@ -109,7 +118,9 @@ def panel_data(label: str, run) -> dict:
     frames = pos[keep][..., :d]
     lo, hi = pos.min((0, 1)), pos.max((0, 1))
     z_range = (float(lo[2]) - 1.0, float(hi[2]) + 1.0)
-    world = obstacle_traces(mission, z_range) + map_traces(mission) + [route_trace(mission)]
+    # the world as flown: the obstacles found in flight and the waypoints where they moved to
+    truth = mission.truth
+    world = obstacle_traces(truth, z_range) + map_traces(truth) + [route_trace(truth)]
     colors = [to_hex(c) for c in agent_colors(n)]
     route = pos[frame_indices(steps, n, PATH_BUDGET)][..., :d]
     paths = []
