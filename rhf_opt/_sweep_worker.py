@@ -56,14 +56,17 @@ def chunk_task(path: str, plan: dict, controller: str, kind: str, start: int, st
     """Fly scenarios ``start:stop`` of one cell; one row per scenario."""
     setup()
     from .flight._montecarlo import run_scenarios, sample_scenarios
+    from .flight._settings import FlightSettings
+    from .mission._disturbance import Disturbance
     from .plan._plan import Plan
 
     mission = cached_mission(path)
     p = Plan.from_dict(plan, mission.transition)
     scenarios = sample_scenarios(mission, p, kind, spec["seed"], range(start, stop), spec["initial_error"])
     res = run_scenarios(
-        mission, p, scenarios, "reorganize", controller, seed=spec["seed"], wind=spec["wind"],
-        noise=spec["noise"], batch=spec["chunk"], horizon=spec["horizon"],
+        mission, p, scenarios, "reorganize", controller, seed=spec["seed"],
+        disturbance=Disturbance(wind=spec["wind"], noise=spec["noise"]),
+        settings=FlightSettings(batch=spec["chunk"], horizon=spec["horizon"]),
     )  # fmt: skip
     rows = []
     for j, sc in enumerate(scenarios):

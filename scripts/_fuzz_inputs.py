@@ -130,7 +130,7 @@ API_CALLS = [
     "rh.montecarlo({mission!r}, runs=-3)",
     "rh.montecarlo({mission!r}, kind='meteor')",
     "rh.simulate({mission!r}, rh.initial_plan({mission!r}), controller='lqr')",
-    "rh.simulate({mission!r}, rh.initial_plan({mission!r}), horizon=0)",
+    "rh.simulate({mission!r}, rh.initial_plan({mission!r}), settings=rh.flight.FlightSettings(horizon=0))",
     "rh.evaluate_batch({mission!r}, [])",
     "rh.initial_plan([1, 2, 3])",
     "rh.Options(learning_rate=float('nan'))",

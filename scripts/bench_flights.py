@@ -27,7 +27,7 @@ from rhf_opt import runtime
 
 runtime.configure()
 
-from rhf_opt.flight import simulate
+from rhf_opt.flight import FlightSettings, simulate
 from rhf_opt.interop import read_plan
 from rhf_opt.mission import Disturbance, load_mission
 from rhf_opt.planning import Options, optimize
@@ -73,7 +73,9 @@ def main() -> None:
         for condition, dist in CONDITIONS.items():
             for controller in args.controllers:
                 t0 = time.perf_counter()
-                flight = simulate(mission, plan, controller, dist, seed=args.seed, steps=args.steps)
+                flight = simulate(
+                    mission, plan, controller, dist, seed=args.seed, settings=FlightSettings(steps=args.steps)
+                )
                 traj, met = flight.trajectory, flight.record()
                 verdict = judged(mission, traj)
                 row = {

@@ -19,7 +19,7 @@ from rhf_opt import runtime
 
 runtime.configure()
 
-from rhf_opt.flight import simulate
+from rhf_opt.flight import FlightSettings, simulate
 from rhf_opt.interop import read_plan
 from rhf_opt.mission import load_mission
 from rhf_opt.planning import Options, optimize
@@ -44,7 +44,7 @@ def main() -> None:
     runs = {}
     for name in ("osqp", "casadi", "casadi_rti"):
         steps = args.steps if name == "osqp" else casadi_steps
-        met = simulate(mission, plan, name, horizon=args.horizon, steps=steps).record()
+        met = simulate(mission, plan, name, settings=FlightSettings(horizon=args.horizon, steps=steps)).record()
         runs[name] = met
     o = runs["osqp"]
     out = {

@@ -36,7 +36,7 @@ runtime.configure()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rhf_opt.flight import simulate  # noqa: E402
+from rhf_opt.flight import FlightSettings, simulate  # noqa: E402
 from rhf_opt.interop import read_plan  # noqa: E402
 from rhf_opt.mission import config, load_mission, scene, to_toml  # noqa: E402  # noqa: E402
 from rhf_opt.plan import as_arrays  # noqa: E402
@@ -106,7 +106,7 @@ def main() -> None:
             mission = load_mission(path)
             plan = read_plan(Path(tmp) / f"out{n}" / "optimized" / "plan.json", mission)
             fwd = rollout_ms(mission, plan)
-            flown = simulate(mission, plan, "osqp", steps=args.steps).record()
+            flown = simulate(mission, plan, "osqp", settings=FlightSettings(steps=args.steps)).record()
             row = {
                 "optimize_s": opt["wall_time_s"],
                 "compare_s": wall,

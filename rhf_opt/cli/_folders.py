@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MissionError, UnsafeExport
-from ..interop._crazyflow import validate
+from ..interop._crazyflow import ValidationSettings, validate
 from ..interop._output import Output
 from ..interop._plotting import animate_run, plot_run
 from ..interop._run_folder import ANIMATION, FIGURES, read_run
@@ -90,9 +90,10 @@ def cmd_export(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    res = validate(args.dir, args.out, sim=args.sim, drone=args.drone, worlds=args.worlds, wind=args.wind,
-                   initial_error=args.initial_error, altitude=args.altitude, seed=args.seed, python=args.python,
-                   force=args.force)  # fmt: skip
+    settings = ValidationSettings(sim=args.sim, drone=args.drone, worlds=args.worlds, wind=args.wind,
+                                  initial_error=args.initial_error, altitude=args.altitude, seed=args.seed,
+                                  python=args.python)  # fmt: skip
+    res = validate(args.dir, args.out, settings=settings, force=args.force)
     print(json.dumps(res))
     if res["crashed"]:
         print(f"rhf-opt: {res['crashed_worlds']} of {res['worlds']} simulated worlds crashed", file=sys.stderr)

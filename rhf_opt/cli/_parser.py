@@ -126,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_count(0), default=0)
     p.add_argument("--force", action="store_true")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures and report.html")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_planning.cmd_simulate)
     p = sub.add_parser("montecarlo", help="seeded failures with and without reorganization: montecarlo.json")
     p.add_argument("mission")

@@ -15,6 +15,7 @@ from .. import __version__, interrupts
 from ..errors import MissionError
 from ..flight._closed_loop import simulate
 from ..flight._montecarlo import RESPONSES, default_plan, montecarlo
+from ..flight._settings import FlightSettings
 from ..geometry._shapes import SHAPES, named_shape
 from ..geometry._topology import viable_leader_sets, viable_role_permutations
 from ..interop._output import Output, atomic_write_text, write_json
@@ -248,7 +249,8 @@ def cmd_simulate(args) -> int:
     plan = read_plan(args.plan, mission)
     dist = Disturbance(wind=args.wind, noise=args.noise, initial_error=args.initial_error)
     with run_folder(args, "rhf-opt simulate", mission) as out:
-        res = simulate(mission, plan, args.controller, dist, seed=args.seed, horizon=args.horizon)
+        settings = FlightSettings(horizon=args.horizon)
+        res = simulate(mission, plan, args.controller, dist, seed=args.seed, settings=settings, progress=not args.quiet)
         met = res.record()
         _write_outputs(out, mission, plan, res.trajectory, met, not args.no_figures)
     keys = (
@@ -296,7 +298,8 @@ def cmd_montecarlo(args) -> int:
         if missed:
             print(f"rhf-opt: warning: without any failure the plan misses waypoint{'s' * (len(missed) > 1)} "
                   f"{', '.join(map(str, missed))}: every run will count as a failure", file=sys.stderr)  # fmt: skip
-        done = montecarlo(mission, plan, args.runs, kind, seed=args.seed, batch=args.batch, controller=args.controller)
+        done = montecarlo(mission, plan, args.runs, kind, seed=args.seed, controller=args.controller,
+                          settings=FlightSettings(batch=args.batch))  # fmt: skip
         hist = {m: done.metrics[m]["recovery_times_s"] for m in RESPONSES}
         res = done.record()
         for m in RESPONSES:  # the histogram's data is a figure, not a number of montecarlo.json

@@ -10,6 +10,8 @@ from ._montecarlo import Scenario as Scenario
 from ._montecarlo import montecarlo as montecarlo
 from ._montecarlo import run_scenarios as run_scenarios
 from ._montecarlo import sample_scenarios as sample_scenarios
+from ._settings import Draws as Draws
+from ._settings import FlightSettings as FlightSettings
 from .control import CONTROLLERS as CONTROLLERS
 from .control import Controller as Controller
 from .control import make_controller as make_controller
@@ -18,6 +20,8 @@ __all__ = [
     "BACKENDS",
     "CONTROLLERS",
     "Controller",
+    "Draws",
+    "FlightSettings",
     "SCENARIO_KINDS",
     "Scenario",
     "best_survivor_set",

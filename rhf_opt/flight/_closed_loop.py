@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from .. import interrupts
-from .._arguments import choice, integer
+from .._arguments import choice
 from ..errors import MissionError
 from ..mission._disturbance import Disturbance, initial_offsets
 from ..mission._disturbance import gusts as ou_gusts
@@ -36,6 +36,7 @@ from ..simulation import dynamics
 from ..simulation._trajectory import Trajectory
 from ._events import check_found_obstacles, event_failure, event_log, reveal_steps
 from ._failures import best_survivor_set, with_failure
+from ._settings import Draws, FlightSettings
 from .control._make import CONTROLLERS, make_controller
 
 #: Where a controller that has lost its plan hands over: RTI -> converged solve -> OSQP -> PD.
@@ -83,12 +84,10 @@ def simulate(
     disturbance: Disturbance | None = None,
     *,
     seed: int = 0,
-    horizon: int = 20,
-    steps: int | None = None,
     failure=None,
-    reorganize: bool = True,
-    initial_offset=None,
-    gusts=None,
+    settings: FlightSettings | None = None,
+    draws: Draws | None = None,
+    progress: bool = False,
 ) -> Result:
     """Fly ``plan`` in closed loop.
 
@@ -109,18 +108,21 @@ def simulate(
 
     ``failure`` (:class:`rhf_opt.mission.Failure`) injects a lost agent (it brakes to a hover,
     its last broadcast is held) or a follower's dropout (it dead-reckons its leaders). With
-    ``reorganize`` the survivors switch to their best leader set after the heartbeat timeout
-    (:func:`rhf_opt.flight.best_survivor_set`); otherwise they keep their leaders (Zhao 2018).
+    ``settings.reorganize`` the survivors switch to their best leader set after the heartbeat
+    timeout (:func:`rhf_opt.flight.best_survivor_set`); otherwise they keep their leaders (Zhao
+    2018). ``settings`` (:class:`FlightSettings`) also holds the MPC's horizon and the steps flown.
 
     The disturbance is drawn from ``seed`` (initial error, then gusts, then noise per step)
-    unless ``initial_offset`` (n, d) and ``gusts`` (steps, n, d) are given (a Monte Carlo
-    scenario's own draws)."""
+    unless ``draws`` (:class:`Draws`: the initial offset (n, d), the gusts (steps, n, d)) gives
+    them (a Monte Carlo scenario's own draws). ``progress`` shows a tqdm bar on stderr (steps,
+    the controller flown, the events met)."""
     mission = as_mission(mission)
     plan = as_plan(plan, mission)
     choice("controller", controller, CONTROLLERS)
-    if steps is not None:
-        integer("steps", steps, 1)
-    integer("horizon", horizon, 1, 1000)
+    settings = FlightSettings() if settings is None else settings
+    if not isinstance(settings, FlightSettings):
+        raise TypeError(f"settings: expected rhf_opt.flight.FlightSettings, got {type(settings).__name__}")
+    draws = Draws() if draws is None else Draws(*draws)
     if disturbance is not None and not isinstance(disturbance, Disturbance):
         raise TypeError(f"disturbance: expected a Disturbance, got {type(disturbance).__name__}")
     scripted = event_failure(mission, plan)
@@ -129,15 +131,24 @@ def simulate(
             held = f"a {scripted.kind} of agent {scripted.agent}"
             raise MissionError(f"failure: {mission.source}'s [[events]] already hold {held}; pass one or the other")
         failure = scripted
-    if failure is not None and failure.loses_agent and reorganize:
+    if failure is not None and failure.loses_agent and settings.reorganize:
         plan = with_failure(mission, plan, failure, best_survivor_set(mission, plan, failure))
     with interrupts.stop_requests():
-        return fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, initial_offset, gusts)
+        return fly(mission, plan, controller, disturbance, seed, failure, settings, draws, progress=progress)
 
 
-def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, initial_offset=None, gusts=None):
+def _progress_bar(mission: Mission, controller: str, total: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=f"{mission.name} [{controller}]", unit="step", leave=False)
+
+
+def fly(
+    mission, plan, controller, disturbance, seed, failure, settings: FlightSettings, draws: Draws, *, progress=False
+):
     """:func:`simulate` of a plan derived inside (a failure's reorganization already in it): no
     argument checks, no reorganization of its own."""
+    horizon, steps, (initial_offset, gusts) = settings.horizon, settings.steps, draws
     started = time.perf_counter()
     dist = disturbance or Disturbance()
     ctrl = make_controller(controller, mission, horizon)
@@ -171,6 +182,7 @@ def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, i
     held_p, held_v = p.copy(), v.copy()  # what the followers last heard from each agent
     stale_p, stale_v, stale_t = p.copy(), v.copy(), 0.0  # what a follower in dropout last heard, when
     interrupted = False
+    bar = _progress_bar(mission, controller, total) if progress else None
     try:
         for k in range(total):
             if interrupts.requested():  # SIGINT or SIGTERM: stop here and report the flight so far
@@ -257,8 +269,16 @@ def fly(mission, plan, controller, disturbance, seed, horizon, steps, failure, i
                     over_budget = failing = 0
                 settle_until = t + 1.0  # give the new controller a second before judging again
             alive_t.append(alive)
+            if bar is not None:
+                met = sum(e.time <= t for e in mission.events)
+                bar.set_postfix_str(
+                    f"{ctrl.name}, t = {t + dt:.1f} s" + (f", {met} events" if met else ""), refresh=False
+                )
+                bar.update(1)
     except KeyboardInterrupt:  # outside a stop_requests block (another thread's caller): the same
         interrupted = True
+    if bar is not None:
+        bar.close()
     T = min(len(pos), len(vel), len(ferr), len(alive_t), len(acc) + 1, len(times) + 1)
     if T < 2:  # stopped before the first step: no flight to report
         raise interrupts.Interrupted(interrupts.received() or signal.SIGINT)

@@ -46,12 +46,15 @@ from ._failures import (
     with_failure,
     with_noop_switch,
 )
+from ._settings import Draws, FlightSettings
 from .control._make import CONTROLLERS
 
 #: What a scenario injects: nothing, or one failure of a kind.
 SCENARIO_KINDS = ("none", *FAILURE_KINDS)
 BACKENDS = ("rollout", *CONTROLLERS)
 #: How the survivors answer a lost agent: reorganize, or keep their leaders (Zhao 2018).
+#: What each Monte Carlo run draws from its seed by default: gusts and initial errors, no noise.
+MONTE_CARLO_DISTURBANCE = Disturbance(wind=0.1, initial_error=0.05)
 RESPONSES = ("reorganize", "fixed")
 _EVENTS, _GUSTS, _NOISE = 0, 1, 2  # independent random streams of a scenario
 
@@ -117,25 +120,26 @@ def run_scenarios(
     backend: str = "rollout",
     *,
     seed: int = 0,
-    wind: float = 0.1,
-    noise: float = 0.0,
-    batch: int = 250,
-    horizon: int = 20,
+    disturbance: Disturbance = MONTE_CARLO_DISTURBANCE,
+    settings: FlightSettings | None = None,
     survivors: dict | None = None,
 ) -> dict[str, np.ndarray]:
     """Fly ``scenarios`` and return per-scenario arrays: ``success``, ``collision``, ``waypoints``,
     ``settled``, ``landed`` (no viable leader set remained), ``recovery_time_s``,
     ``max_formation_error_m`` and ``reorganization_ms`` (NaN where nothing was reorganized).
 
-    ``backend`` "rollout" flies them in vmapped batches of ``batch`` (each padded to ``batch``:
+    ``backend`` "rollout" flies them in vmapped batches of ``settings.batch`` (each padded to it:
     one compilation, and the same numbers however the scenarios are chunked); a controller name
-    flies each in closed loop (:func:`rhf_opt.flight.simulate`), with position noise ``noise``.
+    flies each in closed loop (:func:`rhf_opt.flight.simulate`), with ``disturbance.noise``. The
+    gusts are drawn at ``disturbance.wind``; the initial errors are the scenarios' own.
     ``survivors`` caches the survivors' leader set per (lost agent, segment) across calls.
     """
     if method not in RESPONSES:
         raise MissionError(f"method = {method!r}: expected one of {', '.join(RESPONSES)}")
     if backend not in BACKENDS:
         raise MissionError(f"backend = {backend!r}: expected one of {', '.join(BACKENDS)}")
+    settings = FlightSettings() if settings is None else settings
+    wind, noise, batch = disturbance.wind, disturbance.noise, settings.batch
     if backend == "rollout" and noise > 0:
         raise MissionError("noise: the batched rollout has no measurement model; use a closed-loop controller")
     n_sc = len(scenarios)
@@ -192,9 +196,10 @@ def run_scenarios(
             sc = scenarios[j]
             noise_seed = int(_rng(seed, mission, sc.kind, sc.index, _NOISE).integers(2**31))
             gusts_j = scenario_gusts(mission, seed, sc, wind)
+            flight = dataclasses.replace(settings, steps=None)
             traj = fly(
-                mission, flown[j], backend, Disturbance(noise=noise), noise_seed, horizon, None, sc.failure,
-                sc.initial_error, gusts_j,
+                mission, flown[j], backend, Disturbance(noise=noise), noise_seed, sc.failure, flight,
+                Draws(sc.initial_error, gusts_j),
             ).trajectory  # fmt: skip
             f = sc.failure
             alive = np.array([f is None or not f.loses_agent or i != f.agent for i in range(mission.n)], float)
@@ -258,25 +263,26 @@ def montecarlo(
     plan: Plan | None = None,
     runs: int = 1000,
     kind: str = "leader",
+    *,
     seed: int = 0,
-    wind: float = 0.1,
-    initial_error: float = 0.05,
-    batch: int = 250,
+    disturbance: Disturbance = MONTE_CARLO_DISTURBANCE,
     controller: str | None = None,
-    noise: float = 0.0,
-    horizon: int = 20,
+    settings: FlightSettings | None = None,
 ) -> Result:
     """Seeded Monte Carlo of single failures, with and without reorganization.
 
     ``plan`` None flies :func:`default_plan`. ``controller`` None flies the batched rollout; a
     controller name flies each run in closed loop (slower: tens of runs, or use a sweep).
+    ``disturbance`` gives the wind, the initial error and (closed loop only) the position noise
+    each run draws from its seed (default :data:`MONTE_CARLO_DISTURBANCE`); ``settings`` the
+    MPC's horizon and the ``batch`` of scenarios flown at once.
 
     Returns a :class:`rhf_opt.Result`: the plan flown, its ``metrics`` one summary per response
     (``{"reorganize": STATS, "fixed": STATS}``, STATS from :func:`summarize`: success rate with
     its Wilson 95% interval, collisions, recovery times) and the run's ``stats`` (``runs``,
     ``failure``, ``controller``, ``runs_done``, ``interrupted_in``, ``wall_time_s``).
 
-    The runs go in chunks of ``batch`` scenarios, each flown both ways; SIGINT or SIGTERM stops
+    The runs go in chunks of ``settings.batch`` scenarios, each flown both ways; SIGINT or SIGTERM stops
     after the chunk in flight, and the statistics are those of the runs done
     (``interrupted_in`` "scenarios", ``runs_done`` below ``runs``).
     """
@@ -284,15 +290,18 @@ def montecarlo(
     mission = as_mission(mission)
     check_kind(kind)
     runs = integer("runs", runs, 1)
-    batch = integer("batch", batch, 1)
     seed = integer("seed", seed, 0)
     if controller is not None:
         choice("controller", controller, CONTROLLERS)
-    Disturbance(wind=wind, noise=noise, initial_error=initial_error)  # validates the magnitudes
+    if not isinstance(disturbance, Disturbance):
+        raise TypeError(f"disturbance: expected a Disturbance, got {type(disturbance).__name__}")
+    settings = FlightSettings() if settings is None else settings
+    if not isinstance(settings, FlightSettings):
+        raise TypeError(f"settings: expected rhf_opt.flight.FlightSettings, got {type(settings).__name__}")
     with interrupts.stop_requests():
         plan = default_plan(mission) if plan is None else as_plan(plan, mission)
-        scenarios = sample_scenarios(mission, plan, kind, seed, range(runs), initial_error)
-        size = min(batch, runs)
+        scenarios = sample_scenarios(mission, plan, kind, seed, range(runs), disturbance.initial_error)
+        size = min(settings.batch, runs)
         parts: dict[str, list[dict]] = {method: [] for method in RESPONSES}
         survivors: dict = {}
         done = 0
@@ -309,10 +318,8 @@ def montecarlo(
                         method,
                         controller or "rollout",
                         seed=seed,
-                        wind=wind,
-                        noise=noise,
-                        batch=size,
-                        horizon=horizon,
+                        disturbance=disturbance,
+                        settings=dataclasses.replace(settings, batch=size),
                         survivors=survivors,
                     )  # fmt: skip
                 )

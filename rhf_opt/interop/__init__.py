@@ -4,6 +4,7 @@ flight stacks, validation in an independent simulator (crazyflow), figures."""
 from ._crazyflow import DRONES as DRONES
 from ._crazyflow import SIMULATORS as SIMULATORS
 from ._crazyflow import SimulatorError as SimulatorError
+from ._crazyflow import ValidationSettings as ValidationSettings
 from ._crazyflow import validate as validate
 from ._plotting import animate_run as animate_run
 from ._plotting import plot_run as plot_run
@@ -26,6 +27,7 @@ __all__ = [
     "RunFolder",
     "SIMULATORS",
     "SimulatorError",
+    "ValidationSettings",
     "animate_run",
     "export_crazyswarm2",
     "export_mcap",

@@ -14,6 +14,7 @@ crazyflow) that reads and writes plain ``.npz`` files.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import os
 import subprocess
@@ -108,60 +109,74 @@ def _run_worker(python: str, payload: dict) -> dict:
             return {k: f[k] for k in f.files}
 
 
-def validate(
-    run_dir,
-    out,
-    *,
-    sim: str = "crazyflow",
-    drone: str = "cf2x_L250",
-    worlds: int = 1,
-    wind: float = 0.0,
-    initial_error: float = 0.02,
-    altitude: float = 1.0,
-    seed: int = 0,
-    python: str | None = None,
-    force: bool = False,
-) -> dict:
-    """Fly a run folder's plan in crazyflow; write ``validate.json``, ``flown.csv``, ``validate.png``.
+@dataclasses.dataclass(frozen=True)
+class ValidationSettings:
+    """How :func:`validate` flies a plan in the independent simulator; the defaults are the CLI's.
 
-    Args:
-        run_dir: a run folder (``plan.json``, ``trajectories.csv``, ``mission.toml``).
-        out: output folder (refused if it already holds a validation, unless ``force``).
+    Arguments:
         sim: the simulator; "crazyflow".
         drone: crazyflow's drone model.
         worlds: independent worlds flown in one batched JAX call, each with its own initial
-            position noise and gusts (seeded); the statistics are over all worlds.
+            position noise and gusts (seeded); the statistics are over all worlds (1-4096).
         wind: standard deviation (m/s^2) of the Ornstein-Uhlenbeck gusts (correlation time 2 s).
         initial_error: standard deviation (m) of each drone's initial position error per axis
             (it is flown out during the hover).
         altitude: flight height (m) of a 2D mission.
         seed: seed of the noise and the gusts.
         python: interpreter that has crazyflow (default: this one).
+    """
+
+    sim: str = "crazyflow"
+    drone: str = "cf2x_L250"
+    worlds: int = 1
+    wind: float = 0.0
+    initial_error: float = 0.02
+    altitude: float = 1.0
+    seed: int = 0
+    python: str | None = None
+
+    def __post_init__(self):
+        if self.sim not in SIMULATORS:
+            raise MissionError(f"sim = {self.sim!r}: expected one of {', '.join(SIMULATORS)}")
+        if self.drone not in DRONES:
+            raise MissionError(f"drone = {self.drone!r}: expected one of {', '.join(DRONES)}")
+        integer("worlds", self.worlds, 1, 4096)
+        for name, top in (("wind", 20.0), ("initial_error", 1.0)):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0 <= value <= top):
+                raise MissionError(f"{name} = {value!r}: must be a number from 0 to {top}")
+        if not (np.isfinite(self.altitude) and self.altitude > 0):
+            raise MissionError(f"altitude = {self.altitude!r}: must be a positive height in metres")
+        integer("seed", self.seed, 0)
+
+
+def validate(run_dir, out, *, settings: ValidationSettings | None = None, force: bool = False) -> dict:
+    """Fly a run folder's plan in crazyflow; write ``validate.json``, ``flown.csv``, ``validate.png``.
+
+    Args:
+        run_dir: a run folder (``plan.json``, ``trajectories.csv``, ``mission.toml``).
+        out: output folder (refused if it already holds a validation, unless ``force``).
+        settings: the simulator, drone model, worlds, wind, initial error, 2D altitude, seed and
+            interpreter (:class:`ValidationSettings`; default its defaults).
 
     Returns:
         The content of ``validate.json``; ``flown.csv`` holds world 0.
     """
-    if sim not in SIMULATORS:
-        raise MissionError(f"sim = {sim!r}: expected one of {', '.join(SIMULATORS)}")
-    if drone not in DRONES:
-        raise MissionError(f"drone = {drone!r}: expected one of {', '.join(DRONES)}")
-    integer("worlds", worlds, 1, 4096)
-    for name, value, top in (("wind", wind, 20.0), ("initial_error", initial_error, 1.0)):
-        if not (np.isfinite(value) and 0 <= value <= top):
-            raise MissionError(f"{name} = {value!r}: must be a number from 0 to {top}")
-    if not (np.isfinite(altitude) and altitude > 0):
-        raise MissionError(f"altitude = {altitude!r}: must be a positive height in metres")
-    integer("seed", seed, 0)
+    settings = ValidationSettings() if settings is None else settings
+    if not isinstance(settings, ValidationSettings):
+        raise TypeError(f"settings: expected rhf_opt.interop.ValidationSettings, got {type(settings).__name__}")
     t0 = time.perf_counter()
     run = read_run(run_dir)
     with interrupts.stop_requests():
         files = ("validate.json", "flown.csv", "validate.png")
         with Output(out, files, force=force, command="rhf-opt validate") as folder:
-            return _validate(run, folder, sim, drone, worlds, wind, initial_error, altitude, seed, python, t0)
+            return _validate(run, folder, settings, t0)
 
 
-def _validate(run, out, sim, drone, worlds, wind, initial_error, altitude, seed, python, t0) -> dict:
+def _validate(run, out, settings: ValidationSettings, t0: float) -> dict:
     mission, data = run.mission, run.trajectories
+    sim, drone, worlds, wind, altitude = settings.sim, settings.drone, settings.worlds, settings.wind, settings.altitude
+    initial_error, seed, python = settings.initial_error, settings.seed, settings.python
     t = data["t"]
     pos, vel, acc = flight_samples(mission, data, altitude)
     n = pos.shape[1]

@@ -65,22 +65,25 @@ def random_mission(
     seed: int,
     *,
     dims=(2, 3),
-    min_drones: int = 4,
-    max_drones: int = 20,
-    min_turns: int = 2,
-    max_turns: int = 6,
+    drones: tuple[int, int] = (4, 20),
+    turns: tuple[int, int] = (2, 6),
     leg: tuple[float, float] = (8.0, 14.0),
     horizon: float | None = None,
     obstacles: bool = True,
 ) -> dict:
     """A random valid mission document (see the module doc); the same seed, the same mission.
     The keywords narrow the class (e.g. small missions of one size, which share one compilation,
-    for tests); ``horizon`` must cover the route at the drawn speed (checked at load)."""
+    for tests): ``drones`` and ``turns`` are (fewest, most) ranges, ``leg`` the legs' lengths (m);
+    ``horizon`` must cover the route at the drawn speed (checked at load)."""
     integer("seed", seed, 0)
-    integer("min_drones", min_drones, 4, 500)
-    integer("max_drones", max_drones, min_drones, 500)
-    integer("min_turns", min_turns, 0, 50)
-    integer("max_turns", max_turns, min_turns, 50)
+    if not isinstance(drones, (tuple, list)) or len(drones) != 2:
+        raise MissionError(f"drones = {drones!r}: expected (fewest, most)")
+    if not isinstance(turns, (tuple, list)) or len(turns) != 2:
+        raise MissionError(f"turns = {turns!r}: expected (fewest, most)")
+    min_drones, max_drones = integer("drones[0]", drones[0], 4, 500), drones[1]
+    integer("drones[1]", max_drones, min_drones, 500)
+    min_turns, max_turns = integer("turns[0]", turns[0], 0, 50), turns[1]
+    integer("turns[1]", max_turns, min_turns, 50)
     if not set(dims) <= {2, 3} or not dims:
         raise MissionError(f"dims = {dims!r}: expected 2, 3 or both")
     rng = np.random.default_rng(seed)
@@ -96,8 +99,8 @@ def random_mission(
         nominal = np.round(_custom_shape(rng, n, d, rng.uniform(0.9, 1.4)), 3)
         formation = {"nominal": nominal.tolist()}
     formation["leaders"] = d + 1
-    turns = int(rng.integers(min_turns, max(min_turns, max_turns) + 1))
-    route = _route(rng, d, turns, leg)
+    n_turns = int(rng.integers(min_turns, max(min_turns, max_turns) + 1))
+    route = _route(rng, d, n_turns, leg)
     speed = float(np.round(rng.uniform(1.0, 1.5), 2))
     dt = 0.04
     if horizon is None:
@@ -110,14 +113,14 @@ def random_mission(
         "time": {"dt": dt, "horizon": float(horizon)},
         "route": {"waypoints": route.tolist(), "speed": speed},
         "maneuver": {"kind": "heading", "transition": float(np.round(rng.uniform(1.0, 2.0), 2))},
-        "reorganization": {"max": turns},
+        "reorganization": {"max": n_turns},
     }
     if d == 3:
         doc["bounds"] = {"floor": 0.0, "ceiling": 10.0}
     across = np.ptp(nominal[:, 1])  # the formation's width across its heading
     items = []
     if rng.uniform() < 0.4 and obstacles:  # a gate mid-leg, narrower than the formation
-        leg = int(rng.integers(0, turns + 1))
+        leg = int(rng.integers(0, n_turns + 1))
         a, b = route[leg], route[leg + 1]
         centre = 0.5 * (a + b)
         yaw = math.degrees(math.atan2(b[1] - a[1], b[0] - a[0]))

@@ -12,7 +12,7 @@ import pytest
 from conftest import ROOT
 
 from rhf_opt import interrupts
-from rhf_opt.flight import montecarlo
+from rhf_opt.flight import FlightSettings, montecarlo
 from rhf_opt.interop import export_crazyswarm2
 from rhf_opt.mission import load_mission
 
@@ -42,7 +42,7 @@ def test_a_stopped_monte_carlo_reports_the_runs_done(run_folder):
     mission = load_mission(run_folder / "mission.toml")
     with interrupts.stop_requests(redeliver_sigterm=False):
         signal.raise_signal(signal.SIGINT)  # before the first chunk: nothing flown, and said so
-        res = montecarlo(mission, runs=50, batch=10)
+        res = montecarlo(mission, runs=50, settings=FlightSettings(batch=10))
     assert res.interrupted and res.interrupted_in == "scenarios"
     assert res.stats["runs_done"] == 0 and res.stats["runs"] == 50
     assert res.metrics["reorganize"]["success_rate"] == 0.0 and res.metrics["reorganize"]["ci95"] == [0.0, 1.0]

@@ -7,7 +7,7 @@ from scipy.spatial.distance import pdist
 
 from rhf_opt import Formation, named_shape
 from rhf_opt.errors import MissionError
-from rhf_opt.flight import simulate
+from rhf_opt.flight import Draws, FlightSettings, simulate
 from rhf_opt.flight._closed_loop import follower_references, observe_gust
 from rhf_opt.flight.control import LinearMPC, OSQPSettings
 from rhf_opt.mission import Disturbance, mission_from_dict
@@ -76,7 +76,14 @@ def test_follower_targets_come_from_measured_leaders():
 def test_closed_loop_tracks(small_mission, controller):
     plan = initial_plan(small_mission)
     steps = None if controller != "casadi_rti" else 120
-    flight = simulate(small_mission, plan, controller, Disturbance(wind=0.2, noise=0.005), seed=1, steps=steps)
+    flight = simulate(
+        small_mission,
+        plan,
+        controller,
+        Disturbance(wind=0.2, noise=0.005),
+        seed=1,
+        settings=FlightSettings(steps=steps),
+    )
     assert flight.stats["solver_failures"] == 0
     assert flight.metrics["tracking_err_mean_m"] < 0.1
     assert flight.metrics["collisions"] == 0
@@ -150,7 +157,7 @@ def test_osqp_separation_is_restored_from_a_start_inside_the_margin(small_missio
     away = start[0] - start[1]
     offset = np.zeros((m.n, m.d))
     offset[1] = away - 0.3 * away / np.linalg.norm(away)
-    flight = simulate(m, plan, "osqp", initial_offset=offset, steps=150)
+    flight = simulate(m, plan, "osqp", settings=FlightSettings(steps=150), draws=Draws(initial_offset=offset))
     traj = flight.trajectory
     pos = np.asarray(traj.positions) * m.separation_metric
     gap = np.array([pdist(p).min() for p in pos]) - 2 * m.vehicle.radius
@@ -167,7 +174,7 @@ def test_a_steady_wind_is_observed_and_compensated(small_mission):
     steps = m.steps
     push = np.zeros((steps, m.n, m.d))
     push[..., 0] = 1.5
-    flight = simulate(m, initial_plan(m), "pd", gusts=push, initial_offset=np.zeros((m.n, m.d)))
+    flight = simulate(m, initial_plan(m), "pd", draws=Draws(np.zeros((m.n, m.d)), push))
     traj = flight.trajectory
     err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
     assert err[steps // 2 :].max() < 0.1 * 1.5 / m.gains.kp_leader
@@ -224,7 +231,9 @@ def test_a_low_3d_start_with_a_large_initial_error_stays_above_the_floor():
             "bounds": {"floor": 0.0},
         }
     )
-    flight = simulate(m, initial_plan(m), "pd", Disturbance(initial_error=1.0), seed=0, steps=5)
+    flight = simulate(
+        m, initial_plan(m), "pd", Disturbance(initial_error=1.0), seed=0, settings=FlightSettings(steps=5)
+    )
     traj = flight.trajectory
     plain = planned_start(m, initial_plan(m))[:, 2] + np.random.default_rng(0).standard_normal((m.n, 3))[:, 2]
     assert np.any(plain < 0)  # would start a drone under the floor
@@ -235,7 +244,12 @@ def test_rti_recovers_from_a_one_metre_initial_error_by_itself(small_mission):
     # drones up to ~3 m off their slots: the real-time iteration (convexified, slack on the
     # separation rows, a dynamically consistent first guess) brings them back without handing over
     flight = simulate(
-        small_mission, initial_plan(small_mission), "casadi_rti", Disturbance(initial_error=1.0), seed=3, steps=300
+        small_mission,
+        initial_plan(small_mission),
+        "casadi_rti",
+        Disturbance(initial_error=1.0),
+        seed=3,
+        settings=FlightSettings(steps=300),
     )
     traj = flight.trajectory
     err = np.linalg.norm(np.asarray(traj.positions) - np.asarray(traj.references), axis=-1)
@@ -332,4 +346,4 @@ def test_ctrl_c_in_the_closed_loop_keeps_the_flight_so_far(monkeypatch):
     traj = flight.trajectory
     assert flight.interrupted_in == "flight" and np.asarray(traj.positions).shape[0] == 40
     with pytest.raises(MissionError, match="steps = 0"):
-        sim.simulate(m, fixed_plan(m), "pd", steps=0)
+        sim.simulate(m, fixed_plan(m), "pd", settings=FlightSettings(steps=0))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rhf_opt import FormationError
-from rhf_opt.flight import simulate
+from rhf_opt.flight import FlightSettings, simulate
 from rhf_opt.flight._failures import events_for, survivor_leader_sets, with_failure
 from rhf_opt.geometry import viable_leader_sets
 from rhf_opt.mission import Failure, config, mission_from_dict, scene
@@ -68,8 +68,8 @@ def test_closed_loop_leader_failure():
     plan = fixed_plan(m)
     lead = int(plan.leaders[0][0])
     f = Failure("leader", lead, 6.0)
-    met_re_run = simulate(m, plan, "pd", failure=f, reorganize=True)
-    met_fx_run = simulate(m, plan, "pd", failure=f, reorganize=False)
+    met_re_run = simulate(m, plan, "pd", failure=f, settings=FlightSettings(reorganize=True))
+    met_fx_run = simulate(m, plan, "pd", failure=f, settings=FlightSettings(reorganize=False))
     assert met_re_run.stats["solver_failures"] == 0
     # reorganized survivors stay in formation; followers of the lost leader do not
     assert met_re_run.metrics["max_formation_error_m"] < met_fx_run.metrics["max_formation_error_m"]
@@ -96,7 +96,7 @@ def test_streamed_scenario_scores_equal_the_materialized_outcome():
     from rhf_opt.flight._failures import detection_time, evaluator, outcome, with_noop_switch
     from rhf_opt.score import context
     from rhf_opt.score._objective import objective_terms, total
-    from rhf_opt.simulation import run_rollout_batch
+    from rhf_opt.simulation._rollout import run_rollout_batch
 
     m = mission_from_dict(SMALL_3D)
     plan = initial_plan(m)

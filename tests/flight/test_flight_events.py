@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rhf_opt.errors import MissionError
-from rhf_opt.flight import simulate
+from rhf_opt.flight import FlightSettings, simulate
 from rhf_opt.mission import Failure, mission_from_dict
 from rhf_opt.plan import initial_plan
 
@@ -43,7 +43,7 @@ def test_an_obstacle_found_on_a_drone_is_refused_in_one_line():
     on_start = {**BLOCK, "time": 0.5, "obstacle": {**BLOCK["obstacle"], "center": [0.85, 0.0]}}
     m = _with(on_start)
     with pytest.raises(MissionError, match=r"line.toml: events\[0\].obstacle: .* on drone \d's planned position"):
-        simulate(m, initial_plan(m), "pd", steps=5)
+        simulate(m, initial_plan(m), "pd", settings=FlightSettings(steps=5))
 
 
 def test_a_moved_waypoint_is_missed_without_re_planning():
@@ -65,3 +65,13 @@ def test_a_loss_event_is_the_failure_it_names():
     assert scripted.stats["events"][0]["detected_s"] == pytest.approx(10.0 + m.heartbeat_timeout)
     with pytest.raises(MissionError, match=r"already hold a (leader|follower) of agent 0"):
         simulate(m, plan, "pd", failure=Failure(kind, 1, 5.0))
+
+
+def test_the_flight_shows_its_progress_only_when_asked(capsys):
+    m = _with(BLOCK)
+    plan = initial_plan(m)
+    simulate(m, plan, "pd", settings=FlightSettings(steps=60), progress=True)
+    err = capsys.readouterr().err
+    assert "line [pd]" in err and "/60" in err  # the mission, the controller, the steps
+    simulate(m, plan, "pd", settings=FlightSettings(steps=60))
+    assert capsys.readouterr().err == ""

@@ -10,7 +10,7 @@ from conftest import ROOT
 from test_failures import SMALL_3D
 
 from rhf_opt.errors import MissionError
-from rhf_opt.flight import montecarlo, run_scenarios, sample_scenarios
+from rhf_opt.flight import FlightSettings, montecarlo, run_scenarios, sample_scenarios
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.planning import fixed_plan
 
@@ -21,7 +21,7 @@ M3D = mission_from_dict(SMALL_3D)
 
 def test_montecarlo_reorganization_beats_fixed_leaders():
     m = M3D
-    out = montecarlo(m, fixed_plan(m), 24, "leader", seed=3, batch=4)
+    out = montecarlo(m, fixed_plan(m), 24, "leader", seed=3, settings=FlightSettings(batch=4))
     assert set(out.metrics) == {"reorganize", "fixed"} and out.stats["runs"] == 24 and out.stats["failure"] == "leader"
     assert out.plan is not None and out.trajectory is None and not out.interrupted
     for stats in (out.metrics["reorganize"], out.metrics["fixed"]):
@@ -37,7 +37,7 @@ def test_montecarlo_reorganization_beats_fixed_leaders():
 def test_follower_loss_and_dropout_keep_flying():
     m = M3D
     for kind in ("follower", "dropout"):
-        out = montecarlo(m, fixed_plan(m), 8, kind, seed=1, batch=4)
+        out = montecarlo(m, fixed_plan(m), 8, kind, seed=1, settings=FlightSettings(batch=4))
         assert out.metrics["reorganize"]["success_rate"] >= 0.75, (kind, out.metrics)
 
 
@@ -110,8 +110,8 @@ def test_results_do_not_depend_on_the_batching():
     m = M3D
     plan = fixed_plan(m)
     sc = sample_scenarios(m, plan, "leader", 2, range(4))
-    a = run_scenarios(m, plan, sc, batch=4)
-    b = run_scenarios(m, plan, sc, batch=2)
+    a = run_scenarios(m, plan, sc, settings=FlightSettings(batch=4))
+    b = run_scenarios(m, plan, sc, settings=FlightSettings(batch=2))
     for k in ("success", "collision", "settled", "landed"):
         assert np.array_equal(a[k], b[k]), k
     np.testing.assert_allclose(a["recovery_time_s"], b["recovery_time_s"], atol=1e-9)
@@ -121,7 +121,7 @@ def test_results_do_not_depend_on_the_batching():
 def test_no_failure_and_closed_loop_backend_fly_the_same_scenarios():
     m = M3D
     plan = fixed_plan(m)
-    out = montecarlo(m, plan, 4, "none", seed=4, batch=4)
+    out = montecarlo(m, plan, 4, "none", seed=4, settings=FlightSettings(batch=4))
     calm = out.metrics["reorganize"]
     assert calm["success_rate"] == 1.0 and calm["median_recovery_time_s"] is None
     closed = montecarlo(m, plan, 2, "leader", seed=4, controller="pd")
@@ -133,7 +133,7 @@ def test_no_failure_and_closed_loop_backend_fly_the_same_scenarios():
 def test_a_loss_that_leaves_no_leader_set_is_a_failed_run_not_an_abort():
     pyramid = {**SMALL_3D, "formation": {"shape": "pyramid", "size": 2.0, "leaders": 4}}
     m = mission_from_dict(pyramid)
-    out = montecarlo(m, fixed_plan(m), 8, "leader", seed=0, batch=8)
+    out = montecarlo(m, fixed_plan(m), 8, "leader", seed=0, settings=FlightSettings(batch=8))
     stats = out.metrics["reorganize"]
     assert stats["landed"] > 0  # losing the apex leaves four coplanar drones
     assert stats["success_rate"] <= 1 - stats["landed"] / 8 + 1e-12

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rhf_opt.errors import MissionError
-from rhf_opt.interop import SimulatorError, read_trajectories, validate
+from rhf_opt.interop import SimulatorError, ValidationSettings, read_trajectories, validate
 from rhf_opt.interop._crazyflow import _affine_residual
 
 needs_crazyflow = pytest.mark.skipif(
@@ -84,7 +84,7 @@ def test_validate_reports_the_flights_clearance_to_a_map_measured_to_its_points(
 
 @needs_crazyflow
 def test_worlds_are_batched_with_their_own_noise(run_folder, tmp_path):
-    many = validate(run_folder, tmp_path / "many", worlds=3, wind=1.0, seed=3)
+    many = validate(run_folder, tmp_path / "many", settings=ValidationSettings(worlds=3, wind=1.0, seed=3))
     assert many["worlds"] == 3
     world0 = read_flown(tmp_path / "many" / "flown.csv")  # flown.csv holds world 0
     planned = read_trajectories(run_folder / "trajectories.csv")["positions"]
@@ -105,12 +105,12 @@ def test_bad_input_and_missing_simulator(run_folder, tmp_path):
         ({"seed": -1}, "seed"),
     ]:
         with pytest.raises(MissionError, match=match):
-            validate(run_folder, tmp_path / "bad", **kwargs)
+            validate(run_folder, tmp_path / "bad", settings=ValidationSettings(**kwargs))
     fake = tmp_path / "python-without-crazyflow"
     fake.write_text("#!/bin/sh\necho \"ModuleNotFoundError: No module named 'crazyflow'\" >&2\nexit 1\n")
     os.chmod(fake, 0o755)
     with pytest.raises(SimulatorError, match=r"crazyflow is not installed.*pip install -e '\.\[sim\]'"):
-        validate(run_folder, tmp_path / "nosim", python=str(fake))
+        validate(run_folder, tmp_path / "nosim", settings=ValidationSettings(python=str(fake)))
 
 
 @needs_crazyflow
@@ -130,7 +130,7 @@ def test_validate_measures_separation_in_the_downwash_metric(tmp_path):
     traj, _, met = evaluate(mission, plan)
     (tmp_path / "run").mkdir()
     write_run(tmp_path / "run", mission, plan, traj, met)
-    res = validate(tmp_path / "run", tmp_path / "v", initial_error=0.0)
+    res = validate(tmp_path / "run", tmp_path / "v", settings=ValidationSettings(initial_error=0.0))
     flown = read_flown(tmp_path / "v" / "flown.csv")
     stacked = np.linalg.norm(flown[:, 0] - flown[:, 4], axis=-1).min() - 2 * mission.vehicle.radius
     assert res["min_separation_m"] <= stacked + 1e-5 and res["min_separation_m"] > mission.vehicle.safety_margin

@@ -13,7 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rhf_opt.errors import MissionError
-from rhf_opt.flight import simulate
+from rhf_opt.flight import FlightSettings, simulate
 from rhf_opt.interop import read_plan, write_run
 from rhf_opt.mission import load_mission, mission_from_dict, signed_distance
 from rhf_opt.mission._clearance import exact_distances
@@ -250,7 +250,7 @@ def test_a_run_folder_carries_its_map_and_the_mpc_keeps_clear_of_it(tmp_path):
     again = load_mission(tmp_path / "mission.toml")
     assert len(again.maps[0].points) == len(scan.maps[0].points)
     read_plan(tmp_path / "plan.json", again)
-    fm_run = simulate(scan, plan, "osqp", horizon=10)
+    fm_run = simulate(scan, plan, "osqp", settings=FlightSettings(horizon=10))
     assert not fm_run.metrics["diverged"] and fm_run.metrics["collisions"] == 0
     assert fm_run.metrics["min_clearance_m"] >= min(met["min_clearance_m"], scan.vehicle.safety_margin) - 0.02
 

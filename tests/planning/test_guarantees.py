@@ -29,7 +29,7 @@ GATED = {
 #: Small random missions of one size (4 drones, 2 turns, one horizon, no obstacles): the
 #: examples share one compilation, so the default run stays fast; the slow test below draws from
 #: the whole class.
-SMALL = dict(dims=(2,), min_drones=4, max_drones=4, max_turns=2, leg=(5.0, 7.0), horizon=40.0, obstacles=False)
+SMALL = dict(dims=(2,), drones=(4, 4), turns=(2, 2), leg=(5.0, 7.0), horizon=40.0, obstacles=False)
 
 
 def _never_worse(seed, iterations, **narrow):

@@ -8,7 +8,7 @@ import pytest
 from conftest import STACKED
 
 from rhf_opt.errors import MissionError
-from rhf_opt.flight import simulate
+from rhf_opt.flight import FlightSettings, simulate
 from rhf_opt.flight.control import LinearMPC
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.plan import initial_plan
@@ -63,8 +63,8 @@ def test_a_stacked_pair_breaks_separation_only_under_downwash(flown):
 
 def test_the_closed_loop_reports_separation_in_the_same_metric(flown):
     mission, plan, _ = flown
-    light_run = simulate(mission, plan, "pd", steps=60)
-    heavy_run = simulate(_with_downwash(mission, 2.5), plan, "pd", steps=60)
+    light_run = simulate(mission, plan, "pd", settings=FlightSettings(steps=60))
+    heavy_run = simulate(_with_downwash(mission, 2.5), plan, "pd", settings=FlightSettings(steps=60))
     assert light_run.metrics["min_separation_m"] > 0.3 and heavy_run.metrics["min_separation_m"] < 0.1
 
 

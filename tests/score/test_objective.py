@@ -18,7 +18,7 @@ def test_streamed_batch_terms_equal_the_materialized_ones(name):
     # accumulated inside the loop equal those of the stacked trajectories (float64)
     from rhf_opt.score import Objective
     from rhf_opt.score._batch import batch_scores
-    from rhf_opt.simulation import run_rollout_batch
+    from rhf_opt.simulation._rollout import run_rollout_batch
 
     m = load_mission(ROOT / "problems" / f"{name}.toml")
     w = {k: 1.0 for k in m.weights}

@@ -9,6 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rhf_opt import initial_plan, rollout, simulate
+from rhf_opt.flight import Draws
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.simulation import dynamics
 
@@ -81,7 +82,7 @@ def test_the_rollout_and_the_closed_loop_with_pd_fly_the_same_plan():
     calm = np.zeros((m.steps, m.n, m.d))
     for offset in (np.zeros((m.n, m.d)), np.array([[0.3, -0.2]] + [[0.0, 0.0]] * (m.n - 1))):
         planned = rollout(m, plan, initial_error=offset)
-        flight = simulate(m, plan, "pd", initial_offset=offset, gusts=calm)
+        flight = simulate(m, plan, "pd", draws=Draws(offset, calm))
         flown = flight.trajectory
         gap = np.linalg.norm(np.asarray(planned.positions) - flown.positions, axis=-1)
         leaders = np.asarray(planned.leader_mask) > 0.5

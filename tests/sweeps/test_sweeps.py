@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from rhf_opt.errors import MissionError
-from rhf_opt.flight import montecarlo
+from rhf_opt.flight import FlightSettings, montecarlo
+from rhf_opt.mission import Disturbance
 from rhf_opt.sweeps import load_sweep, sweep
 
 MISSION = """
@@ -171,7 +172,10 @@ def test_montecarlo_is_one_cell_of_a_sweep(pooled):
 
     m = load_mission(s.missions[0])
     plan = read_plan(Path(spec).parent / "plan.json", m)
-    mc = montecarlo(m, plan, s.seeds, "leader", seed=s.seed, wind=s.wind, initial_error=s.initial_error, batch=s.chunk)
+    disturbance = Disturbance(wind=s.wind, initial_error=s.initial_error)
+    mc = montecarlo(
+        m, plan, s.seeds, "leader", seed=s.seed, disturbance=disturbance, settings=FlightSettings(batch=s.chunk)
+    )
     cell = next(c for c in local.metrics["cells"] if c["controller"] == "rollout" and c["failure"] == "leader")
     assert mc.metrics["reorganize"]["success_rate"] == cell["success_rate"]
     assert mc.metrics["reorganize"]["ci95"] == cell["ci95"]
