@@ -73,8 +73,10 @@ def _obstacles(ax, mission):
 
 def plot_run(data: dict, out: Path, mission=None, switch_times=()) -> list[Path]:
     """trajectories.png (paths coloured by agent, leader stretches bold, switch points marked)
-    and speeds.png (speed of every drone against time, as the paper's Fig. 7)."""
+    and speeds.png (speed of every drone against time, as the paper's Fig. 7). The world drawn is
+    the one flown: obstacles found in flight and moved waypoints included (``mission.truth``)."""
     t, pos, vel, lead = data["t"], data["positions"], data["velocities"], data["leader"]
+    mission = None if mission is None else mission.truth
     n = pos.shape[1]
     colors = agent_colors(n)
     fig = figure(figsize=(7, 6))

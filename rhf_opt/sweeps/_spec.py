@@ -10,10 +10,12 @@ import tomllib
 from pathlib import Path
 
 from ..errors import MissionError
-from ..flight._montecarlo import BACKENDS, SCENARIO_KINDS
+from ..flight._montecarlo import BACKENDS, MONTE_CARLO_DISTURBANCE, SCENARIO_KINDS
+from ..flight._settings import FlightSettings
 from ..mission._disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND
 from ..mission._load import load_mission
 from ..mission._tables import TableReader
+from ..planning._options import Options
 from ..planning._solve import METHODS as PLAN_METHODS
 
 MAX_SEEDS = 1_000_000
@@ -30,11 +32,11 @@ class SweepSpec:
     seeds: int
     seed: int = 0
     chunk: int = 16
-    iterations: int = 100  # optimizer iterations when a plan is a method
-    horizon: int = 20  # MPC horizon (steps)
-    initial_error: float = 0.05
-    wind: float = 0.1
-    noise: float = 0.0
+    iterations: int = Options().iterations  # optimizer iterations when a plan is a method
+    horizon: int = FlightSettings().horizon  # MPC horizon (steps)
+    initial_error: float = MONTE_CARLO_DISTURBANCE.initial_error
+    wind: float = MONTE_CARLO_DISTURBANCE.wind
+    noise: float = MONTE_CARLO_DISTURBANCE.noise
     source: str = "<dict>"
 
     def to_dict(self) -> dict:
@@ -58,6 +60,11 @@ def load_sweep(path) -> SweepSpec:
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(f"{path}: not valid TOML ({exc})") from None
     return sweep_from_dict(data, str(path), path.parent)
+
+
+def _default(key: str):
+    """The spec's default of ``key`` (written once, in :class:`SweepSpec`)."""
+    return SweepSpec.__dataclass_fields__[key].default
 
 
 def _names(rd: TableReader, key: str, allowed: tuple, default) -> tuple[str, ...]:
@@ -116,20 +123,14 @@ def sweep_from_dict(data, source: str = "<dict>", root: Path | None = None) -> S
     if seeds > MAX_SEEDS:
         raise sw.fail("seeds", f"= {seeds} is more than {MAX_SEEDS} scenarios per cell")
     spec = dict(
-        seed=sw.number("seed", 0, nonneg=True, integer=True),
-        chunk=sw.number("chunk", 16, positive=True, integer=True),
-        iterations=sw.number("iterations", 100, positive=True, integer=True),
-        horizon=sw.number("horizon", 20, positive=True, integer=True),
+        seed=sw.number("seed", _default("seed"), nonneg=True, integer=True),
+        **{k: sw.number(k, _default(k), positive=True, integer=True) for k in ("chunk", "iterations", "horizon")},
     )
     sw.check_unknown()
     pt = top.table("perturb")
     perturb = {}
-    for key, default, top_value in (
-        ("initial_error", 0.05, MAX_INITIAL_ERROR),
-        ("wind", 0.1, MAX_WIND),
-        ("noise", 0.0, MAX_NOISE),
-    ):
-        v = pt.number(key, default, nonneg=True)
+    for key, top_value in (("initial_error", MAX_INITIAL_ERROR), ("wind", MAX_WIND), ("noise", MAX_NOISE)):
+        v = pt.number(key, _default(key), nonneg=True)
         if v > top_value:
             raise pt.fail(key, f"= {v} is beyond a physical magnitude (at most {top_value})")
         perturb[key] = v

@@ -29,6 +29,7 @@ def _last_json(args, tmp_path, timeout=600):
 
 
 CASES = {
+    "bench_batch_layout": (["bench_batch_layout.py", "--sizes", "4", "--repeats", "1"], ["mission", "sizes"]),
     "bench_core": (["bench_core.py", "--repeats", "2"], ["reorganization_ms", "role_permutations_ms"]),
     "bench_export": (
         ["bench_export.py", "--turns", "1", "--leg", "5"],
