@@ -61,7 +61,7 @@ def main() -> None:
     rows = []
     for mission in _missions(args):
         res = solve(mission, options=Options() if args.iterations is None else Options(iterations=args.iterations))
-        fixed, heur, opt = (res[k].metrics for k in ("fixed", "heuristic", "optimized"))
+        fixed, heur, opt = (res[k].record() for k in ("fixed", "heuristic", "optimized"))
         row = {
             "mission": mission.name,
             "n": mission.n,

@@ -65,8 +65,8 @@ def main() -> None:
         for label, d, seed in runs:
             mission = mission_from_dict(d, path)
             res = solve(mission, seed=seed, options=Options(iterations=args.iterations))
-            row.update(n=mission.n, d=mission.d, **{k: _row(res[k].metrics) for k in ("fixed", "heuristic")})
-            row["optimized"][label] = _row(res["optimized"].metrics)
+            row.update(n=mission.n, d=mission.d, **{k: _row(res[k].record()) for k in ("fixed", "heuristic")})
+            row["optimized"][label] = _row(res["optimized"].record())
         js = [r["objective"] for r in row["optimized"].values()]
         row["max_over_min"] = max(js) / min(js) if min(js) > 0 else None
         row["relative_range"] = (max(js) - min(js)) / max(abs(max(js)), abs(min(js)), 1e-12)
