@@ -14,12 +14,12 @@ Missions and plans (:mod:`rhf_opt.mission`, :mod:`rhf_opt.plan`)
 Rollouts and scores (:mod:`rhf_opt.simulation`, :mod:`rhf_opt.score`)
     rollout, Trajectory, metrics, violations, evaluate_batch
 Planning (:mod:`rhf_opt.planning`)
-    optimize, solve, Options
+    optimize, solve, Options (BeamSettings, SearchSettings, FitSettings: one per phase)
 The one result type of optimize, solve, simulate, montecarlo and sweep (:mod:`rhf_opt.result`)
     Result
 Flying it (:mod:`rhf_opt.flight`, :mod:`rhf_opt.sweeps`, :mod:`rhf_opt.interop`)
-    simulate, montecarlo, sweep, load_sweep, SweepSpec, export_crazyswarm2, export_px4, export_mcap,
-    validate
+    simulate, montecarlo, FlightSettings, Draws, sweep, load_sweep, SweepSpec, export_crazyswarm2,
+    export_px4, export_mcap, validate, ValidationSettings
 
 Importing the package loads nothing heavy and changes no process state: each name is imported
 from its subpackage on first use. Call :func:`rhf_opt.runtime.configure` first (before JAX is
@@ -72,11 +72,11 @@ _EXPORTS = {
     "plan": ("Plan", "initial_plan"),
     "simulation": ("Trajectory", "rollout"),
     "score": ("evaluate_batch", "metrics", "violations"),
-    "planning": ("Options", "optimize", "solve"),
+    "planning": ("BeamSettings", "FitSettings", "Options", "SearchSettings", "optimize", "solve"),
     "result": ("Result",),
-    "flight": ("montecarlo", "simulate"),
+    "flight": ("Draws", "FlightSettings", "montecarlo", "simulate"),
     "sweeps": ("SweepSpec", "load_sweep", "sweep"),
-    "interop": ("export_crazyswarm2", "export_mcap", "export_px4", "validate"),
+    "interop": ("ValidationSettings", "export_crazyswarm2", "export_mcap", "export_px4", "validate"),
 }
 _HOME = {name: package for package, names in _EXPORTS.items() for name in names}
 
@@ -99,6 +99,8 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # the names again, for type checkers: `name as name` marks each a re-export
+    from .flight import Draws as Draws
+    from .flight import FlightSettings as FlightSettings
     from .flight import montecarlo as montecarlo
     from .flight import simulate as simulate
     from .geometry import SHAPES as SHAPES
@@ -117,6 +119,7 @@ if TYPE_CHECKING:  # the names again, for type checkers: `name as name` marks ea
     from .geometry import stress_matrix as stress_matrix
     from .geometry import viable_leader_sets as viable_leader_sets
     from .geometry import viable_role_permutations as viable_role_permutations
+    from .interop import ValidationSettings as ValidationSettings
     from .interop import export_crazyswarm2 as export_crazyswarm2
     from .interop import export_mcap as export_mcap
     from .interop import export_px4 as export_px4
@@ -131,7 +134,10 @@ if TYPE_CHECKING:  # the names again, for type checkers: `name as name` marks ea
     from .mission import random_mission as random_mission
     from .plan import Plan as Plan
     from .plan import initial_plan as initial_plan
+    from .planning import BeamSettings as BeamSettings
+    from .planning import FitSettings as FitSettings
     from .planning import Options as Options
+    from .planning import SearchSettings as SearchSettings
     from .planning import optimize as optimize
     from .planning import solve as solve
     from .result import Result as Result

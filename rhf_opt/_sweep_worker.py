@@ -44,11 +44,11 @@ def cached_mission(path: str):
 def plan_task(path: str, method: str, iterations: int, seed: int) -> dict:
     """Plan one mission; returns ``plan.json``'s content."""
     setup()
-    from .planning._options import Options
+    from .planning._options import FitSettings, Options
     from .planning._solve import optimize
 
     mission = cached_mission(path)
-    res = optimize(mission, method, seed=seed, options=Options(iterations=iterations))
+    res = optimize(mission, method, seed=seed, options=Options(fit=FitSettings(iterations=iterations)))
     return {"mission": mission.name, **res.plan.to_dict()}
 
 

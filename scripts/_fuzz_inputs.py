@@ -119,7 +119,7 @@ API_CALLS = [
     "rh.optimize({mission!r})",
     "rh.optimize(42)",
     "rh.optimize({mission!r}, 'best')",
-    "rh.optimize({mission!r}, options=rh.Options(iterations=0))",
+    "rh.optimize({mission!r}, options=rh.Options(fit=rh.FitSettings(iterations=0)))",
     "rh.optimize({mission!r}, options='fast')",
     "rh.rollout({mission!r}, None)",
     "rh.rollout({mission!r}, {{'segments': 1}})",
@@ -133,7 +133,7 @@ API_CALLS = [
     "rh.simulate({mission!r}, rh.initial_plan({mission!r}), settings=rh.flight.FlightSettings(horizon=0))",
     "rh.evaluate_batch({mission!r}, [])",
     "rh.initial_plan([1, 2, 3])",
-    "rh.Options(learning_rate=float('nan'))",
+    "rh.FitSettings(learning_rate=float('nan'))",
     "rh.export_crazyswarm2('/nonexistent', '/tmp/x')",
     "rh.Formation.create([[0, 0], [1, 0]], [0, 1])",
 ]

@@ -30,7 +30,7 @@ runtime.configure()
 from rhf_opt.flight import FlightSettings, simulate
 from rhf_opt.interop import read_plan
 from rhf_opt.mission import Disturbance, load_mission
-from rhf_opt.planning import Options, optimize
+from rhf_opt.planning import FitSettings, Options, optimize
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLERS = ("pd", "osqp", "casadi_rti", "casadi")
@@ -68,7 +68,7 @@ def main() -> None:
         if args.plans and saved.exists():
             plan = read_plan(saved, mission)
         else:
-            options = Options() if args.iterations is None else Options(iterations=args.iterations)
+            options = Options() if args.iterations is None else Options(fit=FitSettings(iterations=args.iterations))
             plan = optimize(mission, "optimized", options=options).plan
         for condition, dist in CONDITIONS.items():
             for controller in args.controllers:

@@ -33,7 +33,7 @@ runtime.configure()
 import jax
 
 from rhf_opt.mission import load_mission, mission_from_dict, random_mission, to_toml
-from rhf_opt.planning import Options, solve
+from rhf_opt.planning import FitSettings, Options, solve
 
 
 def _missions(args):
@@ -60,7 +60,10 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for mission in _missions(args):
-        res = solve(mission, options=Options() if args.iterations is None else Options(iterations=args.iterations))
+        res = solve(
+            mission,
+            options=Options() if args.iterations is None else Options(fit=FitSettings(iterations=args.iterations)),
+        )
         fixed, heur, opt = (res[k].record() for k in ("fixed", "heuristic", "optimized"))
         row = {
             "mission": mission.name,

@@ -22,7 +22,7 @@ runtime.configure()
 from rhf_opt.flight import FlightSettings, simulate
 from rhf_opt.interop import read_plan
 from rhf_opt.mission import load_mission
-from rhf_opt.planning import Options, optimize
+from rhf_opt.planning import FitSettings, Options, optimize
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,7 +38,7 @@ def main() -> None:
     plan = (
         read_plan(args.plan, mission)
         if args.plan
-        else optimize(mission, "optimized", options=Options(iterations=30 if args.quick else 100)).plan
+        else optimize(mission, "optimized", options=Options(fit=FitSettings(iterations=30 if args.quick else 100))).plan
     )
     casadi_steps = args.steps or (300 if args.quick else None)
     runs = {}

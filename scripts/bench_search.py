@@ -55,18 +55,26 @@ def rates(mission, generations: int) -> dict:
     """The search's and the evaluator's agent-steps per second on the same plans."""
     options = Options()
     fixed = per_turn(mission, fixed_plan(mission))
-    size = (options.search_schedules + 2) * options.search_population
+    size = (options.beam.schedules + 2) * options.search.population
     scorer = PlanScorer(mission, size, SCORE_DTYPE)
-    beams, _ = beam_search(mission, [fixed], beam=options.beam, keep=options.search_schedules, scorer=scorer)
+    beams, _ = beam_search(mission, [fixed], beam=options.beam.width, keep=options.beam.schedules, scorer=scorer)
     starts = {f"beam {i + 1}": retimed(b, fixed) for i, b in enumerate(beams)}
-    population_search(mission, starts, dataclasses.replace(options, search_generations=1), scorer=scorer)
+    population_search(
+        mission,
+        starts,
+        dataclasses.replace(options, search=dataclasses.replace(options.search, generations=1)),
+        scorer=scorer,
+    )
     t0 = time.perf_counter()
     _, log = population_search(
-        mission, starts, dataclasses.replace(options, search_generations=generations), scorer=scorer
+        mission,
+        starts,
+        dataclasses.replace(options, search=dataclasses.replace(options.search, generations=generations)),
+        scorer=scorer,
     )
     search_s = time.perf_counter() - t0
     work = mission.n * (mission.steps + 1)
-    batch = [list(starts.values())[k % len(starts)] for k in range(len(starts) * options.search_population)]
+    batch = [list(starts.values())[k % len(starts)] for k in range(len(starts) * options.search.population)]
     evaluate_batch(mission, batch, dtype=SCORE_DTYPE)
     t0 = time.perf_counter()
     evaluate_batch(mission, batch, dtype=SCORE_DTYPE)

@@ -31,7 +31,7 @@ runtime.configure()
 import jax
 
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.planning import Options, solve
+from rhf_opt.planning import FitSettings, Options, solve
 
 
 def _shifted(doc: dict, shift: float) -> dict:
@@ -64,7 +64,7 @@ def main() -> None:
         row = {"mission": Path(path).stem, "optimized": {}}
         for label, d, seed in runs:
             mission = mission_from_dict(d, path)
-            res = solve(mission, seed=seed, options=Options(iterations=args.iterations))
+            res = solve(mission, seed=seed, options=Options(fit=FitSettings(iterations=args.iterations)))
             row.update(n=mission.n, d=mission.d, **{k: _row(res[k].record()) for k in ("fixed", "heuristic")})
             row["optimized"][label] = _row(res["optimized"].record())
         js = [r["objective"] for r in row["optimized"].values()]

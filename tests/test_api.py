@@ -49,7 +49,7 @@ def test_arguments_of_the_wrong_kind_are_type_errors_naming_them(call, message):
         (lambda: rh.optimize(HOOP, "best"), "method = 'best': expected one of fixed, heuristic, optimized"),
         (lambda: rh.montecarlo(HOOP, runs=0), "runs = 0 must be at least 1"),
         (lambda: rh.simulate(HOOP, rh.initial_plan(HOOP), controller="lqr"), "controller = 'lqr': expected one of"),
-        (lambda: rh.Options(iterations=0), "options.iterations = 0 must be positive"),
+        (lambda: rh.Options(fit=rh.FitSettings(iterations=0)), "options.fit.iterations = 0 must be positive"),
     ],
 )
 def test_bad_values_are_mission_errors_naming_them(call, message):

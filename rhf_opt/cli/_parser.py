@@ -14,7 +14,7 @@ from ..interop.export import FORMATS
 from ..interop.export._crazyswarm2 import PIECES_MAX
 from ..interop.export._preflight import YAW_MODES
 from ..mission._mission import FAILURE_KINDS
-from ..planning._options import Options
+from ..planning._options import FitSettings
 from ..planning._solve import METHODS
 from . import _folders, _planning
 
@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--iterations",
             type=_count(1, 100_000),
-            default=Options.iterations,
+            default=FitSettings.iterations,
             help="Adam iterations per start (then an L-BFGS polish)",
         )
         p.add_argument(

@@ -37,7 +37,7 @@ from ..mission._disturbance import Disturbance
 from ..mission._load import load_mission
 from ..mission._route_checks import crossing_legs
 from ..mission._scan import scan_points, write_cloud
-from ..planning._options import Options
+from ..planning._options import FitSettings, Options
 from ..planning._result import evaluate
 from ..planning._solve import METHODS, optimize, solve
 from ..score._report import compare_table, report_violations
@@ -182,7 +182,7 @@ def cmd_optimize(args) -> int:
             mission,
             args.method,
             seed=args.seed,
-            options=Options(iterations=args.iterations),
+            options=Options(fit=FitSettings(iterations=args.iterations)),
             progress=not args.quiet,
             budget=args.budget,
         )
@@ -217,7 +217,7 @@ def cmd_compare(args) -> int:
             mission,
             METHODS,
             seed=args.seed,
-            options=Options(iterations=args.iterations),
+            options=Options(fit=FitSettings(iterations=args.iterations)),
             progress=not args.quiet,
             budget=args.budget,
         )

@@ -33,7 +33,7 @@ from ..mission._mission import FAILURE_KINDS, Failure, Mission
 from ..plan._check import as_plan
 from ..plan._plan import Plan, segment_at
 from ..plan._references import planned_start
-from ..planning._options import Options
+from ..planning._options import FitSettings, Options
 from ..planning._solve import optimize
 from ..result import Result
 from ._closed_loop import fly
@@ -255,7 +255,7 @@ TIMING_ITERATIONS = 30
 def default_plan(mission: Mission) -> Plan:
     """The plan :func:`montecarlo` flies when given none: the fixed baseline with its timing fitted
     (the unfitted schedule may not even reach the route's end)."""
-    return optimize(mission, "fixed", options=Options(iterations=TIMING_ITERATIONS)).plan
+    return optimize(mission, "fixed", options=Options(fit=FitSettings(iterations=TIMING_ITERATIONS))).plan
 
 
 def montecarlo(

@@ -15,7 +15,10 @@ a field of :class:`Options`.
 from ._beam import beam_search as beam_search
 from ._context import RunContext as RunContext
 from ._fit import fit_continuous as fit_continuous
+from ._options import BeamSettings as BeamSettings
+from ._options import FitSettings as FitSettings
 from ._options import Options as Options
+from ._options import SearchSettings as SearchSettings
 from ._result import evaluate as evaluate
 from ._schedules import fixed_plan as fixed_plan
 from ._schedules import heuristic_plan as heuristic_plan
@@ -25,6 +28,9 @@ from ._solve import optimize as optimize
 from ._solve import solve as solve
 
 __all__ = [
+    "BeamSettings",
+    "FitSettings",
+    "SearchSettings",
     "METHODS",
     "Options",
     "RunContext",

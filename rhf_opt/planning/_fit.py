@@ -1,7 +1,7 @@
 """The continuous phase: Adam through the rollout on an augmented Lagrangian of the safety
 constraints, then an L-BFGS polish, from one start plan.
 
-Gradients flow through a rollout with smoothed switches (``Options.switch_smoothing``); every
+Gradients flow through a rollout with smoothed switches (``FitSettings.switch_smoothing``); every
 point a fit keeps is judged by the hard-switch rollout. Everything a fit compiles is keyed on the
 mission's shape (:class:`FitProblem`'s static fields), so every method and every start on a
 mission share one compilation.
@@ -60,7 +60,7 @@ def fit_continuous(
     history=None,
     context: RunContext = UNBOUNDED,
 ) -> tuple[Plan, bool]:
-    """Adam on the augmented Lagrangian (``options.al_phases`` multiplier updates), then L-BFGS,
+    """Adam on the augmented Lagrangian (``options.fit.al_phases`` multiplier updates), then L-BFGS,
     on the leg durations and, where free, the shape keyframes (if the mission lets them change)
     and the switch and blend times. ``jitter`` starts the free keyframes a seeded 1e-3 off the
     plan's, which breaks the symmetric ties of a schedule's untouched nominal shape; a refinement
@@ -71,20 +71,20 @@ def fit_continuous(
     iteration); past ``context.deadline`` it returns the best plan so far, not interrupted.
     """
     options = options or Options()
-    iterations = options.iterations
+    iterations = options.fit.iterations
     history = [] if history is None else history
     free_shape = free_shape and mission.optimize_shape
     problem = fit_problem(mission, plan, options, free_shape=free_shape, free_switches=free_switches)
     theta = initial_variables(plan, problem, mission.scale, np.random.default_rng(seed), jitter=free_shape and jitter)
 
     def key(th):
-        return hard_rank(problem, _plan_of(th, problem), options.violation_tol)
+        return hard_rank(problem, _plan_of(th, problem), options.fit.violation_tol)
 
     best = (key(theta), theta)
     interrupted = False
     state = _ADAM.init(theta)
     last_gain = 0
-    per_phase = max(1, math.ceil(iterations / options.al_phases))
+    per_phase = max(1, math.ceil(iterations / options.fit.al_phases))
     try:
         for it in range(iterations):
             if context.past_deadline():
@@ -94,18 +94,18 @@ def fit_continuous(
             (value, (_, g)), grad = _value_and_grad(theta, problem)
             if not math.isfinite(float(value)):
                 break  # a non-finite step: polish from the best point seen instead
-            lr = options.learning_rate * 0.5 * (1 + math.cos(math.pi * it / iterations))
+            lr = options.fit.learning_rate * 0.5 * (1 + math.cos(math.pi * it / iterations))
             theta, state = _adam_step(theta, state, grad, lr)
             if (it + 1) % per_phase == 0 and it + 1 < iterations:  # method of multipliers
                 problem = dataclasses.replace(
                     problem,
                     multipliers=problem.multipliers + problem.penalties * g,
-                    penalties=problem.penalties * options.penalty_growth,
+                    penalties=problem.penalties * options.fit.penalty_growth,
                 )
             if it % 10 == 9 or it == iterations - 1:
                 k = key(theta)
                 if k < best[0]:
-                    if not k[0] and k[1] < best[0][1] - options.stall_tol * abs(best[0][1]):
+                    if not k[0] and k[1] < best[0][1] - options.fit.stall_tol * abs(best[0][1]):
                         last_gain = it
                     best = (k, theta)
                 history.append(
@@ -118,7 +118,7 @@ def fit_continuous(
                     }
                 )
                 context.say(f"adam {it + 1}/{iterations}: objective {k[1]:.4f}")
-                if not best[0][0] and it - last_gain >= options.stall_iterations:
+                if not best[0][0] and it - last_gain >= options.fit.stall_iterations:
                     break  # constraints met and no gain for a while: on to the polish
         # L-BFGS polish of the final Lagrangian from the best point so far: SciPy's L-BFGS-B on the
         # value-and-gradient already compiled for Adam
@@ -149,7 +149,7 @@ def fit_continuous(
             if context.past_deadline():
                 raise StopIteration
 
-        polish = {"maxiter": options.polish_iterations, "maxfun": 2 * options.polish_iterations}
+        polish = {"maxiter": options.fit.polish_iterations, "maxfun": 2 * options.fit.polish_iterations}
         scipy.optimize.minimize(
             fun, np.asarray(flat, dtype=np.float64), jac=True, method="L-BFGS-B", callback=polish_step, options=polish
         )

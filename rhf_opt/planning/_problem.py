@@ -60,7 +60,7 @@ jax.tree_util.register_dataclass(
 def fit_problem(
     mission: Mission, plan: Plan, options: Options, *, free_shape: bool = False, free_switches: bool = False
 ) -> FitProblem:
-    """The fit of ``plan`` on ``mission`` (multipliers 0, penalties at ``options.initial_penalty``)."""
+    """The fit of ``plan`` on ``mission`` (multipliers 0, penalties at ``options.fit.initial_penalty``)."""
     env = mission.environment
     obstacles = env.n_obstacles > 0 or env.grid.size > 0 or mission.d == 3  # 3D: the floor and ceiling
     constrained = tuple(c for c in AL_CONSTRAINTS if c != "late" and (c != "clearance" or obstacles))
@@ -72,15 +72,15 @@ def fit_problem(
         shaped=mission.optimize_shape,
         anchors=anchors,
         switched=plan.n_segments > 1,
-        smoothing=options.switch_smoothing,
-        min_transition=options.min_transition,
-        switch_edge=options.switch_edge,
+        smoothing=options.fit.switch_smoothing,
+        min_transition=options.fit.min_transition,
+        switch_edge=options.fit.switch_edge,
         ctx=context(mission),
         objective=objective(mission),
         base=as_arrays(plan),
         scale=f(mission.scale),
         multipliers=jnp.zeros(c),
-        penalties=jnp.full(c, options.initial_penalty),
+        penalties=jnp.full(c, options.fit.initial_penalty),
         free=f([float(free_shape), float(free_switches)]),
     )
 

@@ -183,7 +183,7 @@ def population_search(
     flat = Flat.of(thetas[0])
     x0s = [_flatten(t) for t in thetas]
     stds = [_scales(t, p) for t, p in zip(thetas, plans)]
-    popsize, lanes_n = options.search_population, len(plans)
+    popsize, lanes_n = options.search.population, len(plans)
     scorer = scorer or PlanScorer(mission, lanes_n * popsize, SCORE_DTYPE)
     bases = jax.tree_util.tree_map(jnp.asarray, stack([as_arrays(p) for p in plans]))
 
@@ -200,8 +200,8 @@ def population_search(
     alive = list(range(lanes_n))
     log = {"generations": 0, "evaluations": lanes_n, "best": []}
     rounds = math.ceil(math.log2(lanes_n)) + 1
-    per_round = [options.search_generations // rounds] * rounds
-    per_round[-1] += options.search_generations - sum(per_round)
+    per_round = [options.search.generations // rounds] * rounds
+    per_round[-1] += options.search.generations - sum(per_round)
     restarts = 0
     for r, generations in enumerate(per_round):
         for _ in range(generations):
@@ -224,7 +224,7 @@ def population_search(
             top = min(best[k][0] for k in alive)
             log["best"].append(None if top[0] else top[1])
             state = "violation" if top[0] else "objective"
-            context.say(f"search {log['generations']}/{options.search_generations}: best {state} {top[1]:.4f}")
+            context.say(f"search {log['generations']}/{options.search.generations}: best {state} {top[1]:.4f}")
         if r == rounds - 1 or len(alive) == 1:
             continue
         alive = sorted(alive, key=lambda k: best[k][0])[: max(1, len(alive) // 2)]

@@ -194,7 +194,7 @@ def _by_hard_rank(mission: Mission, plans: dict[str, Plan], labels, options: Opt
 
     def key(label):
         problem = fit_problem(mission, plans[label], options)
-        return hard_rank(problem, as_arrays(plans[label]), options.violation_tol)
+        return hard_rank(problem, as_arrays(plans[label]), options.fit.violation_tol)
 
     return sorted(labels, key=key)
 
@@ -239,14 +239,14 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                 run.collect(fits)
             else:
                 # one scorer (one compilation) for the beam's stages and the search's generations
-                size = (options.search_schedules + len(baselines)) * options.search_population
+                size = (options.beam.schedules + len(baselines)) * options.search.population
                 scorer = PlanScorer(mission, size, SCORE_DTYPE)
                 try:  # the baselines' fits run beside the beam search
                     beams, run.beam_log = beam_search(
                         mission,
                         list(schedules.values()),
-                        beam=options.beam,
-                        keep=options.search_schedules,
+                        beam=options.beam.width,
+                        keep=options.beam.schedules,
                         scorer=scorer,
                         context=context,
                     )
@@ -260,7 +260,7 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                 starts.update({k: run.plans[k] for k in baselines if run.plans[k].n_segments == beams[0].n_segments})
                 # the best schedules' own gradient fits run beside the search (on the pool's threads)
                 local = run.start_fits(
-                    pool, {f"fitted beam {i + 1}": b for i, b in enumerate(beams[: options.beam_fits])}
+                    pool, {f"fitted beam {i + 1}": b for i, b in enumerate(beams[: options.beam.fits])}
                 )
                 try:
                     best = run.search(starts, scorer)
@@ -268,7 +268,7 @@ def _solve(mission, methods, seed, options, progress, budget) -> dict[str, Resul
                     run.collect(local)
                 phase("search and schedule fits")
                 # the best few of the search's points and of the schedules' own fits, refined
-                chosen = _by_hard_rank(mission, run.plans, best + list(local), options)[: options.refine]
+                chosen = _by_hard_rank(mission, run.plans, best + list(local), options)[: options.search.refine]
                 refine = {f"refined {k.removeprefix('search ')}": run.plans[k] for k in chosen}
                 run.fit_all(pool, refine, jitter=False)
                 phase("refinement")

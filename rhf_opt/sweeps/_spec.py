@@ -15,7 +15,7 @@ from ..flight._settings import FlightSettings
 from ..mission._disturbance import MAX_INITIAL_ERROR, MAX_NOISE, MAX_WIND
 from ..mission._load import load_mission
 from ..mission._tables import TableReader
-from ..planning._options import Options
+from ..planning._options import FitSettings
 from ..planning._solve import METHODS as PLAN_METHODS
 
 MAX_SEEDS = 1_000_000
@@ -32,7 +32,7 @@ class SweepSpec:
     seeds: int
     seed: int = 0
     chunk: int = 16
-    iterations: int = Options().iterations  # optimizer iterations when a plan is a method
+    iterations: int = FitSettings().iterations  # optimizer iterations when a plan is a method
     horizon: int = FlightSettings().horizon  # MPC horizon (steps)
     initial_error: float = MONTE_CARLO_DISTURBANCE.initial_error
     wind: float = MONTE_CARLO_DISTURBANCE.wind

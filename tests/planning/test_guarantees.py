@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rhf_opt.mission import mission_from_dict, random_mission, to_toml
-from rhf_opt.planning import Options, optimize, solve
+from rhf_opt.planning import BeamSettings, FitSettings, Options, optimize, solve
 
 
 def _grid(rows, cols, spacing):
@@ -35,7 +35,7 @@ SMALL = dict(dims=(2,), drones=(4, 4), turns=(2, 2), leg=(5.0, 7.0), horizon=40.
 def _never_worse(seed, iterations, **narrow):
     doc = random_mission(seed, **narrow)
     m = mission_from_dict(tomllib.loads(to_toml(doc)), f"{doc['name']}.toml")  # the generator round-trips
-    res = solve(m, options=Options(iterations=iterations, beam=2))
+    res = solve(m, options=Options(beam=BeamSettings(width=2), fit=FitSettings(iterations=iterations)))
     opt = res["optimized"].metrics
     best = min(res["fixed"].metrics["objective"], res["heuristic"].metrics["objective"])
     if res["fixed"].feasible or not opt["feasible"]:  # feasible first, then the objective
@@ -62,7 +62,7 @@ def test_fixed_flies_the_nominal_shape():
     doc = random_mission(1, **SMALL)  # the property test's mission size: its compilation is reused
     m = mission_from_dict(doc)
     assert m.optimize_shape
-    res = optimize(m, "fixed", options=Options(iterations=3))
+    res = optimize(m, "fixed", options=Options(fit=FitSettings(iterations=3)))
     np.testing.assert_allclose(res.plan.shape_keys, np.broadcast_to(np.eye(2), res.plan.shape_keys.shape), atol=1e-9)
 
 
@@ -78,7 +78,7 @@ def test_twenty_drones_plan_is_feasible():
         "obstacles": [{"type": "gate", "center": [12.0, 6.0], "yaw_deg": 90.0, "width": 4.0, "wall": 2.0}],
     }
     m = mission_from_dict(doc)
-    res = optimize(m, "optimized", options=Options(iterations=30))
+    res = optimize(m, "optimized", options=Options(fit=FitSettings(iterations=30)))
     assert res.feasible, res.metrics["violations"][:3]
     assert res.metrics["collisions"] == 0
 

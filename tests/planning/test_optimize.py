@@ -10,7 +10,7 @@ from rhf_opt import Formation, in_affine_image
 from rhf_opt.errors import MissionError
 from rhf_opt.interop import read_trajectories
 from rhf_opt.mission import mission_from_dict
-from rhf_opt.planning import METHODS, Options, fixed_plan, heuristic_plan, optimize, solve
+from rhf_opt.planning import METHODS, FitSettings, Options, fixed_plan, heuristic_plan, optimize, solve
 from rhf_opt.planning._schedules import turn_waypoints
 
 METRIC_KEYS = {
@@ -33,7 +33,7 @@ METRIC_KEYS = {
 @pytest.fixture(scope="module")
 def results():
     m = mission_from_dict(TURNING)
-    return m, solve(m, METHODS, options=Options(iterations=12))
+    return m, solve(m, METHODS, options=Options(fit=FitSettings(iterations=12)))
 
 
 def test_schedules():
@@ -70,7 +70,7 @@ def test_optimized_beats_fixed_on_turns(results):
 
 def test_deterministic(results):
     m, res = results
-    again = optimize(m, "optimized", options=Options(iterations=12))
+    again = optimize(m, "optimized", options=Options(fit=FitSettings(iterations=12)))
     np.testing.assert_array_equal(again.plan.perms, res["optimized"].plan.perms)
     np.testing.assert_allclose(again.plan.waypoint_times, res["optimized"].plan.waypoint_times)
 

@@ -9,7 +9,17 @@ from conftest import TURNING
 
 from rhf_opt.mission import mission_from_dict
 from rhf_opt.plan import as_arrays
-from rhf_opt.planning import Options, RunContext, fit_continuous, fixed_plan, heuristic_plan, population_search, solve
+from rhf_opt.planning import (
+    FitSettings,
+    Options,
+    RunContext,
+    SearchSettings,
+    fit_continuous,
+    fixed_plan,
+    heuristic_plan,
+    population_search,
+    solve,
+)
 from rhf_opt.planning._problem import fit_problem, hard_rank
 from rhf_opt.planning._schedules import per_turn
 from rhf_opt.planning._search import SCORE_DTYPE, Flat, _flatten, hard_violation, rank_keys
@@ -17,7 +27,7 @@ from rhf_opt.planning._variables import initial_variables
 from rhf_opt.score import PlanScorer, stack, violations
 from rhf_opt.simulation import rollout
 
-SMALL = Options(search_generations=6, search_population=6)
+SMALL = Options(search=SearchSettings(generations=6, population=6))
 
 
 @pytest.fixture(scope="module")
@@ -43,8 +53,8 @@ def test_search_is_deterministic_and_never_worse_than_its_starts(mission):
     for label in found:
         for f in dataclasses.fields(found[label].plan):
             assert np.array_equal(getattr(found[label].plan, f.name), getattr(again[label].plan, f.name))
-    assert log["generations"] == SMALL.search_generations
-    assert log["evaluations"] == len(starts) * (1 + SMALL.search_generations * SMALL.search_population)
+    assert log["generations"] == SMALL.search.generations
+    assert log["evaluations"] == len(starts) * (1 + SMALL.search.generations * SMALL.search.population)
     best = next(iter(found.values()))
     assert best.key <= min(_keys(mission, list(starts.values())))
     # the key it reports is the one its plan scores
@@ -87,10 +97,10 @@ def test_flat_variables_round_trip(mission):
 
 
 def test_optimized_reports_its_search_and_never_loses_to_it(mission):
-    res = solve(mission, ("optimized",), options=dataclasses.replace(SMALL, iterations=8))
+    res = solve(mission, ("optimized",), options=dataclasses.replace(SMALL, fit=FitSettings(iterations=8)))
     met = res["optimized"].stats
     assert "search" not in res["optimized"].metrics
-    assert met["search"]["generations"] == SMALL.search_generations
+    assert met["search"]["generations"] == SMALL.search.generations
     assert met["search"]["evaluations"] > 0
     assert met["search"]["best_by"] in ("fixed", "heuristic", "fitted", "search", "refined")
     starts = {c["start"] for c in met["candidates"]}
@@ -102,7 +112,7 @@ def test_optimized_reports_its_search_and_never_loses_to_it(mission):
 
 def test_a_refinement_starts_on_its_plan_and_never_ends_worse():
     mission = mission_from_dict({**TURNING, "maneuver": {"transition": 1.5}})  # a free shape
-    options = dataclasses.replace(SMALL, iterations=4, polish_iterations=2)
+    options = dataclasses.replace(SMALL, fit=FitSettings(iterations=4, polish_iterations=2))
     start = as_arrays(heuristic_plan(mission))
 
     def first(jitter):  # stopped before its first step: the fit's start
@@ -114,7 +124,7 @@ def test_a_refinement_starts_on_its_plan_and_never_ends_worse():
     assert moved(first(False)) < 1e-9 < 1e-5 < moved(first(True))
 
     def rank(plan):
-        return hard_rank(fit_problem(mission, plan, options), as_arrays(plan), options.violation_tol)
+        return hard_rank(fit_problem(mission, plan, options), as_arrays(plan), options.fit.violation_tol)
 
     (was_unmet, was), (unmet, now) = rank(start), rank(fit_continuous(mission, start, options=options, jitter=False)[0])
     assert unmet <= was_unmet and (unmet < was_unmet or now <= was + 1e-9 * abs(was))
@@ -122,7 +132,7 @@ def test_a_refinement_starts_on_its_plan_and_never_ends_worse():
 
 def test_budget_ends_the_optimizer_early_with_a_plan(mission):
     res = solve(mission, ("optimized",), budget=1e-3)
-    assert res["optimized"].stats["search"]["generations"] < Options().search_generations
+    assert res["optimized"].stats["search"]["generations"] < Options().search.generations
     assert np.isfinite(res["optimized"].metrics["objective"])
     with pytest.raises(Exception, match="budget"):
         solve(mission, ("optimized",), budget=-1.0)
