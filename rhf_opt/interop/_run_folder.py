@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._reading import read_utf8
 from ..errors import MissionError
 from ..mission._load import load_mission
 from ..plan._check import check_plan
@@ -261,10 +262,8 @@ def read_metrics(path) -> dict:
     """metrics.json back, validated: a JSON object (non-finite numbers are written as null)."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MissionError(f"{path}: cannot read ({exc.strerror})") from None
-    except (ValueError, UnicodeDecodeError) as exc:
+        data = json.loads(read_utf8(path))
+    except ValueError as exc:
         raise MissionError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(data, dict):
         raise MissionError(f"{path}: expected a JSON object as rhf-opt writes it")

@@ -13,6 +13,7 @@ from types import MappingProxyType
 import numpy as np
 from scipy.spatial.distance import pdist
 
+from .._reading import read_utf8
 from ..errors import FormationError, MissionError
 from ..geometry._affine import affine_rank, rotation
 from ..geometry._shapes import named_shape
@@ -277,14 +278,8 @@ def mission_from_dict(data: Mapping, source: str = "<dict>") -> Mission:
 def load_mission(path) -> Mission:
     """Load and validate a mission TOML file (docs/missions.md lists every key)."""
     p = Path(path)
-    try:
-        raw = p.read_bytes()  # read once: the mission keeps these bytes, and a run folder writes them
-        text = raw.decode("utf-8")
-    except OSError as exc:
-        raise MissionError(f"{p}: cannot read the mission file ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        byte = exc.object[exc.start : exc.start + 1]
-        raise MissionError(f"{p}: not a UTF-8 text file (byte {exc.start} is {byte!r}); TOML files are UTF-8") from None
+    text = read_utf8(p)  # read once: the mission keeps these bytes (UTF-8 decodes and encodes back exactly)
+    raw = text.encode("utf-8")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -9,6 +9,7 @@ import json
 import tomllib
 from pathlib import Path
 
+from .._reading import read_utf8
 from ..errors import MissionError
 from ..flight._montecarlo import BACKENDS, MONTE_CARLO_DISTURBANCE, SCENARIO_KINDS
 from ..flight._settings import FlightSettings
@@ -52,11 +53,7 @@ def load_sweep(path) -> SweepSpec:
     """Read and validate a sweep spec; errors name the file, the key and the value."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MissionError(f"{path}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise MissionError(f"{path}: not a UTF-8 text file") from None
+        data = tomllib.loads(read_utf8(path))
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(f"{path}: not valid TOML ({exc})") from None
     return sweep_from_dict(data, str(path), path.parent)
