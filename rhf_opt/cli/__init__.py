@@ -1,7 +1,7 @@
 """The ``rhf-opt`` command line: parse, call the Python API, print or write files.
 
 Exit codes: 0 done; 2 bad input (one line naming the file, key and value); 3 a failed result (an
-infeasible plan, a flight that left its plan, a crashed simulated drone); 130 interrupted by
+infeasible plan, a flight that left its plan or collided, a crashed simulated drone); 130 interrupted by
 SIGINT, 143 by SIGTERM (the best result so far written whole).
 """
 

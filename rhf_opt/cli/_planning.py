@@ -280,6 +280,10 @@ def cmd_simulate(args) -> int:
             f"rhf-opt: interrupted; wrote the flight so far ({met['mission_time_s']:.1f} s) to {out}", file=sys.stderr
         )
         return interrupted_exit()
+    if met["collisions"]:  # bodies touched: a failed flight, whatever the controllers said
+        report_violations(f"{mission.name} [{met['controller']}]", met)
+        print(f"rhf-opt: {met['collisions']} collisions in flight; wrote the flight to {out}", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -155,3 +155,30 @@ def test_simulate_fails_a_flight_that_left_its_plan_even_when_a_fallback_brought
     met = json.loads((tmp_path / "s" / "metrics.json").read_text())
     assert met["fallbacks"][0]["to"] == "pd" and not met["ended_off_plan"]  # PD brought every drone back
     assert rc == 3 and met["diverged"] and "left its plan at t = " in err and "back on it at the end" in err
+
+
+def test_simulate_flies_the_missions_events_and_a_collision_fails(tmp_path, capsys):
+    from rhf_opt.mission import load_mission
+    from rhf_opt.plan import initial_plan
+
+    mission = tmp_path / "line.toml"
+    mission.write_text(
+        'name = "line"\n'
+        '[formation]\nshape = "square"\nsize = 1.2\n'
+        "[time]\ndt = 0.05\nhorizon = 30.0\n"
+        "[route]\nwaypoints = [[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]]\nspeed = 1.5\n"
+        '[[events]]\nkind = "obstacle"\ntime = 2.0\n'
+        'obstacle = { type = "cylinder", center = [8.0, 0.0], radius = 0.2 }\n'
+    )
+    m = load_mission(mission)
+    plan = tmp_path / "plan.json"
+    plan.write_text(json.dumps({"mission": m.name, **initial_plan(m).to_dict()}))
+    out = tmp_path / "flight"
+    argv = ["simulate", str(mission), "--plan", str(plan), "--controller", "pd", "--out", str(out), "--quiet"]
+    rc, err = run([*argv, "--no-figures"], capsys)
+    assert rc == 3 and "collisions in flight" in err and "events[0] (cylinder)" in err
+    met = json.loads((out / "metrics.json").read_text())
+    assert met["events"] == [
+        {"event": 0, "kind": "obstacle", "obstacle": "events[0] (cylinder)", "time_s": 2.0, "detected_s": 2.0}
+    ]
+    assert met["min_clearance_m"] < 0 and not met["feasible"]
