@@ -1,6 +1,6 @@
 """Every script in scripts/ runs on its smallest setting and prints the JSON keys its docs promise,
 so that no benchmark rots unseen. Scripts that compile whole ``compare`` runs even at their
-smallest (bench_scaling, reproduce_paper) are marked slow."""
+smallest (bench_scaling, reproduce_paper), and bench_rollout's several shapes, are marked slow."""
 
 from __future__ import annotations
 
@@ -56,7 +56,14 @@ def run_case(cases, name, tmp_path) -> dict:
     return out
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+#: The cases that take a minute even at their smallest (compiling several rollout shapes): marked
+#: slow, so that `.ci/run` stays within its 15 minutes; ``python -m pytest -q -m slow`` runs them.
+SLOW_CASES = {"bench_rollout"}
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n for n in sorted(CASES)]
+)
 def test_a_script_runs_on_its_smallest_setting(name, tmp_path):
     out = run_case(CASES, name, tmp_path)
     if name == "fuzz_cli":
