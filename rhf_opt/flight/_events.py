@@ -61,6 +61,6 @@ def event_log(mission: Mission, failure: Failure | None) -> list[dict]:
     out = []
     for i, e in enumerate(mission.events):
         detected = detection_time(mission, failure) if e.kind in ("loss", "dropout") and failure else e.time
-        out.append({"event": i, **e.to_dict(), "time_s": e.time, "detected_s": round(detected, 6)})
-        del out[-1]["time"]
+        own = {k: v for k, v in e.to_dict().items() if k != "time"}
+        out.append({"event": i, **own, "time_s": e.time, "detected_s": round(detected, 6)})
     return out
